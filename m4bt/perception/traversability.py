@@ -335,15 +335,22 @@ class TraversabilityEstimator:
         cells. The result is on the estimator's device.
         """
         prepared = self._prepare(elevation, valid)
-        rows, cols = prepared.usable.shape
-        if rows == 0 or cols == 0:
-            return torch.empty((rows, cols), dtype=torch.float32, device=self.device)
+        usable = prepared.usable
+        result = torch.full(usable.shape, math.nan, dtype=torch.float32, device=self.device)
+        used_rows, used_cols = usable.any(dim=1).nonzero(), usable.any(dim=0).nonzero()
+        if used_rows.numel() == 0:
+            return result
+        # Only the bounding box of the usable cells goes through the network (a partly seen map
+        # costs less); output cell (i, j) of a canvas cut at (r0, c0) is map cell (r0 + i, c0 + j).
+        r0, r1 = int(used_rows[0]), int(used_rows[-1]) + 1
+        c0, c1 = int(used_cols[0]), int(used_cols[-1]) + 1
         span = self.geometry.read - 1
-        canvas = prepared.canvas[:, : rows + span, : cols + span][None]
+        canvas = prepared.canvas[:, r0 : r1 + span, c0 : c1 + span][None]
         if self.device.type == "cpu":
             canvas = canvas.contiguous(memory_format=torch.channels_last)
         traversability = torch.sigmoid(self.net.dense(canvas)[0])
-        return torch.where(prepared.usable, traversability, torch.full_like(traversability, math.nan))
+        result[r0:r1, c0:c1] = torch.where(usable[r0:r1, c0:c1], traversability, result[r0:r1, c0:c1])
+        return result
 
     @torch.no_grad()
     def infer_patches(

@@ -89,6 +89,24 @@ def test_dense_inference_equals_patch_by_patch(
     assert float(torch.nan_to_num(small_dense - small_patches).abs().max()) <= 1e-5
 
 
+def test_a_partly_seen_map_gives_the_same_values_as_patch_by_patch(
+    estimator: TraversabilityEstimator, obstacle_map: ElevationMap
+) -> None:
+    """Only the bounding box of the usable cells goes through the network: off the map's corner."""
+    elevation, valid = obstacle_map.elevation.clone(), obstacle_map.valid.clone()
+    seen = torch.zeros_like(valid)
+    seen[55:115, 20:80] = True
+    valid &= seen
+    elevation[~valid] = math.nan
+    dense = estimator.infer(elevation, valid)
+    patches = estimator.infer_patches(elevation, valid)
+    assert torch.equal(torch.isnan(dense), torch.isnan(patches))
+    judged = ~torch.isnan(dense)
+    assert int(judged.sum()) > 1000
+    assert not bool(judged[:55].any()) and not bool(judged[:, 80:].any())
+    assert float((dense - patches)[judged].abs().max()) <= 1e-5
+
+
 def test_heights_count_only_relative_to_the_centre(
     estimator: TraversabilityEstimator, obstacle_map: ElevationMap
 ) -> None:
