@@ -163,6 +163,8 @@ class RunRecord:
     terrain_cost: float
     """Terrain cost of the driven ground path on the reference costmap (see docs/missions.md)."""
     lethal_contacts: int
+    contact_points: tuple[tuple[float, float, float], ...]
+    """(sim time s, x m, y m) where each lethal contact began (ground truth)."""
     perception_ms: dict[str, list[float]]
     """Per-update stage timings (ms) of the perception service: fusion_ms, traversability_ms, ..."""
     control_ms: list[float]
@@ -329,6 +331,9 @@ def build_summary(
         "energy_j": energy | {"total": round(sum(energy.values()), 1)},
         "terrain_cost": round(record.terrain_cost, 3),
         "lethal_contacts": record.lethal_contacts,
+        "lethal_contact_list": [
+            {"t_s": round(t_s, 2), "xy": [round(x, 2), round(y, 2)]} for t_s, x, y in record.contact_points
+        ],
         "robot_stopped": record.robot_stopped,
         "stop_time_s": round(record.stop_time_s, 3),
         "planning": {
@@ -479,6 +484,8 @@ def render_report(
                 f"-> {mark.label}", (x, y), xytext=(8, 6), textcoords="offset points", color="#08519c",
                 fontsize=10,
             )  # fmt: skip
+    for _, x, y in record.contact_points:
+        ax_cost.plot(x, y, "P", color="#ff7f00", ms=12, mec="black")
     legend = [
         Line2D([], [], color="black", lw=2, label="driven (ground)"),
         Line2D([], [], color="#2171b5", lw=2, ls="--", label="flown"),
@@ -488,6 +495,7 @@ def render_report(
         Line2D([], [], marker="*", ls="", color="gold", mec="black", ms=12, label="goal"),
         Line2D([], [], marker="X", ls="", color="red", mec="black", ms=9, label="detector fired"),
         Line2D([], [], marker="^", ls="", color="#6baed6", mec="black", ms=9, label="mode switch"),
+        Line2D([], [], marker="P", ls="", color="#ff7f00", mec="black", ms=9, label="lethal contact"),
     ]
     ax_cost.legend(handles=legend, loc="upper left", fontsize=8, framealpha=0.85, ncols=2)
 

@@ -97,7 +97,8 @@ def record(tmp_timeline: Timeline | None = None) -> RunRecord:
         energy_by_mode_j={"ground": 160.0, "transform": 300.0, "aerial": 3000.0},
         distance_by_mode_m={"ground": 1.0, "aerial": 7.0},
         terrain_cost=0.5,
-        lethal_contacts=0,
+        lethal_contacts=1,
+        contact_points=((3.0, 1.2, 0.4),),
         perception_ms={"fusion_ms": [1.0, 2.0, 3.0]},
         control_ms=[0.5] * 10,
         stage_stamps_s={
@@ -146,6 +147,8 @@ def test_summary_figures() -> None:
     assert summary["perception"]["fusion_ms"]["p50"] == 2.0
     assert summary["control"]["rate_hz"] == pytest.approx(20.0)  # while it runs; the pause does not count
     assert summary["robot_stopped"] is True
+    assert summary["lethal_contacts"] == 1
+    assert summary["lethal_contact_list"] == [{"t_s": 3.0, "xy": [1.2, 0.4]}]
     json.dumps(summary)  # plain JSON data
 
 

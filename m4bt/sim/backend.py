@@ -479,6 +479,7 @@ class SimBackend:
             distance_by_mode_m={"ground": status.ground_distance_m, "aerial": status.flight_distance_m},
             terrain_cost=driven_terrain_cost(timeline, reference, config),
             lethal_contacts=status.lethal_contacts,
+            contact_points=tuple((event.stamp_s, event.x_m, event.y_m) for event in status.contacts),
             perception_ms=self.perception.timings_ms,
             control_ms=self.controller.step_ms,
             stage_stamps_s={

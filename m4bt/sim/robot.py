@@ -235,6 +235,8 @@ class SimStatus:
     """The footprint touches an impassable cell (or pushes against an edge) now."""
     lethal_contacts: int
     """Contacts begun with impassable ground since the start."""
+    contacts: tuple[ContactEvent, ...]
+    """Where and when each of those contacts began."""
     blocked_time_s: float
     stalled_time_s: float
     ground_distance_m: float
@@ -246,6 +248,19 @@ class SimStatus:
     flights: int
     refused: dict[str, int]
     """Requests refused, by reason (commands outside ground mode, a transform or flight while busy ...)."""
+
+
+@dataclass(frozen=True)
+class ContactEvent:
+    """The start of one lethal contact: sim time (s), the body's true pose, and what was touched."""
+
+    stamp_s: float
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    pushing: bool
+    """True when the motion was refused by an edge (the robot pushes against it), False when the
+    footprint only brushes impassable ground."""
 
 
 @dataclass
@@ -328,7 +343,7 @@ class SimRobot:
         self._wheel_slip = np.zeros(4)
         self._wheel_yaw_noise = np.zeros(4)
         self._update_ground_under_wheels()
-        self._lethal_contacts = 0
+        self._contacts: list[ContactEvent] = []
         self._blocked_time_s = self._stalled_time_s = 0.0
         self._ground_distance_m = self._wheel_distance_m = self._flight_distance_m = 0.0
         self._transforms = self._flights = 0
@@ -545,7 +560,8 @@ class SimRobot:
             stalled=self._stalled,
             slipping=self._slipping,
             in_contact=self._in_contact,
-            lethal_contacts=self._lethal_contacts,
+            lethal_contacts=len(self._contacts),
+            contacts=tuple(self._contacts),
             blocked_time_s=self._blocked_time_s,
             stalled_time_s=self._stalled_time_s,
             ground_distance_m=self._ground_distance_m,
@@ -645,7 +661,11 @@ class SimRobot:
     def _count_contact(self, attempt: ContactCheck) -> None:
         touching = attempt.touches_impassable or attempt.motion is Motion.BLOCKED
         if touching and not self._in_contact:
-            self._lethal_contacts += 1
+            self._contacts.append(
+                ContactEvent(
+                    self._time_s, self._x, self._y, self._yaw, pushing=attempt.motion is Motion.BLOCKED
+                )
+            )
         self._in_contact = touching
 
     def _move_to(self, x: float, y: float, yaw: float, wheel_heights: npt.NDArray[np.float64]) -> None:

@@ -191,6 +191,11 @@ def test_each_new_contact_with_impassable_ground_counts_once() -> None:
     assert not robot.status().in_contact
     drive(robot, Twist2D(0.3, 0.0), 6.0)
     assert robot.status().lethal_contacts == 2
+    first, second = robot.status().contacts
+    assert 0.0 < first.stamp_s < 8.0 and 11.0 < second.stamp_s < 17.0
+    # The footprint's front reaches the wall (x = 3) while the body's centre is short of it.
+    for event in (first, second):
+        assert 2.3 < event.x_m < 3.0
 
 
 def test_the_world_edge_is_a_wall() -> None:
