@@ -122,6 +122,13 @@ class PlannerConfig:
     clock is read between chunks to enforce ``timeout_s`` (a chunk takes a few ms)."""
     replan_max_deviation_m: float = 0.5
     """Replanning drops the current path when the robot is farther than this from it."""
+    inflation_radius_m: float = 0.0
+    """Cells within this distance of an impassable cell cost more to the search, so that paths
+    keep off obstacles (``m4bt/planning/inflation.py``; not in the thesis, 0 turns it off)."""
+    inflation_cost: int = 40
+    """Cost the search gives a cell next to an impassable one (below ``lethal_cost``)."""
+    inflation_decay_per_m: float = 8.0
+    """The inflation cost falls as exp(-this * (d - one cell)) with the distance d (m)."""
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ import numpy.typing as npt
 from m4bt.clock import Clock, WallClock
 from m4bt.config import EnergyConfig, PlannerConfig
 from m4bt.planning import energy as energy_model
-from m4bt.planning import pruning, raster
+from m4bt.planning import inflation, pruning, raster
 from m4bt.types import CostGrid, PlanResult, ReasonCode
 
 SEARCHING, FOUND, EXHAUSTED, POOL_FULL = 0, 1, 2, 3
@@ -249,6 +249,8 @@ class GroundPlanner:
         self._energy = energy
         self._clock: Clock = clock if clock is not None else WallClock()
         self._table = energy_model.cost_table(planner)
+        inflation.validate_inflation(planner)
+        self._profiles: dict[float, npt.NDArray[np.uint8]] = {}
 
     def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
         """Cheapest ground path from ``start_xy`` to ``goal_xy`` (world metres) on ``grid``.
@@ -257,7 +259,8 @@ class GroundPlanner:
         (pruned unless ``prune_path`` is off); ``cells`` holds the unpruned A* cells.
         """
         started_s = self._clock.now()
-        codes2d, invalid = energy_model.cell_codes(grid)
+        measured_codes, invalid = energy_model.cell_codes(grid)
+        codes2d = inflation.inflate_codes(measured_codes, self._table, self._profile(grid.resolution_m))
         rows, cols = codes2d.shape
 
         def failed(reason: ReasonCode, expansions: int = 0) -> PlanResult:
@@ -284,7 +287,9 @@ class GroundPlanner:
             goal = snapped
 
         if start == goal:
-            return self._result(grid, codes2d, np.array([start], dtype=np.int64), 0, started_s, invalid)
+            return self._result(
+                grid, codes2d, measured_codes, np.array([start], dtype=np.int64), 0, started_s, invalid
+            )
 
         floor_cost = _floor_cost(codes2d.ravel(), self._table)
         c_d = energy_model.drive_energy_per_m(self._energy)
@@ -353,7 +358,13 @@ class GroundPlanner:
                 return failed(ReasonCode.TIMEOUT, expansions)
 
         cells = _trace(parent, start_index, goal_index, padded_cols)
-        return self._result(grid, codes2d, cells, expansions, started_s, invalid)
+        return self._result(grid, codes2d, measured_codes, cells, expansions, started_s, invalid)
+
+    def _profile(self, resolution_m: float) -> npt.NDArray[np.uint8]:
+        """The inflation profile for grids of this resolution (computed once)."""
+        if resolution_m not in self._profiles:
+            self._profiles[resolution_m] = inflation.inflation_profile(self._planner, resolution_m)
+        return self._profiles[resolution_m]
 
     def _cell_of(self, grid: CostGrid, point_xy: tuple[float, float]) -> tuple[int, int] | None:
         """(row, col) of the cell holding ``point_xy``; None when outside or not two finite numbers."""
@@ -388,18 +399,20 @@ class GroundPlanner:
         self,
         grid: CostGrid,
         codes2d: npt.NDArray[np.uint8],
+        measured_codes: npt.NDArray[np.uint8],
         cells: npt.NDArray[np.int64],
         expansions: int,
         started_s: float,
         invalid: int,
     ) -> PlanResult:
-        """A found result: prune the cells, then measure the waypoints on the grid."""
+        """A found result: prune the cells on the searched (inflated) codes, so that a shortcut
+        does not cut back towards an obstacle, then measure the waypoints on the grid as it is."""
         centres_uv = cells[:, ::-1].astype(np.float64) + 0.5
         if self._planner.prune_path:
             keep = pruning.prune_indices(codes2d, self._table, centres_uv, self._energy.terrain_weight > 0)
             centres_uv = centres_uv[keep]
         metrics = energy_model.metrics_from_integrals(
-            *raster.polyline_integral(codes2d, self._table, centres_uv),
+            *raster.polyline_integral(measured_codes, self._table, centres_uv),
             resolution_m=grid.resolution_m,
             energy=self._energy,
         )
