@@ -5,6 +5,8 @@ Figures (one JSON object with ``--json``):
 - ``astar_cross_ms``: median time of a >= 100 m plan across the 1000 x 1000 bench costmap
   (random smooth terrain and box obstacles, see :func:`bench_costmap`), pruning included.
 - ``astar_cross_cpu_ms``: the same in process CPU time (a check on machine load).
+- ``astar_cross_inflated_ms``: the cross plan with 0.4 m obstacle inflation (the simulated
+  missions' setting), the spread over the whole grid included.
 - ``astar_20m_ms``: the same for a 20 m start-goal distance.
 - ``textbook_ms`` / ``speedup``: the thesis's algorithm written plainly in Python (heapq, the
   path carried in each queue entry, Euclidean heuristic in metres) on the 20 m case.
@@ -313,6 +315,8 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     astar_cross_ms = median_ms(lambda: ground.plan(grid, *CROSS_CASE), args.repeats)
     astar_20m_ms = median_ms(lambda: ground.plan(grid, *SHORT_CASE), args.repeats)
     astar_cross_cpu_ms = median_cpu_ms(lambda: ground.plan(grid, *CROSS_CASE), args.repeats)
+    inflated = GroundPlanner(dataclasses.replace(planner, inflation_radius_m=0.4), energy)
+    astar_cross_inflated_ms = median_ms(lambda: inflated.plan(grid, *CROSS_CASE), args.repeats)
     textbook_samples, textbook_cost = [], math.inf
     for _ in range(args.textbook_repeats):
         started = time.perf_counter()
@@ -330,6 +334,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         "astar_cross_cpu_ms": astar_cross_cpu_ms,
         "astar_cross_length_m": cross.length_m,
         "astar_cross_expansions": cross.expansions,
+        "astar_cross_inflated_ms": astar_cross_inflated_ms,
         "astar_20m_ms": astar_20m_ms,
         "astar_20m_length_m": short.length_m,
         "astar_20m_expansions": short.expansions,

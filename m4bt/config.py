@@ -165,6 +165,11 @@ class ControllerConfig:
     goal_distance_weight: float = 1.0
     """Critic weight: trajectory end to the lookahead point (per lookahead)."""
     alignment_weight: float = 0.3
+    alignment_distance_m: float = 0.3
+    """The alignment critic's target: the path point this far along the path past the point
+    nearest to the trajectory's end (Nav2's forward_point_distance is 0.325 m). [!] Aiming at the
+    lookahead point instead (2 m on) stalled the robot at every sharp corner of the path: turned
+    towards the far point, any forward arc left the path's next leg and cost more than standing."""
     """Critic weight: |heading at the end - bearing to the lookahead point| (per pi)."""
     obstacle_weight: float = 0.5
     """Critic weight: the maximum costmap value along the trajectory (per 100)."""
@@ -208,6 +213,15 @@ class ElevationMapConfig:
     min_point_distance_m: float = 0.1
     """Points closer than this to the sensor are dropped (the robot's own body; also keeps
     sigma_p^2 above zero)."""
+    robot_ground_radius_m: float = 0.0
+    """When > 0, each scan marks the cells within this distance of the robot's centre as ground
+    at the robot's own height (the body frame's z = 0, with ``robot_ground_variance_m2``): the
+    robot stands there. The LiDAR sees that ground only steeply and sparsely, if at all, and a
+    standing robot otherwise maps a noisy blind patch that the CNN reads as rough ground all
+    round it (docs/perception-mapping.md). 0.3 m is about the footprint's half width (0.265 m),
+    less than its corners (0.37 m). Off by default, as in elevation_mapping_cupy and the thesis."""
+    robot_ground_variance_m2: float = 1e-4
+    """Variance given to the cells under the robot (m^2; 1 cm standard deviation)."""
     voxel_size_m: float = 0.0
     """Voxel filter edge, body frame; 0 disables it (the default). [!] The thesis's 0.5 m
     would leave most 0.04 m cells empty; any voxel smaller than a cell only thins the

@@ -297,6 +297,7 @@ class ElevationMap:
         else:
             counts = self._fuse_torch(points, origin, pose, stamp_s)
         nonfinite, too_close, out_of_map, height_band, outliers, fused, cells = counts
+        self._mark_robot_ground(pose, stamp_s)
         return self._count(
             ScanStats(
                 scans=1,
@@ -314,6 +315,28 @@ class ElevationMap:
                 recentred=recentred,
             )
         )
+
+    def _mark_robot_ground(self, pose: Pose2D, stamp_s: float) -> None:
+        """Set the cells within ``robot_ground_radius_m`` of the robot to the ground it stands on
+        (height 0 in the body frame, variance ``robot_ground_variance_m2``)."""
+        radius_m = self.config.robot_ground_radius_m
+        if radius_m <= 0.0:
+            return
+        reach = math.ceil(radius_m / self.resolution_m) + 1
+        row, col = self.world_to_cell(pose.x, pose.y)
+        r0, r1 = max(row - reach, 0), min(row + reach + 1, self.cells)
+        c0, c1 = max(col - reach, 0), min(col + reach + 1, self.cells)
+        if r0 >= r1 or c0 >= c1:
+            return
+        origin_x, origin_y = self.grid_origin
+        centre_x = origin_x + (np.arange(c0, c1) + 0.5) * self.resolution_m
+        centre_y = origin_y + (np.arange(r0, r1) + 0.5) * self.resolution_m
+        under = np.hypot(centre_x[None, :] - pose.x, centre_y[:, None] - pose.y) <= radius_m
+        under_t = torch.from_numpy(under).to(self.device)
+        window = self._layers[:, r0:r1, c0:c1]
+        window[0][under_t] = 0.0
+        window[1][under_t] = self.config.robot_ground_variance_m2
+        self._last_update[r0:r1, c0:c1][under_t] = stamp_s
 
     def _count(self, stats: ScanStats) -> ScanStats:
         self.totals = self.totals + stats

@@ -19,7 +19,8 @@ Each step (at ``ControllerConfig.rate_hz``):
    ``lookahead_m``), the goal distance from the arc's end to the lookahead point *along the
    path* (path distance plus the path length left from that nearest point, as Nav2's GoalDist
    measures it on the grid rather than straight, which keeps the robot from stalling before a
-   corner), the alignment |heading at the end - bearing to the lookahead point|, and obstacle
+   corner), the alignment |heading at the end - bearing to the path point
+   ``alignment_distance_m`` past the end's nearest one| (the local direction of the path), and obstacle
    the highest cost along the arc. Distances are divided by the lookahead, the angle by pi,
    the cost by 100.
 4. The lowest J wins. No valid arc: ABORTED with CONTROLLER_ABORTED. The last path point
@@ -62,6 +63,7 @@ class LocalController:
             "max_speed_mps": controller.max_speed_mps,
             "max_yaw_rate_rad_s": controller.max_yaw_rate_rad_s,
             "lookahead_m": controller.lookahead_m,
+            "alignment_distance_m": controller.alignment_distance_m,
             "sim_time_s": controller.sim_time_s,
             "trajectory_step_s": controller.trajectory_step_s,
             "linear_samples": controller.linear_samples,
@@ -132,12 +134,14 @@ class LocalController:
 
         config = self._config
         end = np.stack([x[:, -1], y[:, -1]], axis=1)
-        target = ahead[-1]
         to_path = np.hypot(*(end[:, None, :] - ahead[None, :, :]).transpose(2, 0, 1))
         nearest = np.argmin(to_path, axis=1)
         path_distance = to_path[np.arange(len(end)), nearest]
         goal_distance = along_m[-1] - along_m[nearest] + path_distance
-        bearing = np.arctan2(target[1] - end[:, 1], target[0] - end[:, 0])
+        aim = np.minimum(
+            np.searchsorted(along_m, along_m[nearest] + config.alignment_distance_m), len(ahead) - 1
+        )
+        bearing = np.arctan2(ahead[aim, 1] - end[:, 1], ahead[aim, 0] - end[:, 0])
         alignment = np.abs(np.angle(np.exp(1j * (yaw[:, -1] - bearing))))
         obstacle = cost.max(axis=1) / COST_MAX
         score = (

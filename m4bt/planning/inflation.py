@@ -45,9 +45,7 @@ def validate_inflation(planner: PlannerConfig) -> None:
             f"found {planner.inflation_cost}"
         )
     if not (math.isfinite(planner.inflation_decay_per_m) and planner.inflation_decay_per_m >= 0.0):
-        raise ValueError(
-            f"planner.inflation_decay_per_m must be >= 0, found {planner.inflation_decay_per_m}"
-        )
+        raise ValueError(f"planner.inflation_decay_per_m must be >= 0, found {planner.inflation_decay_per_m}")
 
 
 def inflation_profile(planner: PlannerConfig, resolution_m: float) -> npt.NDArray[np.uint8]:

@@ -11,8 +11,11 @@ import pytest
 import torch
 
 from benchmarks.perception_reference import SequentialKalmanReference, synthetic_scan
-from m4bt.config import ElevationMapConfig
+from m4bt.config import ElevationMapConfig, M4Config
 from m4bt.perception.elevation_map import ElevationMap, ScanStats
+from m4bt.perception.traversability import TraversabilityEstimator
+from m4bt.sim.lidar import Mid360
+from m4bt.sim.terrain import FloorNoise, Terrain
 from m4bt.types import Pose2D
 
 SENSOR = (0.1, 0.0, 0.3)
@@ -205,6 +208,58 @@ def test_recentring_shifts_by_whole_cells_and_new_cells_are_unknown() -> None:
     torch.testing.assert_close(after[2:, :-3], before[:-2, 3:], equal_nan=True)  # no blur
     assert torch.isnan(after[:, -3:]).all() and torch.isnan(after[:2, :]).all()
     assert torch.isnan(elevation_map.last_update_s[:, -3:]).all()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_robot_ground_marks_the_cells_under_the_robot(backend: str) -> None:
+    elevation_map = make_map(backend, robot_ground_radius_m=0.3, robot_ground_variance_m2=1e-4)
+    pose = Pose2D(1.01, 2.02, 0.5)
+    # A point 0.1 m high right beside the robot, inside the radius: the robot stands there, so
+    # the ground under it wins (a point under the body is the body's own, or noise).
+    beside = np.array([[0.2, 0.0, 0.1], [1.5, 0.0, 0.2]], dtype=np.float32)
+    elevation_map.update(beside, SENSOR, pose, 1.0)
+    layers = elevation_map.snapshot()
+    cols = layers.origin_x_m + (np.arange(elevation_map.cells) + 0.5) * layers.resolution_m
+    rows = layers.origin_y_m + (np.arange(elevation_map.cells) + 0.5) * layers.resolution_m
+    distance = np.hypot(cols[None, :] - pose.x, rows[:, None] - pose.y)
+    under = distance <= 0.3
+    assert np.all(layers.valid[under]) and np.all(layers.elevation_m[under] == 0.0)
+    assert np.all(layers.variance_m2[under] == pytest.approx(1e-4))
+    assert np.all(layers.last_update_s[under] == 1.0)
+    # Outside the radius only the far point is known.
+    assert int(layers.valid[~under].sum()) == 1
+    assert float(np.nanmax(layers.elevation_m[~under])) == pytest.approx(0.2)
+    # A rejected scan marks nothing; with the default radius 0 nothing is marked at all.
+    elevation_map.update(beside, SENSOR, Pose2D(3.0, 2.0, 0.0), 0.5)
+    assert int(elevation_map.valid.sum()) == int(layers.valid.sum())
+    plain = make_map(backend)
+    plain.update(np.zeros((0, 3), dtype=np.float32), SENSOR, pose, 1.0)
+    assert int(plain.valid.sum()) == 0
+
+
+def test_robot_ground_removes_the_rough_patch_a_standing_robot_maps_round_itself() -> None:
+    """Standing still, the tilted MID-360 sees the floor near the robot only steeply, sparsely and
+    noisily: the CNN reads rough ground all round the robot, and the local controller would not
+    move off it. The robot's own footprint, known as ground, removes most of it."""
+    config = M4Config()
+    terrain = Terrain.flat(8.0, 8.0, 0.02).apply([FloorNoise(0.002, 0.3, 1)])
+    estimator = TraversabilityEstimator(config.traversability, "cpu")
+    medians = {}
+    for radius_m in (0.0, 0.3):
+        elevation_map = ElevationMap(
+            dataclasses.replace(config.elevation_map, robot_ground_radius_m=radius_m), "cpu"
+        )
+        lidar = Mid360(config.sim, seed=0)
+        for k in range(30):
+            frame = lidar.scan(terrain, Pose2D(0.0, 0.0, 0.0), stamp_s=0.1 * k)
+            elevation_map.update(frame.points, frame.sensor_origin, frame.pose, frame.stamp_s)
+        centre = elevation_map.cells // 2
+        rows, cols = np.mgrid[0 : elevation_map.cells, 0 : elevation_map.cells]
+        distance_m = np.hypot(rows - centre, cols - centre) * elevation_map.resolution_m
+        traversability = estimator.infer(elevation_map.elevation, elevation_map.valid).numpy()
+        medians[radius_m] = float(np.nanmedian(traversability[(distance_m >= 0.3) & (distance_m < 0.6)]))
+    assert medians[0.0] < 0.8  # flat floor, read as doubtful
+    assert medians[0.3] > 0.9
 
 
 def test_height_band_and_minimum_distance_drop_points() -> None:

@@ -182,3 +182,18 @@ def test_bad_controller_config_is_refused() -> None:
         LocalController(dataclasses.replace(CONTROLLER, sim_time_s=0.0), DRIVE)
     with pytest.raises(ValueError, match="min_speed_mps"):
         LocalController(dataclasses.replace(CONTROLLER, min_speed_mps=-0.1), DRIVE)
+
+
+def test_at_a_corner_the_robot_turns_into_the_next_leg_of_the_path() -> None:
+    """The alignment critic aims along the path (0.3 m on), not at the lookahead point 2 m on:
+    headed at the far point, the robot turns into the leg it is on at once."""
+    path = np.array([[0.0, 0.0], [0.31, -0.89], [0.95, -1.61], [3.0, -1.8]])
+    far_bearing = math.atan2(-1.61, 0.95)  # -1.04 rad, about the heading towards the lookahead point
+    controller = LocalController(CONTROLLER, DRIVE)
+    output = controller.compute(Pose2D(0.0, 0.0, far_bearing), Twist2D(0.0, 0.0), path, open_floor(), 0.0)
+    assert output.status is ControlStatus.RUNNING
+    window_w = CONTROLLER.max_yaw_accel_rad_s2 / CONTROLLER.rate_hz
+    # As hard as it can towards the leg's heading, -1.24 rad (the old aim turned by 0.005 rad/s).
+    assert output.twist.w_rad_s == pytest.approx(-window_w)
+    with pytest.raises(ValueError, match="alignment_distance_m"):
+        LocalController(dataclasses.replace(CONTROLLER, alignment_distance_m=0.0), DRIVE)
