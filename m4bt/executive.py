@@ -637,12 +637,18 @@ def load_mission(path: str | Path) -> Mission:
 
 
 def validate_mission(path: str | Path) -> list[TreeError]:
-    """Every problem of a mission file and of its tree (empty when both load); needs no services."""
+    """Every problem of a mission file, of its tree and, for a simulated mission, of its world and
+    goals (empty when all load); needs no services."""
     try:
         mission = load_mission(path)
     except TreeLoadError as error:
         return error.errors
-    return validate_file(mission.tree_file, parameters=mission.parameters, supplied_keys=[GOALS_KEY])
+    errors = validate_file(mission.tree_file, parameters=mission.parameters, supplied_keys=[GOALS_KEY])
+    if mission.backend == "sim":
+        from m4bt.sim.world import mission_world_errors  # numpy and scipy: only for sim missions
+
+        errors = errors + mission_world_errors(mission.file, mission.goals, mission.config)
+    return errors
 
 
 def build_tree(

@@ -45,9 +45,9 @@ from m4bt.planning.replanning import PathKeeper
 from m4bt.report import ENERGY_MODES, GridLayer, PlanRecord, RunRecord, Timeline, TimelinePhase
 from m4bt.sim.robot import SimRobot
 from m4bt.sim.terrain import Material
-from m4bt.sim.world import World, load_world
+from m4bt.sim.world import World, goal_errors, load_world
 from m4bt.testing import InlineExecutor
-from m4bt.tree import TreeError, TreeLoadError, YamlList, load_yaml_file
+from m4bt.tree import TreeLoadError
 from m4bt.types import ControlOutput, CostGrid, Mode, PlanResult, Pose2D, Twist2D
 
 FloatArray = npt.NDArray[np.float64]
@@ -541,40 +541,11 @@ def world_costmap(grid: CostGrid, extent_m: tuple[float, float, float, float]) -
 # --------------------------------------------------------------------------- factory
 
 
-def goal_errors(mission: Mission, world: World) -> list[TreeError]:
-    """A problem for every goal outside the world or where the robot can neither stand nor land."""
-    data = load_yaml_file(mission.file, what="mission file")
-    goals = data.get("goals")
-    errors = []
-    x_min, x_max, y_min, y_max = world.extent_m
-    for index, (x, y) in enumerate(mission.goals):
-        where = goals.item_loc(index) if isinstance(goals, YamlList) else data.loc
-        if not world.contains(x, y):
-            errors.append(
-                TreeError.at(
-                    where,
-                    f"goal {index + 1} ({x:g}, {y:g}) lies outside the world",
-                    expected=f"x in [{x_min:g}, {x_max:g}), y in [{y_min:g}, {y_max:g})",
-                )
-            )
-        elif not world.is_free(x, y):
-            nearest = world.nearest_free(x, y)
-            hint = f"; the nearest free point is ({nearest[0]:.2f}, {nearest[1]:.2f})" if nearest else ""
-            errors.append(
-                TreeError.at(
-                    where,
-                    f"goal {index + 1} ({x:g}, {y:g}) is not free ground: the robot's footprint would "
-                    f"touch an obstacle, a gap or the world's edge there{hint}",
-                )
-            )
-    return errors
-
-
 def create_backend(mission: Mission) -> SimBackend:
     """The simulator for ``mission``: its ``world:`` (every problem as a TreeLoadError with
     file:line), goals checked against it, the real services on a simulated robot."""
     world = load_world(mission.file, mission.config)
-    errors = goal_errors(mission, world)
+    errors = goal_errors(mission.file, mission.goals, world)
     if errors:
         raise TreeLoadError(errors)
     return SimBackend(mission, world)

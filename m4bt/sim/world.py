@@ -846,3 +846,47 @@ def load_world(path: str | Path, config: M4Config | None = None) -> World:
     if "world" in root:
         return world_from_yaml(root["world"], name, config)
     return world_from_yaml(root, name, config)
+
+
+def goal_errors(
+    mission_file: str | Path, goals: Sequence[tuple[float, float]], world: World
+) -> list[TreeError]:
+    """A problem, at the goal's line of ``mission_file``, for every goal outside the world or
+    where the robot can neither stand nor land."""
+    data = load_yaml_file(Path(mission_file), what="mission file")
+    listed = data.get("goals")
+    errors = []
+    x_min, x_max, y_min, y_max = world.extent_m
+    for index, (x, y) in enumerate(goals):
+        where = listed.item_loc(index) if isinstance(listed, YamlList) else data.loc
+        if not world.contains(x, y):
+            errors.append(
+                TreeError.at(
+                    where,
+                    f"goal {index + 1} ({x:g}, {y:g}) lies outside the world",
+                    expected=f"x in [{x_min:g}, {x_max:g}), y in [{y_min:g}, {y_max:g})",
+                )
+            )
+        elif not world.is_free(x, y):
+            nearest = world.nearest_free(x, y)
+            hint = f"; the nearest free point is ({nearest[0]:.2f}, {nearest[1]:.2f})" if nearest else ""
+            errors.append(
+                TreeError.at(
+                    where,
+                    f"goal {index + 1} ({x:g}, {y:g}) is not free ground: the robot's footprint would "
+                    f"touch an obstacle, a gap or the world's edge there{hint}",
+                )
+            )
+    return errors
+
+
+def mission_world_errors(
+    mission_file: str | Path, goals: Sequence[tuple[float, float]], config: M4Config | None = None
+) -> list[TreeError]:
+    """Every problem of a simulated mission's world and of its goals in that world (empty when
+    both are fine); what ``m4bt validate`` reports for a ``backend: sim`` mission."""
+    try:
+        world = load_world(mission_file, config)
+    except WorldError as error:
+        return list(error.errors)
+    return goal_errors(mission_file, goals, world)

@@ -171,6 +171,23 @@ def short_mission(tmp_path: Path, limit: float = 3.0, goal: tuple[float, float] 
     return path
 
 
+def test_validate_checks_a_simulated_missions_world_and_goals(tmp_path: Path) -> None:
+    """``m4bt validate`` reports what the run would refuse, with file:line, without running it."""
+    from m4bt.executive import validate_mission
+
+    assert validate_mission(MISSIONS / "blocked_goal.yaml") == []
+    outside = [str(error) for error in validate_mission(short_mission(tmp_path, goal=(12.0, 1.5)))]
+    assert len(outside) == 1 and "goal 1 (12, 1.5) lies outside the world" in outside[0]
+    data = yaml.safe_load((MISSIONS / "blocked_goal.yaml").read_text())
+    data["tree"] = str(ROOT / "trees" / "default.yaml")
+    data["world"]["features"] = [{"type": "trampoline", "x": 1.0, "y": 1.0}]
+    path = tmp_path / "bad_world.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    errors = [str(error) for error in validate_mission(path)]
+    assert len(errors) == 1 and errors[0].startswith(f"{path}:")
+    assert "unknown feature type 'trampoline'" in errors[0]
+
+
 def test_a_goal_outside_the_world_fails_before_the_run(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
