@@ -13,7 +13,7 @@ from typing import Any
 from py_trees.common import Status
 
 from m4bt.behaviours.base import Leaf, behaviour
-from m4bt.behaviours.navigation import GOAL, PLAN
+from m4bt.behaviours.navigation import GOAL, PLAN, ROBOT_MODE
 from m4bt.behaviours.signals import Point2D, StampedPlan
 from m4bt.tree.registry import ParamSpec, PortSpec
 from m4bt.types import Mode, ReasonCode
@@ -24,7 +24,6 @@ SWITCH_REASON = PortSpec(
 RESET_STAMP = PortSpec(
     "/detector_reset_s", "clock time (s) of the last ResetDetectors; detectors ignore older samples"
 )
-ROBOT_MODE = PortSpec("/mode", "the robot's locomotion Mode after the last transform")
 
 
 def _future_succeeded(future: Future[bool]) -> bool:

@@ -17,13 +17,14 @@ from m4bt.behaviours.base import Leaf, behaviour
 from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D, StampedPlan
 from m4bt.behaviours.worker import Worker
 from m4bt.tree.registry import PortSpec
-from m4bt.types import ZERO_TWIST, ControlStatus, PlanResult, ReasonCode
+from m4bt.types import ZERO_TWIST, ControlStatus, Mode, PlanResult, ReasonCode
 
 ODOMETRY = PortSpec("/odometry", "the robot's latest Odometry (pose, twist, stamp)")
 GOAL = PortSpec("/goal", "the current goal (x, y) in metres, map frame")
 GOALS = PortSpec("/goals", "goals not yet started, in order: a tuple of (x, y) in metres")
 PLAN = PortSpec("/plan", "the latest StampedPlan (planner result with its start, goal and arrival time)")
 PATH = PortSpec("/path", "the path being followed: (K, 2) float64 map-frame x, y in metres")
+ROBOT_MODE = PortSpec("/mode", "the robot's locomotion Mode after the last transform")
 ABORT = PortSpec("/nav_abort", "the latest NavigationAbort (failed plan or controller abort)")
 
 
@@ -271,14 +272,18 @@ class GoalReached(Leaf):
 
 @behaviour(
     "AllGoalsReached",
-    reads={"goals": GOALS, "goal": GOAL, "odometry": ODOMETRY},
+    reads={"goals": GOALS, "goal": GOAL, "odometry": ODOMETRY, "robot_mode": ROBOT_MODE},
     is_condition=True,
 )
 class AllGoalsReached(Leaf):
-    """SUCCESS when no goal remains and the robot is within tolerance of the last one, else FAILURE."""
+    """SUCCESS when no goal remains, the robot is within tolerance of the last one and it is on
+    the ground (``/mode`` unset or ground: a bypass that landed at the goal transforms back
+    before the mission ends), else FAILURE."""
 
     def update(self) -> Status:
         if tuple(self.read("goals", ())):
+            return Status.FAILURE
+        if self.read("robot_mode", Mode.GROUND) != Mode.GROUND:
             return Status.FAILURE
         reached = within_tolerance(
             self.read("odometry", None), self.read("goal", None), self.config.controller.goal_tolerance_m

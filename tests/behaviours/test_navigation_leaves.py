@@ -23,7 +23,7 @@ from m4bt.behaviours.navigation import (
 from m4bt.behaviours.services import LeafContext
 from m4bt.behaviours.signals import NavigationAbort, Odometry, StampedPlan
 from m4bt.clock import ManualClock
-from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, Pose2D, ReasonCode, Twist2D
+from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, Mode, Pose2D, ReasonCode, Twist2D
 from tests.behaviours.fakes import Rig, found_plan, no_path, scan, tick
 
 BB = py_trees.blackboard.Blackboard
@@ -250,6 +250,17 @@ def test_all_goals_reached_needs_an_empty_queue_and_the_last_goal(rig: Rig) -> N
     assert tick(leaf) == Status.SUCCESS
     put_odometry(rig, x=0.0)
     assert tick(leaf) == Status.FAILURE
+
+
+def test_all_goals_reached_waits_for_the_transform_back_to_ground(rig: Rig) -> None:
+    leaf = AllGoalsReached("AllGoalsReached", context=rig.context)
+    BB.set("/goals", ())
+    BB.set("/goal", (1.0, 0.0))
+    put_odometry(rig, x=1.0)
+    BB.set("/mode", Mode.AERIAL)  # landed at the goal, still folded for flight
+    assert tick(leaf) == Status.FAILURE
+    BB.set("/mode", Mode.GROUND)
+    assert tick(leaf) == Status.SUCCESS
 
 
 def test_built_directly_a_leaf_takes_its_default_ports_and_rejects_unknown_ones(rig: Rig) -> None:

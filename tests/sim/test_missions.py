@@ -25,6 +25,7 @@ from m4bt.executive import EventLog, MissionOutcome, MissionResult, cli_main, lo
 from m4bt.report import RunRecord, TimelinePhase, build_summary
 from m4bt.sim.backend import SimBackend, create_backend
 from m4bt.testing import event_matches
+from m4bt.types import Mode
 
 ROOT = Path(__file__).parents[2]
 MISSIONS = ROOT / "missions"
@@ -97,10 +98,12 @@ def test_narrow_passage_drives_through_the_gap() -> None:
 def test_blocked_goal_flies_after_no_path_twice() -> None:
     run = mission_run("blocked_goal")
     assert run.result.outcome == MissionOutcome.SUCCEEDED
-    # The mission ends on landing: the goal is reached before the transform back to ground.
-    assert run.summary["reason_trail"] == ["NO_PATH", "aerial", "SUCCEEDED"]
+    # Landed at the goal, the robot folds back into ground mode before the mission ends.
+    assert run.summary["reason_trail"] == ["NO_PATH", "aerial", "ground", "SUCCEEDED"]
     assert run.fired("*/NoPathTwice:SUCCESS") and run.fired("*/ToAerial:SUCCESS")
-    assert run.record.counts["flights"] == 1 and run.record.counts["transforms"] == 1
+    assert run.fired("*/ToGround:SUCCESS")
+    assert run.record.counts["flights"] == 1 and run.record.counts["transforms"] == 2
+    assert run.backend.robot.mode() is Mode.GROUND
     assert run.summary["planning"]["not_found"].get("NO_PATH", 0) >= 2
     assert run.summary["lethal_contacts"] == 0
     assert run.record.energy_by_mode_j["aerial"] > 0 and run.record.energy_by_mode_j["transform"] > 0
@@ -109,7 +112,7 @@ def test_blocked_goal_flies_after_no_path_twice() -> None:
 def test_stuck_on_rubble_flies_when_the_wheels_find_no_grip() -> None:
     run = mission_run("stuck_on_rubble")
     assert run.result.outcome == MissionOutcome.SUCCEEDED
-    assert run.summary["reason_trail"] == ["STUCK", "aerial", "SUCCEEDED"]
+    assert run.summary["reason_trail"] == ["STUCK", "aerial", "ground", "SUCCEEDED"]
     switch_s = run.summary["detectors_fired"][0]["t_s"]
     line = run.record.timeline
     stalled = (line.t_s > switch_s - 9.0) & (line.t_s <= switch_s)
@@ -123,7 +126,7 @@ def test_stuck_on_rubble_flies_when_the_wheels_find_no_grip() -> None:
 def test_long_detour_flies_because_flying_is_cheaper() -> None:
     run = mission_run("long_detour")
     assert run.result.outcome == MissionOutcome.SUCCEEDED
-    assert run.summary["reason_trail"] == ["AERIAL_CHEAPER", "aerial", "SUCCEEDED"]
+    assert run.summary["reason_trail"] == ["AERIAL_CHEAPER", "aerial", "ground", "SUCCEEDED"]
     switch_s = run.summary["detectors_fired"][0]["t_s"]
     before = [plan for plan in run.record.plans if plan.found and plan.stamp_s <= switch_s]
     selector = run.backend.services.mode_selector
