@@ -116,9 +116,7 @@ def test_stuck_on_rubble_flies_when_the_wheels_find_no_grip() -> None:
     switch_s = run.summary["detectors_fired"][0]["t_s"]
     line = run.record.timeline
     stalled = (line.t_s > switch_s - 9.0) & (line.t_s <= switch_s)
-    # No real progress for the 9 s before the switch: the detector's 0.1 m is judged on the LIO
-    # estimate, which drifts from the truth by a few centimetres.
-    assert np.ptp(line.x_m[stalled]) < 0.15
+    assert np.ptp(line.x_m[stalled]) < 0.1  # no progress for the 9 s before the switch
     assert line.x_m[stalled].max() > 2.6  # at the rubble's edge (its stones begin at x = 3)
     assert run.record.counts["flights"] == 1 and run.summary["lethal_contacts"] == 0
 
