@@ -25,6 +25,7 @@ import json
 import logging
 import math
 import sys
+import threading
 from collections import deque
 from collections.abc import Callable, Mapping
 from typing import Any, TypedDict, cast
@@ -39,7 +40,7 @@ from rclpy.publisher import Publisher
 from std_msgs.msg import String
 
 from m4bt.clock import WallClock
-from m4bt.config import ConfigError, M4Config
+from m4bt.config import M4Config
 from m4bt.hardware.drive import DriveHealth, DriveStartupError, GroundDrive
 from m4bt.hardware.dynamixel import DynamixelBus
 from m4bt.hardware.kinematics import OdometryEstimate
@@ -47,10 +48,9 @@ from m4bt.ros import topics
 from m4bt.ros.clock import RosClock
 from m4bt.ros.conversions import Odometry2D, odometry_from_2d, quaternion_from_yaw, twist_to_twist2d
 from m4bt.ros.drops import DropCounter
-from m4bt.ros.node_main import add_node_arguments, mission_config, split_ros_arguments, stop_on_signals
-from m4bt.ros.parameters import declare_config_parameters
+from m4bt.ros.node_main import add_node_arguments, run_node, split_ros_arguments
 from m4bt.ros.qos import command_qos, state_qos
-from m4bt.tree import TreeLoadError
+from m4bt.ros.runtime import RosRuntime
 
 log = logging.getLogger(__name__)
 
@@ -200,20 +200,8 @@ def main(argv: list[str]) -> int:
     add_node_arguments(parser)
     args = parser.parse_args(own)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    from m4bt.ros.runtime import RosRuntime
 
-    try:
-        config = mission_config(args.mission)
-    except TreeLoadError as error:
-        print(f"m4bt ros drive: {error}", file=sys.stderr)
-        return 2
-    stop = stop_on_signals()
-    with RosRuntime("m4bt_drive", arguments=ros_arguments) as ros:
-        try:
-            config = declare_config_parameters(ros.node, config, CONFIG_SECTIONS)
-        except ConfigError as error:
-            print(f"m4bt ros drive: {error}", file=sys.stderr)
-            return 2
+    def serve(ros: RosRuntime, config: M4Config, stop: threading.Event) -> int:
         given = {"port": args.port, "baud_rate": args.baud}
         drive_config = dataclasses.replace(
             config.drive, **{name: value for name, value in given.items() if value is not None}
@@ -240,5 +228,6 @@ def main(argv: list[str]) -> int:
             drive.stop()
             bus.close()
             node.publish_health()
-    print(json.dumps({"event": "stopped"}), flush=True)
-    return 0
+        return 0
+
+    return run_node("m4bt ros drive", "m4bt_drive", args.mission, ros_arguments, CONFIG_SECTIONS, serve)

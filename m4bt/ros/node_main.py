@@ -7,16 +7,23 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import json
 import os
 import shutil
 import signal
+import sys
 import threading
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from types import FrameType
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
-from m4bt.config import M4Config
+from m4bt.config import ConfigError, M4Config
 from m4bt.ros.environment import DdsScope, dds_environment
+from m4bt.tree import TreeLoadError
+
+if TYPE_CHECKING:
+    from m4bt.ros.runtime import RosRuntime
 
 ROS_ARGUMENTS_FLAG = "--ros-args"
 DDS_CHOICES = ("local", "network", "inherit")
@@ -89,3 +96,44 @@ def stop_on_signals() -> threading.Event:
     signal.signal(signal.SIGTERM, request_stop)
     signal.signal(signal.SIGINT, request_stop)
     return stop
+
+
+EXIT_BAD_CONFIG = 2
+"""Exit status of a node whose mission file or parameters are wrong."""
+
+
+def run_node(
+    prog: str,
+    node_name: str,
+    mission: Path | None,
+    ros_arguments: list[str],
+    sections: Iterable[str],
+    serve: Callable[[RosRuntime, M4Config, threading.Event], int],
+) -> int:
+    """Start a node the way every ``m4bt ros NODE`` does; returns the exit status.
+
+    Loads the mission's configuration, stops on SIGINT or SIGTERM, starts rclpy as
+    ``node_name``, declares ``sections`` of the configuration as parameters (the ROS arguments
+    may override them), then calls ``serve(ros, config, stop)`` until it returns. A wrong
+    mission file or parameter prints ``prog: error`` and gives :data:`EXIT_BAD_CONFIG`; a
+    ``serve`` that returns 0 is followed by the ``stopped`` event line.
+    """
+    from m4bt.ros.parameters import declare_config_parameters
+    from m4bt.ros.runtime import RosRuntime
+
+    try:
+        config = mission_config(mission)
+    except TreeLoadError as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    stop = stop_on_signals()
+    with RosRuntime(node_name, arguments=ros_arguments) as ros:
+        try:
+            config = declare_config_parameters(ros.node, config, sections)
+        except ConfigError as error:
+            print(f"{prog}: {error}", file=sys.stderr)
+            return EXIT_BAD_CONFIG
+        status = serve(ros, config, stop)
+    if status == 0:
+        print(json.dumps({"event": "stopped"}), flush=True)
+    return status

@@ -28,7 +28,6 @@ import dataclasses
 import json
 import logging
 import statistics
-import sys
 import threading
 from collections import deque
 from typing import Any
@@ -39,18 +38,17 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
-from m4bt.config import ConfigError, M4Config
+from m4bt.config import M4Config
 from m4bt.perception.pipeline import PerceptionPipeline
 from m4bt.ros import topics
 from m4bt.ros.clock import RosClock
 from m4bt.ros.conversions import costgrid_to_occupancy_grid, seconds_to_stamp, xyz_to_pointcloud2
 from m4bt.ros.drops import DropCounter
 from m4bt.ros.mount import lidar_mount
-from m4bt.ros.node_main import add_node_arguments, mission_config, split_ros_arguments, stop_on_signals
-from m4bt.ros.parameters import declare_config_parameters
+from m4bt.ros.node_main import add_node_arguments, run_node, split_ros_arguments
 from m4bt.ros.qos import latched_qos, sensor_qos, state_qos
+from m4bt.ros.runtime import RosRuntime
 from m4bt.ros.scans import LioScans
-from m4bt.tree import TreeLoadError
 
 log = logging.getLogger(__name__)
 
@@ -195,20 +193,8 @@ def main(argv: list[str]) -> int:
     add_node_arguments(parser)
     args = parser.parse_args(own)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    from m4bt.ros.runtime import RosRuntime
 
-    try:
-        config = mission_config(args.mission)
-    except TreeLoadError as error:
-        print(f"m4bt ros perception: {error}", file=sys.stderr)
-        return 2
-    stop = stop_on_signals()
-    with RosRuntime("m4bt_perception", arguments=ros_arguments) as ros:
-        try:
-            config = declare_config_parameters(ros.node, config, CONFIG_SECTIONS)
-        except ConfigError as error:
-            print(f"m4bt ros perception: {error}", file=sys.stderr)
-            return 2
+    def serve(ros: RosRuntime, config: M4Config, stop: threading.Event) -> int:
         pipeline = PerceptionPipeline(config)
         node = PerceptionNode(ros.node, pipeline, config)
         worker = threading.Thread(target=node.process, args=(stop,), name="perception", daemon=True)
@@ -217,5 +203,8 @@ def main(argv: list[str]) -> int:
         while not stop.wait(0.5):
             pass
         worker.join(timeout=5.0)
-    print(json.dumps({"event": "stopped"}), flush=True)
-    return 0
+        return 0
+
+    return run_node(
+        "m4bt ros perception", "m4bt_perception", args.mission, ros_arguments, CONFIG_SECTIONS, serve
+    )

@@ -24,6 +24,7 @@ import dataclasses
 import json
 import logging
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
 from m4bt.clock import ManualClock, WallClock
-from m4bt.config import ConfigError, M4Config
+from m4bt.config import M4Config
 from m4bt.ros import topics
 from m4bt.ros.clock import RosClock
 from m4bt.ros.conversions import (
@@ -46,10 +47,10 @@ from m4bt.ros.conversions import (
 )
 from m4bt.ros.drops import DropCounter
 from m4bt.ros.mount import LidarMount, lidar_mount
-from m4bt.ros.node_main import add_node_arguments, mission_config, split_ros_arguments, stop_on_signals
-from m4bt.ros.parameters import declare_config_parameters
+from m4bt.ros.node_main import EXIT_BAD_CONFIG, add_node_arguments, run_node, split_ros_arguments
 from m4bt.ros.qos import command_qos, sensor_qos, state_qos
 from m4bt.ros.robot_commands import RobotCommandServer
+from m4bt.ros.runtime import RosRuntime
 from m4bt.sim.robot import SimRobot
 from m4bt.sim.world import World, load_world
 from m4bt.tree import TreeLoadError
@@ -198,21 +199,13 @@ def main(argv: list[str]) -> int:
     world_file = args.world or args.mission
     if world_file is None:
         parser.error("give --world FILE (or a --mission file with a world: key)")
-    from m4bt.ros.runtime import RosRuntime
 
-    try:
-        config = mission_config(args.mission)
-    except TreeLoadError as error:
-        print(f"m4bt ros sim: {error}", file=sys.stderr)
-        return 2
-    stop = stop_on_signals()
-    with RosRuntime("m4bt_sim", arguments=ros_arguments) as ros:
+    def serve(ros: RosRuntime, config: M4Config, stop: threading.Event) -> int:
         try:
-            config = declare_config_parameters(ros.node, config, CONFIG_SECTIONS)
             world: World = load_world(world_file, config)
-        except (ConfigError, TreeLoadError) as error:
+        except TreeLoadError as error:
             print(f"m4bt ros sim: {error}", file=sys.stderr)
-            return 2
+            return EXIT_BAD_CONFIG
         clock = ManualClock()
         robot = SimRobot(world, clock, config)
         SimNode(ros.node, robot, clock, config, lidar_mount(config))
@@ -223,5 +216,6 @@ def main(argv: list[str]) -> int:
         )
         while not stop.wait(0.5):
             pass
-    print(json.dumps({"event": "stopped"}), flush=True)
-    return 0
+        return 0
+
+    return run_node("m4bt ros sim", "m4bt_sim", args.mission, ros_arguments, CONFIG_SECTIONS, serve)
