@@ -146,8 +146,28 @@ class ControllerConfig:
     """Linear acceleration limit of the dynamic window (not given by the thesis)."""
     max_yaw_accel_rad_s2: float = 2.0
     """Angular acceleration limit of the dynamic window (not given by the thesis)."""
-    min_obstacle_clearance_m: float = 0.2
-    """A trajectory passing closer than this to an impassable cell is invalid."""
+    footprint_padding_m: float = 0.02
+    """Added on every side of the robot's rectangle when trajectories are checked against the
+    obstacle estimate (``m4bt.planning.footprint``; Nav2's footprint_padding is 0.01 m)."""
+    min_check_distance_m: float = 0.15
+    """Each arc is checked for collisions over at least this much travel of the footprint's corners
+    (a slow arc over a longer time than ``sim_time_s``), so that creeping towards an obstacle is
+    no valid way to wait."""
+    rotate_to_heading_angle_rad: float = 0.785
+    """Rotation shim (Nav2's RotationShimController angular_dist_threshold): when the path's
+    direction differs from the heading by more than this, the robot turns on the spot first."""
+    rotate_to_heading_lookahead_m: float = 0.5
+    """The path's direction for the rotation shim: towards the path point this far along the path
+    from the point nearest to the robot (Nav2's forward_sampling_distance)."""
+    slowdown_distance_m: float = 0.4
+    """Within this distance of the obstacle estimate (footprint to obstacle), the highest speed
+    falls in proportion to the distance ..."""
+    slowdown_min_speed_mps: float = 0.08
+    """... but not below this speed."""
+    backup_speed_mps: float = 0.1
+    """Speed of a short reverse when no forward arc and no rotation on the spot is safe."""
+    backup_distance_m: float = 0.3
+    """Longest reverse (m) before the robot must have moved forward again."""
     lookahead_m: float = 2.0
     """Length of the global path ahead of the robot that the critics look at."""
     goal_tolerance_m: float = 0.25

@@ -1,31 +1,48 @@
-"""DWB-style local controller (thesis, Local controller; after Nav2's DWB).
+"""DWB-style local controller with the robot's oriented footprint (thesis, Local controller; after
+Nav2's DWB, its footprint critics and its rotation shim).
 
 Each step (at ``ControllerConfig.rate_hz``):
 
-1. The dynamic window: the speeds and yaw rates reachable within one control period from the
-   measured velocity, within [v_min, v_max] and [-w_max, w_max]. v_max and w_max are clamped
+1. **Rotation shim.** When the path's direction (towards the point
+   ``rotate_to_heading_lookahead_m`` along it) differs from the heading by more than
+   ``rotate_to_heading_angle_rad``, the robot brakes and turns on the spot towards it, as far as
+   the window allows, provided the footprint sweeps no obstacle while it turns. A skid-steer can
+   do that; arcs that all leave the path would only stall it (a goal behind the robot).
+2. **The dynamic window**: the speeds and yaw rates reachable within one control period from
+   the measured velocity, within [v_min, v_lim] and [-w_max, w_max]. v_max and w_max are clamped
    to what the drive can do: no wheel may exceed ``DriveConfig.motor_max_rpm``, so samples
    (v, w) with |v| + |w| L / 2 above the wheel speed limit are dropped; when the measured
    velocity is so far outside that none is left, the samples are scaled down to the limit with
-   their curvature kept (the drive's own saturation).
-2. ``linear_samples x angular_samples`` constant-velocity arcs over ``sim_time_s``, all
+   their curvature kept (the drive's own saturation). v_lim slows the robot near obstacles:
+   v_max times (footprint clearance / ``slowdown_distance_m``), at least
+   ``slowdown_min_speed_mps``. The braking trajectory (decelerating at the limits to a stop) is
+   always one of the candidates.
+3. ``linear_samples x angular_samples`` constant-velocity arcs over ``sim_time_s``, all
    simulated in one vectorised pass.
-3. An arc is invalid when one of its points comes closer than ``min_obstacle_clearance_m``
-   (cell-centre distance) to an impassable cell; a robot that is already closer may only take
-   arcs that come no closer than it is, so that it can back away; a robot on an impassable
-   cell gets no valid arc. The valid ones are scored
-   J = w_p * path distance + w_g * goal distance + w_a * alignment + w_o * obstacle, where the
-   path distance is from the arc's end to the nearest point of the global path ahead (the next
-   ``lookahead_m``), the goal distance from the arc's end to the lookahead point *along the
-   path* (path distance plus the path length left from that nearest point, as Nav2's GoalDist
-   measures it on the grid rather than straight, which keeps the robot from stalling before a
-   corner), the alignment |heading at the end - bearing to the path point
-   ``alignment_distance_m`` past the end's nearest one| (the local direction of the path), and obstacle
-   the highest cost along the arc. Distances are divided by the lookahead, the angle by pi,
-   the cost by 100.
-4. The lowest J wins. No valid arc: ABORTED with CONTROLLER_ABORTED. The last path point
-   within ``goal_tolerance_m``: SUCCEEDED. A progress checker aborts (CONTROLLER_ABORTED)
-   when the robot has not moved ``progress_radius_m`` within ``progress_timeout_s``.
+4. **Footprint check** (:mod:`m4bt.planning.footprint`): an arc is invalid when, at one of its
+   poses, the padded rectangle of the robot holds an obstacle cell (the costmap's lethal cells
+   eroded by the traversability labels' radius less a cell). A robot whose footprint already
+   holds some (the map changed under it) may only take arcs on which it never holds more than at
+   the pose before and fewer at the end, so that it backs or drives out. A slow arc is checked
+   over at least ``min_check_distance_m`` of travel of the rectangle's corners, so that creeping
+   is no way to wait. The valid
+   ones are scored J = w_p * path distance + w_g * goal distance + w_a * alignment + w_o *
+   obstacle, where the path distance is from the arc's end to the nearest point of the global
+   path ahead (the next ``lookahead_m``), the goal distance from the arc's end to the lookahead
+   point *along the path* (path distance plus the path length left from that nearest point, as
+   Nav2's GoalDist measures it on the grid rather than straight, which keeps the robot from
+   stalling before a corner), the alignment |heading at the end - bearing to the path point
+   ``alignment_distance_m`` past the end's nearest one| (the local direction of the path), and
+   obstacle the highest cost along the arc's centre line. Distances are divided by the
+   lookahead, the angle by pi, the cost by 100. The lowest J wins.
+5. **No valid arc**: turn on the spot towards the path if that is safe; else reverse
+   (``backup_speed_mps``, at most ``backup_distance_m`` each time the progress checker sees the
+   robot move on) if that is safe; else brake while still moving. Only a robot at rest with none of
+   these safe is ABORTED with CONTROLLER_ABORTED.
+
+The last path point within ``goal_tolerance_m``: SUCCEEDED. A progress checker aborts
+(CONTROLLER_ABORTED) when the robot has not moved ``progress_radius_m`` within
+``progress_timeout_s``.
 """
 
 from __future__ import annotations
@@ -34,11 +51,17 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from scipy import ndimage
 
-from m4bt.config import ControllerConfig, DriveConfig, PlannerConfig
+from m4bt.config import ControllerConfig, DriveConfig, M4Config, PlannerConfig
 from m4bt.planning import geometry
 from m4bt.planning.energy import COST_MAX, cost_table, value_codes
+from m4bt.planning.footprint import (
+    Footprint,
+    footprint_clearance_m,
+    footprint_hits,
+    label_radius_m,
+    obstacle_mask,
+)
 from m4bt.planning.raster import UNKNOWN_CODE
 from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCode, Twist2D
 
@@ -48,15 +71,33 @@ def wheel_speed_limit_mps(drive: DriveConfig) -> float:
     return drive.motor_max_rpm * 2.0 * math.pi * drive.wheel_radius_m * drive.gear_ratio / 60.0
 
 
+def escaping(hits: npt.NDArray[np.int32], hits_now: int) -> npt.NDArray[np.bool_]:
+    """Which trajectories (rows of obstacle counts per pose) are safe from a pose holding ``hits_now``
+    obstacle cells: none ever when it holds none; else never more than at the pose before, and
+    fewer at the end (it backs or drives out)."""
+    if hits_now == 0:
+        return np.asarray(hits.max(axis=1) == 0)
+    before = np.concatenate([np.full((hits.shape[0], 1), hits_now), hits[:, :-1]], axis=1)
+    return np.asarray((hits <= before).all(axis=1) & (hits[:, -1] < hits_now))
+
+
 class LocalController:
-    """Follows a global path with DWB-style sampling; see the module docstring.
+    """Follows a global path with DWB-style sampling and the oriented footprint; see the module docstring.
 
     ``planner`` gives the lethal threshold and the unknown-cell policy of the costmap (the
     defaults when None); pass the mission's planner section so both read the map alike.
+    ``footprint`` is the robot's rectangle and ``label_radius`` the traversability labels' disc
+    radius (m); both default to those of the default configuration (:meth:`from_config` takes a
+    mission's).
     """
 
     def __init__(
-        self, controller: ControllerConfig, drive: DriveConfig, planner: PlannerConfig | None = None
+        self,
+        controller: ControllerConfig,
+        drive: DriveConfig,
+        planner: PlannerConfig | None = None,
+        footprint: Footprint | None = None,
+        label_radius: float | None = None,
     ) -> None:
         positive = {
             "rate_hz": controller.rate_hz,
@@ -68,15 +109,32 @@ class LocalController:
             "trajectory_step_s": controller.trajectory_step_s,
             "linear_samples": controller.linear_samples,
             "angular_samples": controller.angular_samples,
+            "rotate_to_heading_lookahead_m": controller.rotate_to_heading_lookahead_m,
+            "slowdown_distance_m": controller.slowdown_distance_m,
         }
         for name, value in positive.items():
             if not value > 0:
                 raise ValueError(f"controller.{name} must be positive, found {value}")
+        non_negative = {
+            "footprint_padding_m": controller.footprint_padding_m,
+            "rotate_to_heading_angle_rad": controller.rotate_to_heading_angle_rad,
+            "slowdown_min_speed_mps": controller.slowdown_min_speed_mps,
+            "min_check_distance_m": controller.min_check_distance_m,
+            "backup_speed_mps": controller.backup_speed_mps,
+            "backup_distance_m": controller.backup_distance_m,
+        }
+        for name, value in non_negative.items():
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"controller.{name} must be >= 0, found {value}")
         if not 0 <= controller.min_speed_mps <= controller.max_speed_mps:
             raise ValueError(
                 f"controller.min_speed_mps must be in [0, max_speed_mps], found {controller.min_speed_mps}"
             )
+        defaults = M4Config()
         self._config = controller
+        self.footprint = footprint or Footprint.from_config(defaults)
+        """The padded rectangle the trajectories are checked with."""
+        self.label_radius_m = label_radius_m(defaults) if label_radius is None else label_radius
         self._half_track_m = drive.track_width_m / 2.0
         self._wheel_limit_mps = wheel_speed_limit_mps(drive)
         self.max_speed_mps = min(controller.max_speed_mps, drive.max_speed_mps, self._wheel_limit_mps)
@@ -92,12 +150,25 @@ class LocalController:
         self._times_s = controller.trajectory_step_s * np.arange(1, steps + 1)
         self.reset()
 
+    @classmethod
+    def from_config(cls, config: M4Config) -> LocalController:
+        """The controller of a mission's configuration (its footprint and label radius included)."""
+        return cls(
+            config.controller,
+            config.drive,
+            config.planner,
+            footprint=Footprint.from_config(config),
+            label_radius=label_radius_m(config),
+        )
+
     def reset(self) -> None:
-        """Forget the progress checker's reference and the progress along the last path."""
+        """Forget the progress checker's reference, the progress along the last path and the reverse."""
         self._progress_xy: tuple[float, float] | None = None
         self._progress_since_s = 0.0
         self._path: npt.NDArray[np.float64] | None = None
         self._path_segment = 0
+        self._reversed_m = 0.0
+        self._last_pose: Pose2D | None = None
 
     def compute(
         self,
@@ -122,15 +193,46 @@ class LocalController:
             return ControlOutput(ZERO_TWIST, ControlStatus.SUCCEEDED)
         if not self._progressing(pose, now_s):
             return ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+        self._track_reverse(pose)
+        v_now = velocity.v_mps if math.isfinite(velocity.v_mps) else 0.0
+        w_now = velocity.w_rad_s if math.isfinite(velocity.w_rad_s) else 0.0
 
         ahead, along_m = self._path_ahead(path, pose, grid.resolution_m)
-        v, w = self._samples(velocity)
+        reach_m = max(self.max_speed_mps, abs(v_now)) * float(self._times_s[-1]) + 0.5
+        window = _LocalWindow(
+            grid, pose, reach_m + self.footprint.circumscribed_radius_m, self._table, self.label_radius_m
+        )
+        obstacles = window.obstacles_xy
+        hits_now = int(footprint_hits(self.footprint, pose.x, pose.y, pose.yaw, obstacles))
+
+        heading_error = self._heading_error(pose, path)
+        if abs(heading_error) > self._config.rotate_to_heading_angle_rad:
+            turn = self._rotation(pose, v_now, w_now, heading_error, obstacles, hits_now)
+            if turn is not None:
+                return ControlOutput(turn, ControlStatus.RUNNING)
+
+        clearance_m = footprint_clearance_m(self.footprint, pose.x, pose.y, pose.yaw, obstacles)
+        v, w = self._samples(v_now, w_now, self._speed_limit(clearance_m))
         x, y, yaw = self._trajectories(pose, v, w)
-        cost, clearance_m, robot_clearance_m = self._local_costs(grid, pose, x, y)
-        required_m = min(self._config.min_obstacle_clearance_m, robot_clearance_m)
-        valid = (clearance_m.min(axis=1) >= required_m) & (robot_clearance_m > 0.0)
-        if not valid.any():
-            return ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+        # Slow arcs are checked over at least min_check_distance_m of travel of the rectangle's
+        # corners: creeping towards an obstacle is no safe way to wait. A robot that holds
+        # obstacle cells looks one footprint length ahead for the way out.
+        corner_speed = np.abs(v) + np.abs(w) * self.footprint.circumscribed_radius_m
+        travel_m = corner_speed * float(self._times_s[-1])
+        check_m = self._config.min_check_distance_m if hits_now == 0 else 2.0 * self.footprint.half_length_m
+        stretch = np.maximum(1.0, check_m / np.maximum(travel_m, 1e-6))
+        cx, cy, cyaw = self._trajectories(pose, v, w, stretch)
+        brake_v, brake_w = self._braking(v_now, w_now)
+        bx, by, byaw = self._braking_trajectory(pose, v_now, w_now)
+        v, w = np.append(v, brake_v), np.append(w, brake_w)
+        x, y, yaw = np.vstack([x, bx]), np.vstack([y, by]), np.vstack([yaw, byaw])
+        hits = footprint_hits(
+            self.footprint, np.vstack([cx, bx]), np.vstack([cy, by]), np.vstack([cyaw, byaw]), obstacles
+        )
+        valid = escaping(hits, hits_now)
+        moving = (np.abs(v) > 1e-6) | (np.abs(w) > 1e-6)
+        if not (valid & moving).any():
+            return self._fallback(pose, v_now, w_now, heading_error, obstacles, hits_now, bool(valid[-1]))
 
         config = self._config
         end = np.stack([x[:, -1], y[:, -1]], axis=1)
@@ -143,7 +245,7 @@ class LocalController:
         )
         bearing = np.arctan2(ahead[aim, 1] - end[:, 1], ahead[aim, 0] - end[:, 0])
         alignment = np.abs(np.angle(np.exp(1j * (yaw[:, -1] - bearing))))
-        obstacle = cost.max(axis=1) / COST_MAX
+        obstacle = window.cost_at(x, y).max(axis=1) / COST_MAX
         score = (
             config.path_distance_weight * path_distance / config.lookahead_m
             + config.goal_distance_weight * goal_distance / config.lookahead_m
@@ -153,6 +255,126 @@ class LocalController:
         best = int(np.argmin(np.where(valid, score, np.inf)))
         return ControlOutput(Twist2D(float(v[best]), float(w[best])), ControlStatus.RUNNING)
 
+    # ----------------------------------------------------------------- motions besides the arcs
+
+    def _heading_error(self, pose: Pose2D, path: npt.NDArray[np.float64]) -> float:
+        """Signed angle (rad) from the heading to the path's direction near the robot (0 for a
+        one-point path or a path point under the robot)."""
+        if len(path) < 2:
+            target = path[-1]
+        else:
+            segment, closest, _ = geometry.closest_point(path, np.array([pose.x, pose.y]), self._path_segment)
+            arcs = geometry.arc_lengths(path)
+            s = arcs[segment] + math.dist(path[segment], closest) + self._config.rotate_to_heading_lookahead_m
+            target = np.array([np.interp(s, arcs, path[:, 0]), np.interp(s, arcs, path[:, 1])])
+        dx, dy = float(target[0]) - pose.x, float(target[1]) - pose.y
+        if math.hypot(dx, dy) < 1e-6:
+            return 0.0
+        return math.remainder(math.atan2(dy, dx) - pose.yaw, math.tau)
+
+    def _rotation(
+        self,
+        pose: Pose2D,
+        v_now: float,
+        w_now: float,
+        heading_error: float,
+        obstacles: npt.NDArray[np.float64],
+        hits_now: int,
+    ) -> Twist2D | None:
+        """The command that brakes and turns towards ``heading_error`` on the spot, or None when the
+        footprint would sweep an obstacle on the way (checked every 0.05 rad up to the heading)."""
+        config = self._config
+        dt = 1.0 / config.rate_hz
+        sweep = np.linspace(0.0, heading_error, max(2, math.ceil(abs(heading_error) / 0.05) + 1))
+        xs, ys = np.full_like(sweep, pose.x), np.full_like(sweep, pose.y)
+        hits = footprint_hits(self.footprint, xs, ys, pose.yaw + sweep, obstacles)
+        if not escaping(hits[None, :], hits_now)[0]:
+            return None
+        # Turn no faster than lets the robot stop at the heading (w^2 = 2 a |error|).
+        stopping_w = math.sqrt(2.0 * config.max_yaw_accel_rad_s2 * abs(heading_error))
+        target_w = math.copysign(min(self.max_yaw_rate_rad_s, stopping_w), heading_error)
+        w_step = config.max_yaw_accel_rad_s2 * dt
+        w = min(max(target_w, w_now - w_step), w_now + w_step)
+        v = math.copysign(max(abs(v_now) - config.max_accel_mps2 * dt, 0.0), v_now)
+        return self._within_wheel_limit(v, w)
+
+    def _fallback(
+        self,
+        pose: Pose2D,
+        v_now: float,
+        w_now: float,
+        heading_error: float,
+        obstacles: npt.NDArray[np.float64],
+        hits_now: int,
+        braking_valid: bool,
+    ) -> ControlOutput:
+        """No safe arc: turn towards the path, else reverse a little, else brake; ABORTED at rest."""
+        config = self._config
+        if abs(heading_error) > config.rotate_to_heading_angle_rad / 4.0:
+            turn = self._rotation(pose, v_now, w_now, heading_error, obstacles, hits_now)
+            if turn is not None:
+                return ControlOutput(turn, ControlStatus.RUNNING)
+        if config.backup_speed_mps > 0 and self._reversed_m < config.backup_distance_m:
+            reverse_m = config.backup_distance_m - self._reversed_m
+            steps = np.linspace(0.0, -reverse_m, max(2, math.ceil(reverse_m / 0.02) + 1))
+            xs = pose.x + steps * math.cos(pose.yaw)
+            ys = pose.y + steps * math.sin(pose.yaw)
+            hits = footprint_hits(self.footprint, xs, ys, np.full_like(xs, pose.yaw), obstacles)
+            if escaping(hits[None, :], hits_now)[0]:
+                dt = 1.0 / config.rate_hz
+                v = max(-config.backup_speed_mps, v_now - config.max_accel_mps2 * dt)
+                w = math.copysign(max(abs(w_now) - config.max_yaw_accel_rad_s2 * dt, 0.0), w_now)
+                return ControlOutput(self._within_wheel_limit(v, w), ControlStatus.RUNNING)
+        if braking_valid and (abs(v_now) > 1e-3 or abs(w_now) > 1e-3):
+            brake_v, brake_w = self._braking(v_now, w_now)
+            return ControlOutput(Twist2D(brake_v, brake_w), ControlStatus.RUNNING)
+        return ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+
+    def _track_reverse(self, pose: Pose2D) -> None:
+        """Add the distance moved backwards since the last step (the progress checker's reference
+        moving on clears it)."""
+        last, self._last_pose = self._last_pose, pose
+        if last is None:
+            return
+        moved = (pose.x - last.x) * math.cos(last.yaw) + (pose.y - last.y) * math.sin(last.yaw)
+        if moved < 0.0:
+            self._reversed_m -= moved
+
+    def _speed_limit(self, clearance_m: float) -> float:
+        """v_lim (m/s): the highest speed, lowered near obstacles (footprint clearance in m)."""
+        config = self._config
+        fraction = min(1.0, clearance_m / config.slowdown_distance_m)
+        return min(self.max_speed_mps, max(config.slowdown_min_speed_mps, self.max_speed_mps * fraction))
+
+    def _braking(self, v_now: float, w_now: float) -> tuple[float, float]:
+        """The command one period into braking at the window's limits."""
+        config = self._config
+        dt = 1.0 / config.rate_hz
+        v = math.copysign(max(abs(v_now) - config.max_accel_mps2 * dt, 0.0), v_now)
+        w = math.copysign(max(abs(w_now) - config.max_yaw_accel_rad_s2 * dt, 0.0), w_now)
+        return v, w
+
+    def _braking_trajectory(
+        self, pose: Pose2D, v_now: float, w_now: float
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """x, y, yaw (1, T) of braking to a stop at the acceleration limits from (v_now, w_now)."""
+        config = self._config
+        dt = config.trajectory_step_s
+        speeds = np.sign(v_now) * np.maximum(abs(v_now) - config.max_accel_mps2 * self._times_s, 0.0)
+        rates = np.sign(w_now) * np.maximum(abs(w_now) - config.max_yaw_accel_rad_s2 * self._times_s, 0.0)
+        yaw = pose.yaw + np.cumsum(rates) * dt
+        x = pose.x + np.cumsum(speeds * np.cos(yaw)) * dt
+        y = pose.y + np.cumsum(speeds * np.sin(yaw)) * dt
+        return x[None, :], y[None, :], yaw[None, :]
+
+    def _within_wheel_limit(self, v: float, w: float) -> Twist2D:
+        """(v, w) scaled down, curvature kept, so that no wheel exceeds the motors' limit."""
+        wheel = abs(v) + abs(w) * self._half_track_m
+        scale = min(1.0, self._wheel_limit_mps / wheel) if wheel > 0 else 1.0
+        return Twist2D(v * scale, w * scale)
+
+    # ----------------------------------------------------------------- the arcs
+
     def _progressing(self, pose: Pose2D, now_s: float) -> bool:
         """Progress checker: False once the robot has stayed within the radius for too long."""
         moved = (
@@ -161,6 +383,7 @@ class LocalController:
         if moved or now_s < self._progress_since_s:
             self._progress_xy = (pose.x, pose.y)
             self._progress_since_s = now_s
+            self._reversed_m = 0.0
             return True
         return now_s - self._progress_since_s <= self._config.progress_timeout_s
 
@@ -187,14 +410,19 @@ class LocalController:
         points = np.stack([np.interp(s, arcs, path[:, 0]), np.interp(s, arcs, path[:, 1])], axis=1)
         return points, s - start
 
-    def _samples(self, velocity: Twist2D) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """(v, w) samples of the dynamic window, each of shape (S,), within the drive's limits."""
+    def _samples(
+        self, v_now: float, w_now: float, speed_limit_mps: float
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """(v, w) samples of the dynamic window, each of shape (S,), within the drive's limits and
+        ``speed_limit_mps``."""
         config = self._config
         dt = 1.0 / config.rate_hz
-        v_now = velocity.v_mps if math.isfinite(velocity.v_mps) else 0.0
-        w_now = velocity.w_rad_s if math.isfinite(velocity.w_rad_s) else 0.0
         v_lo, v_hi = (
-            np.clip(v_now + sign * config.max_accel_mps2 * dt, config.min_speed_mps, self.max_speed_mps)
+            np.clip(
+                v_now + sign * config.max_accel_mps2 * dt,
+                min(config.min_speed_mps, speed_limit_mps),
+                speed_limit_mps,
+            )
             for sign in (-1.0, 1.0)
         )
         w_lo, w_hi = (
@@ -217,10 +445,15 @@ class LocalController:
         return v * scale, w * scale
 
     def _trajectories(
-        self, pose: Pose2D, v: npt.NDArray[np.float64], w: npt.NDArray[np.float64]
+        self,
+        pose: Pose2D,
+        v: npt.NDArray[np.float64],
+        w: npt.NDArray[np.float64],
+        time_scale: npt.NDArray[np.float64] | None = None,
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """x, y, yaw of every sample's arc at the trajectory times, each (S, T)."""
-        t = self._times_s[None, :]
+        """x, y, yaw of every sample's arc at the trajectory times (each stretched by the sample's
+        ``time_scale``), each (S, T)."""
+        t = self._times_s[None, :] * (1.0 if time_scale is None else time_scale[:, None])
         v, w = v[:, None], w[:, None]
         yaw = pose.yaw + w * t
         turning = np.abs(w) > 1e-9
@@ -233,32 +466,52 @@ class LocalController:
         )
         return x, y, yaw
 
-    def _local_costs(
-        self, grid: CostGrid, pose: Pose2D, x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float]:
-        """Cost (0..100) and distance (m) to the nearest impassable cell at each arc point, each
-        (S, T), and that distance at the robot. Distances beyond the local window are not needed
-        and read as the window's extent."""
+
+class _LocalWindow:
+    """The costmap around the robot as the controller reads it: the cost of each cell (0..100,
+    negative where impassable) and the obstacle estimate's cell centres."""
+
+    def __init__(
+        self,
+        grid: CostGrid,
+        pose: Pose2D,
+        half_m: float,
+        table: npt.NDArray[np.float64],
+        label_radius: float,
+    ) -> None:
         res = grid.resolution_m
-        reach_m = float(np.max(np.hypot(x - pose.x, y - pose.y)))
-        half = math.ceil((reach_m + self._config.min_obstacle_clearance_m) / res) + 2
+        half = math.ceil(half_m / res) + 2
         row0, col0 = grid.world_to_cell(pose.x, pose.y)
-        row0, col0 = row0 - half, col0 - half
+        self.row0, self.col0 = row0 - half, col0 - half
         size = 2 * half + 1
         data = np.asarray(grid.data)
         window = np.full((size, size), UNKNOWN_CODE, dtype=np.uint8)
         rows, cols = data.shape
-        r_lo, r_hi = max(row0, 0), min(row0 + size, rows)
-        c_lo, c_hi = max(col0, 0), min(col0 + size, cols)
+        r_lo, r_hi = max(self.row0, 0), min(self.row0 + size, rows)
+        c_lo, c_hi = max(self.col0, 0), min(self.col0 + size, cols)
         if r_lo < r_hi and c_lo < c_hi:
             codes, _ = value_codes(data[r_lo:r_hi, c_lo:c_hi])
-            window[r_lo - row0 : r_hi - row0, c_lo - col0 : c_hi - col0] = codes
-        cost = self._table[window]
-        passable = cost >= 0
-        if passable.all():
-            distance_m = np.full(window.shape, size * res)
-        else:
-            distance_m = ndimage.distance_transform_edt(passable) * res
-        r = np.floor((y - grid.origin_y_m) / res).astype(np.int64) - row0
-        c = np.floor((x - grid.origin_x_m) / res).astype(np.int64) - col0
-        return np.maximum(cost[r, c], 0.0), distance_m[r, c], float(distance_m[half, half])
+            window[r_lo - self.row0 : r_hi - self.row0, c_lo - self.col0 : c_hi - self.col0] = codes
+        self.cost = table[window]
+        self._grid = grid
+        obstacle = obstacle_mask(self.cost < 0, res, label_radius)
+        rows_o, cols_o = np.nonzero(obstacle)
+        self.obstacles_xy = np.stack(
+            [
+                grid.origin_x_m + (cols_o + self.col0 + 0.5) * res,
+                grid.origin_y_m + (rows_o + self.row0 + 0.5) * res,
+            ],
+            axis=1,
+        )
+        """(K, 2) world x, y (m) of the obstacle estimate's cells in the window."""
+
+    def cost_at(self, x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Cost (0..100) at world points; an impassable cell reads 100 (the centre may stand on the
+        lethal band's edge, the footprint check keeps it off the obstacles, but it costs the most)."""
+        grid = self._grid
+        r = np.floor((y - grid.origin_y_m) / grid.resolution_m).astype(np.int64) - self.row0
+        c = np.floor((x - grid.origin_x_m) / grid.resolution_m).astype(np.int64) - self.col0
+        r = np.clip(r, 0, self.cost.shape[0] - 1)
+        c = np.clip(c, 0, self.cost.shape[1] - 1)
+        cost = self.cost[r, c]
+        return np.where(cost < 0.0, float(COST_MAX), cost)

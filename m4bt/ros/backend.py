@@ -281,7 +281,7 @@ class RosBackend:
             self.robot.external_driver = nav2.driving
             self.controller = nav2
         else:
-            self.controller = LocalController(config.controller, config.drive, config.planner)
+            self.controller = LocalController.from_config(config)
         self.planner = PathKeepingPlanner(self.runtime, config)
         self.services = Services(
             robot=self.robot,

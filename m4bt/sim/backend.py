@@ -356,7 +356,7 @@ class SimBackend:
             fence_cost=config.planner.lethal_cost,
         )
         self.controller = RecordingController(
-            LocalController(config.controller, config.drive, config.planner), self.wall
+            LocalController.from_config(config), self.wall
         )
         self.services = Services(
             robot=self.robot,

@@ -8,8 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from m4bt.config import ControllerConfig, DriveConfig
+from m4bt.config import ControllerConfig, DriveConfig, M4Config
 from m4bt.planning.controller import LocalController, wheel_speed_limit_mps
+from m4bt.planning.footprint import (
+    Footprint,
+    footprint_clearance_m,
+    footprint_hits,
+    label_radius_m,
+    obstacle_mask,
+)
 from m4bt.planning.geometry import closest_point
 from m4bt.types import ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCode, Twist2D
 
@@ -25,7 +32,8 @@ def open_floor() -> CostGrid:
 def drive(
     controller: LocalController, grid: CostGrid, path: np.ndarray, pose: Pose2D, max_steps: int = 1500
 ) -> tuple[ControlOutput, Pose2D, np.ndarray]:
-    """Unicycle that tracks every command exactly; returns the last output, pose and the trajectory."""
+    """Unicycle that tracks every command exactly; returns the last output, pose and the trajectory
+    (N, 3) of x, y, yaw."""
     velocity = Twist2D(0.0, 0.0)
     trajectory = []
     for step in range(max_steps):
@@ -38,8 +46,8 @@ def drive(
             pose.x + v * DT_S * math.cos(mid_yaw), pose.y + v * DT_S * math.sin(mid_yaw), pose.yaw + w * DT_S
         )
         velocity = output.twist
-        trajectory.append((pose.x, pose.y))
-    return output, pose, np.array(trajectory)
+        trajectory.append((pose.x, pose.y, pose.yaw))
+    return output, pose, np.array(trajectory).reshape(-1, 3)
 
 
 def test_speed_is_clamped_to_the_motor_no_load_speed() -> None:
@@ -59,7 +67,7 @@ def test_follows_a_bent_path_to_the_goal(start_yaw: float) -> None:
     output, pose, trajectory = drive(controller, open_floor(), path, Pose2D(0.0, 0.0, start_yaw))
     assert output.status is ControlStatus.SUCCEEDED
     assert pose.distance_to(0.0, 3.5) <= CONTROLLER.goal_tolerance_m
-    assert max(closest_point(path, p)[2] for p in trajectory) < 0.2
+    assert max(closest_point(path, p[:2])[2] for p in trajectory) < 0.2
 
 
 def test_every_command_is_within_the_drive_limits() -> None:
@@ -77,45 +85,129 @@ def test_every_command_is_within_the_drive_limits() -> None:
             assert abs(twist.w_rad_s - w_now) <= window[1] + 1e-12
 
 
-def distance_to_block(points: np.ndarray, grid: CostGrid) -> np.ndarray:
-    """Distance (m) from the centre of each point's cell to the nearest lethal cell centre."""
-    origin = np.array([grid.origin_x_m, grid.origin_y_m])
-    rows, cols = np.nonzero(grid.data >= 100)
-    lethal = (np.stack([cols, rows], axis=1) + 0.5) * grid.resolution_m + origin
-    centres = (np.floor((points - origin) / grid.resolution_m) + 0.5) * grid.resolution_m + origin
-    return np.linalg.norm(centres[:, None, :] - lethal[None, :, :], axis=2).min(axis=1)
+def obstacle_centres(grid: CostGrid) -> np.ndarray:
+    """World x, y (m) of the obstacle estimate's cells of the whole grid (as the controller sees them)."""
+    mask = obstacle_mask(grid.data >= 100, grid.resolution_m, label_radius_m(M4Config()))
+    rows, cols = np.nonzero(mask)
+    return np.stack([cols + 0.5, rows + 0.5], axis=1) * grid.resolution_m + [grid.origin_x_m, grid.origin_y_m]
 
 
-def test_keeps_the_clearance_from_an_obstacle_beside_the_path() -> None:
+def hits_along(grid: CostGrid, poses: np.ndarray, padding_m: float = 0.0) -> np.ndarray:
+    """Obstacle cells inside the robot's rectangle (with ``padding_m``) at each pose (x, y, yaw)."""
+    footprint = dataclasses.replace(Footprint.from_config(M4Config()), padding_m=padding_m)
+    return footprint_hits(footprint, poses[:, 0], poses[:, 1], poses[:, 2], obstacle_centres(grid))
+
+
+def test_keeps_the_footprint_off_an_obstacle_beside_the_path() -> None:
     grid = open_floor()
     grid.data[45:49, 60:70] = 100  # y in [-0.5, -0.1), x in [1.0, 2.0)
     path = np.array([[0.0, 0.0], [1.0, 0.15], [2.0, 0.15], [3.5, 0.0]])
     output, _, trajectory = drive(LocalController(CONTROLLER, DRIVE), grid, path, Pose2D(0.0, 0.0, 0.0))
     assert output.status is ControlStatus.SUCCEEDED
-    assert distance_to_block(trajectory, grid).min() >= CONTROLLER.min_obstacle_clearance_m - 1e-9
+    assert hits_along(grid, trajectory, CONTROLLER.footprint_padding_m).max() == 0
+    # It does pass the block: the rectangle comes within 0.2 m of the obstacle estimate there.
+    beside = trajectory[(trajectory[:, 0] > 1.2) & (trajectory[:, 0] < 1.8)]
+    assert hits_along(grid, beside, 0.2).max() > 0
 
 
-def test_backs_away_when_already_within_the_clearance() -> None:
+def test_drives_out_when_the_footprint_overlaps_a_lethal_line() -> None:
+    """A one-cell lethal line under the rear of the robot (a costmap that is not the labels' kind
+    keeps such lines as obstacles): it drives out and never holds more of it than before."""
     grid = open_floor()
     grid.data[:, 40] = 100  # x in [-1.0, -0.9)
     controller = LocalController(CONTROLLER, DRIVE)
     path = np.array([[-0.85, 0.0], [2.0, 0.0]])
-    output, _pose, trajectory = drive(controller, grid, path, Pose2D(-0.85, 0.0, 0.0))
+    start = Pose2D(-0.85, 0.0, 0.0)
+    assert hits_along(grid, np.array([[start.x, start.y, start.yaw]]))[0] > 0
+    output, _pose, trajectory = drive(controller, grid, path, start)
     assert output.status is ControlStatus.SUCCEEDED
-    assert np.all(np.diff(distance_to_block(trajectory, grid)) >= -1e-9)
-    on_wall = controller.compute(Pose2D(-0.95, 0.0, 0.0), Twist2D(0.0, 0.0), path, grid, 0.0)
-    assert (on_wall.status, on_wall.reason) == (ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+    assert np.all(np.diff(hits_along(grid, trajectory, CONTROLLER.footprint_padding_m)) <= 0)
+
+
+def test_a_robot_boxed_in_on_all_sides_aborts_at_rest() -> None:
+    """Obstacles all round, closer than the rectangle's corners: no arc, no turn on the spot, no
+    reverse is safe, so the controller aborts (and never moves into them)."""
+    grid = CostGrid(np.full((100, 100), 100, dtype=np.int8), 0.1, -5.0, -5.0)
+    grid.data[47:53, 47:53] = 0  # a 0.6 m x 0.6 m hole round the robot
+    controller = LocalController(CONTROLLER, DRIVE)
+    path = np.array([[0.0, 0.0], [3.0, 0.0]])
+    output, _pose, trajectory = drive(controller, grid, path, Pose2D(0.0, 0.0, 0.0), max_steps=400)
+    assert (output.status, output.reason) == (ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+    assert len(trajectory) == 0 or hits_along(grid, trajectory).max() == 0
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_a_goal_behind_the_robot_turns_it_on_the_spot_first(side: float) -> None:
+    controller = LocalController(CONTROLLER, DRIVE)
+    path = np.array([[0.0, 0.0], [-0.5, 0.05 * side], [-3.0, 0.2 * side]])
+    first = controller.compute(Pose2D(0.0, 0.0, 0.0), Twist2D(0.0, 0.0), path, open_floor(), 0.0)
+    assert first.twist.v_mps == 0.0 and first.twist.w_rad_s * side > 0
+    output, _pose, trajectory = drive(controller, open_floor(), path, Pose2D(0.0, 0.0, 0.0))
+    assert output.status is ControlStatus.SUCCEEDED
+    turning = (
+        np.abs(np.angle(np.exp(1j * trajectory[:, 2]))) < math.pi - CONTROLLER.rotate_to_heading_angle_rad
+    )
+    first_leg = trajectory[: int(np.argmax(~turning))]
+    assert np.hypot(first_leg[:, 0], first_leg[:, 1]).max() < 0.02  # it turned where it stood
+
+
+def test_braking_is_always_possible_when_no_arc_is_safe() -> None:
+    """Driving at full speed towards a wall across the path: when every arc would hit it, the
+    controller brakes (a valid trajectory of its own) rather than aborting while moving."""
+    grid = open_floor()
+    grid.data[:, 55:58] = 100  # x in [0.5, 0.8)
+    controller = LocalController(CONTROLLER, DRIVE)
+    path = np.array([[0.0, 0.0], [3.0, 0.0]])
+    v_now = controller.max_speed_mps
+    out = controller.compute(Pose2D(0.1, 0.0, 0.0), Twist2D(v_now, 0.0), path, grid, 0.0)
+    assert out.status is ControlStatus.RUNNING
+    assert 0.0 <= out.twist.v_mps < v_now
+
+
+def test_slows_down_near_obstacles() -> None:
+    grid = open_floor()
+    grid.data[51:54, :] = 100  # y in [0.1, 0.4): the rectangle's side is 0.1 m away at y = -0.265
+    controller = LocalController(CONTROLLER, DRIVE)
+    path = np.array([[0.0, -0.35], [4.0, -0.35]])
+    pose = Pose2D(0.0, -0.35, 0.0)
+    v = 0.0
+    for step in range(40):
+        v = controller.compute(pose, Twist2D(v, 0.0), path, grid, step * DT_S).twist.v_mps
+    clearance = footprint_clearance_m(controller.footprint, pose.x, pose.y, pose.yaw, obstacle_centres(grid))
+    limit = max(CONTROLLER.slowdown_min_speed_mps, controller.max_speed_mps * clearance / 0.4)
+    assert clearance < CONTROLLER.slowdown_distance_m
+    assert v == pytest.approx(limit, abs=CONTROLLER.max_accel_mps2 * DT_S)
+    assert v < controller.max_speed_mps
+
+
+def test_backs_up_a_short_distance_when_nothing_forward_is_safe() -> None:
+    """In a corridor too narrow to turn in, facing a wall close ahead with the path leading into it:
+    once no forward arc or turn is safe, it reverses, at most ``backup_distance_m``, and aborts."""
+    grid = open_floor()
+    grid.data[:, 52:55] = 100  # x in [0.2, 0.5): the obstacle estimate is its middle column
+    grid.data[:48, :] = 100  # y < -0.2: the obstacle estimate from y = -0.3 on
+    grid.data[52:, :] = 100  # y >= 0.2: the obstacle estimate from y = 0.3 on
+    controller = LocalController(CONTROLLER, DRIVE)
+    path = np.array([[0.0, 0.0], [3.0, 0.0]])
+    output, _pose, trajectory = drive(controller, grid, path, Pose2D(0.0, 0.0, 0.0), max_steps=2000)
+    assert (output.status, output.reason) == (ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+    assert trajectory[:, 0].min() < -0.02  # it did reverse ...
+    assert trajectory[:, 0].min() > -CONTROLLER.backup_distance_m - 0.01  # ... but not far
+    assert hits_along(grid, trajectory).max() == 0
 
 
 def test_a_wall_across_the_path_ends_in_controller_aborted() -> None:
     grid = open_floor()
     grid.data[:, 70:72] = 100  # x in [2.0, 2.2)
     path = np.array([[0.0, 0.0], [4.0, 0.0]])
-    output, pose, _ = drive(LocalController(CONTROLLER, DRIVE), grid, path, Pose2D(0.0, 0.0, 0.0))
+    output, pose, trajectory = drive(
+        LocalController(CONTROLLER, DRIVE), grid, path, Pose2D(0.0, 0.0, 0.0), max_steps=4000
+    )
     assert output.status is ControlStatus.ABORTED
     assert output.reason is ReasonCode.CONTROLLER_ABORTED
     assert output.twist == Twist2D(0.0, 0.0)
-    assert pose.x < 2.0 - CONTROLLER.min_obstacle_clearance_m + 0.1
+    assert pose.x < 2.0 - Footprint.from_config(M4Config()).length_m / 2
+    assert hits_along(grid, trajectory).max() == 0
 
 
 def test_progress_checker_aborts_when_the_robot_does_not_move() -> None:

@@ -1,0 +1,207 @@
+"""The robot's oriented footprint against the costmap (after Nav2's footprint collision checker).
+
+What a lethal cell means. The costmap's cells are the traversability network's verdict on "the
+robot *centred* here, in any heading": its labels judge a disc of radius
+``drive.track_width_m / 2 + traversability.capability.footprint_margin_m`` (0.285 m,
+:func:`label_radius_m`). A lethal cell is therefore the centre of such a disc that meets an
+obstacle, and the obstacle itself lies about a label radius inside the lethal band's edge.
+Checking the robot's rectangle against the lethal cells as they are would count that radius
+twice, and checking the centre alone misses the rectangle's corners (0.371 m from the centre
+against the disc's 0.285 m).
+
+So the check runs against an **obstacle estimate** (:func:`obstacle_mask`): the lethal cells
+whose whole disc of radius ``label_radius_m - resolution`` is lethal (a binary erosion). One
+cell less than the label radius keeps the estimate on the safe side of the max-pooling that
+builds the 0.1 m costmap from the 0.04 m map. Lethal cells that no such core explains (a thin
+line, a geofence, a costmap from another source) are obstacles themselves, so the estimate never
+drops a lethal cell unexplained. A pose collides when the centre of an obstacle cell lies inside
+the rectangle grown by ``controller.footprint_padding_m`` on every side.
+
+The search's side of it (``planner.footprint_clearance_m``, :func:`search_clearance_m`): a robot
+centred at distance d from the lethal band has the obstacle estimate about
+``d + label_radius_m - resolution`` away, so its sides clear it when d is at least
+``width / 2 + padding - (label_radius_m - resolution)``: 0.1 m (one cell) with the defaults.
+Cells nearer to a lethal cell than that are lethal for the search, so every path the planner
+returns can be followed by a controller that checks the rectangle; the rectangle's length is
+the controller's to align (it turns on the spot where the inscribed disc is not enough).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+from m4bt.config import M4Config
+
+
+def label_radius_m(config: M4Config) -> float:
+    """Radius (m) of the disc that the traversability labels judge at every cell (0.285 m)."""
+    return config.drive.track_width_m / 2.0 + config.traversability.capability.footprint_margin_m
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """The robot's ground rectangle (body frame, x forward, centred on the base) and its padding."""
+
+    length_m: float
+    """Over the wheels along the body: wheelbase plus two wheel radii (0.512 m)."""
+    width_m: float
+    """Over the wheels across the body: track plus one wheel width (0.53 m)."""
+    padding_m: float = 0.0
+    """Added on every side in collision checks (m)."""
+
+    @classmethod
+    def from_config(cls, config: M4Config) -> Footprint:
+        return cls(
+            length_m=config.sim.wheelbase_m + 2.0 * config.drive.wheel_radius_m,
+            width_m=config.drive.track_width_m + config.sim.wheel_width_m,
+            padding_m=config.controller.footprint_padding_m,
+        )
+
+    @property
+    def half_length_m(self) -> float:
+        """Half the padded length (m)."""
+        return self.length_m / 2.0 + self.padding_m
+
+    @property
+    def half_width_m(self) -> float:
+        """Half the padded width (m)."""
+        return self.width_m / 2.0 + self.padding_m
+
+    @property
+    def inscribed_radius_m(self) -> float:
+        """Radius (m) of the largest disc inside the padded rectangle."""
+        return min(self.half_length_m, self.half_width_m)
+
+    @property
+    def circumscribed_radius_m(self) -> float:
+        """Distance (m) from the centre to a corner of the padded rectangle."""
+        return math.hypot(self.half_length_m, self.half_width_m)
+
+
+def obstacle_mask(
+    lethal: npt.NDArray[np.bool_], resolution_m: float, label_radius: float
+) -> npt.NDArray[np.bool_]:
+    """The obstacle estimate of a lethal mask (cells beyond the mask's edge count as lethal).
+
+    The core: the cells whose disc of radius ``label_radius - resolution_m`` lies inside
+    ``lethal``. A lethal cell farther than ``label_radius`` from every core cell is not the band
+    round an obstacle but an obstacle of its own (a thin line, a speck, a costmap that is not the
+    labels' kind, such as a geofence): it stays in the estimate, so that nothing lethal is ever
+    dropped unexplained. ``lethal`` itself when the core's radius is under a cell.
+    """
+    core_radius_cells = (label_radius - resolution_m) / resolution_m
+    if math.floor(core_radius_cells + 1e-9) < 1:
+        return lethal
+    core: npt.NDArray[np.bool_] = ndimage.binary_erosion(
+        lethal, structure=_disc(core_radius_cells), border_value=1
+    )
+    explained = ndimage.binary_dilation(core, structure=_disc(label_radius / resolution_m))
+    result: npt.NDArray[np.bool_] = core | (lethal & ~explained)
+    return result
+
+
+def _disc(radius_cells: float) -> npt.NDArray[np.bool_]:
+    """Boolean disc of cell offsets within ``radius_cells`` (centre to centre)."""
+    reach = math.floor(radius_cells + 1e-9)
+    offsets = np.arange(-reach, reach + 1)
+    disc: npt.NDArray[np.bool_] = np.hypot(offsets[:, None], offsets[None, :]) <= radius_cells + 1e-9
+    return disc
+
+
+def search_clearance_m(footprint: Footprint, label_radius: float, resolution_m: float) -> float:
+    """Distance (m) from the lethal band within which the search must not place the robot's centre,
+    so that the rectangle's sides clear the obstacle estimate (see the module docstring)."""
+    return max(0.0, footprint.half_width_m - max(0.0, label_radius - resolution_m))
+
+
+@numba.njit(cache=True, nogil=True)
+def _hits(
+    x: npt.NDArray[np.float64],
+    y: npt.NDArray[np.float64],
+    yaw: npt.NDArray[np.float64],
+    obstacle_x: npt.NDArray[np.float64],
+    obstacle_y: npt.NDArray[np.float64],
+    half_length: float,
+    half_width: float,
+) -> npt.NDArray[np.int32]:
+    hits = np.zeros(x.shape[0], dtype=np.int32)
+    reach2 = half_length * half_length + half_width * half_width
+    for i in range(x.shape[0]):
+        c, s = math.cos(yaw[i]), math.sin(yaw[i])
+        count = 0
+        for k in range(obstacle_x.shape[0]):
+            dx, dy = obstacle_x[k] - x[i], obstacle_y[k] - y[i]
+            if dx * dx + dy * dy > reach2:
+                continue
+            if abs(c * dx + s * dy) <= half_length and abs(-s * dx + c * dy) <= half_width:
+                count += 1
+        hits[i] = count
+    return hits
+
+
+@numba.njit(cache=True, nogil=True)
+def _clearance(
+    x: float,
+    y: float,
+    yaw: float,
+    obstacle_x: npt.NDArray[np.float64],
+    obstacle_y: npt.NDArray[np.float64],
+    half_length: float,
+    half_width: float,
+) -> float:
+    c, s = math.cos(yaw), math.sin(yaw)
+    best = np.inf
+    for k in range(obstacle_x.shape[0]):
+        dx, dy = obstacle_x[k] - x, obstacle_y[k] - y
+        along = max(abs(c * dx + s * dy) - half_length, 0.0)
+        across = max(abs(-s * dx + c * dy) - half_width, 0.0)
+        best = min(best, math.hypot(along, across))
+    return best
+
+
+def footprint_hits(
+    footprint: Footprint,
+    x: npt.ArrayLike,
+    y: npt.ArrayLike,
+    yaw: npt.ArrayLike,
+    obstacles_xy: npt.NDArray[np.float64],
+) -> npt.NDArray[np.int32]:
+    """Number of obstacle points (N, 2) inside the padded rectangle at each pose; poses of any shape
+    (x, y in metres, yaw in radians, broadcast together)."""
+    xs, ys, yaws = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (x, y, yaw)))
+    points = np.ascontiguousarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
+    hits = _hits(
+        np.ascontiguousarray(xs).ravel(),
+        np.ascontiguousarray(ys).ravel(),
+        np.ascontiguousarray(yaws).ravel(),
+        np.ascontiguousarray(points[:, 0]),
+        np.ascontiguousarray(points[:, 1]),
+        footprint.half_length_m,
+        footprint.half_width_m,
+    )
+    return hits.reshape(xs.shape)
+
+
+def footprint_clearance_m(
+    footprint: Footprint, x: float, y: float, yaw: float, obstacles_xy: npt.NDArray[np.float64]
+) -> float:
+    """Distance (m) from the padded rectangle at one pose to the nearest obstacle point (0 inside;
+    infinite when there is none)."""
+    points = np.ascontiguousarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
+    return float(
+        _clearance(
+            x,
+            y,
+            yaw,
+            np.ascontiguousarray(points[:, 0]),
+            np.ascontiguousarray(points[:, 1]),
+            footprint.half_length_m,
+            footprint.half_width_m,
+        )
+    )
