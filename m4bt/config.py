@@ -56,6 +56,31 @@ class DetectorConfig:
 
 
 @dataclass(frozen=True)
+class RecoveryConfig:
+    """Ground recoveries tried before a controller abort counts (the default tree's GroundRecovery,
+    like Nav2's recovery branch): clear the map round the robot, back up, turn to face the goal,
+    replan. [!] The thesis switches to aerial at once on a controller abort; ``max_attempts`` 0
+    keeps that behaviour (the abort reaches the detectors directly)."""
+
+    max_attempts: int = 2
+    """Recoveries per goal (and per detector reset) before a controller abort reaches the
+    ControllerAborted and RetryLoop detectors."""
+    time_budget_s: float = 30.0
+    """Recoveries are allowed only within this time (s) from the first one for the goal."""
+    clear_radius_m: float = 1.0
+    """The map within this distance (m) of the robot is forgotten and observed afresh."""
+    backup_distance_m: float = 0.3
+    """Reverse this far (m), where the footprint stays clear of obstacles (less where it would not)."""
+    backup_speed_mps: float = 0.1
+    motion_timeout_s: float = 8.0
+    """A recovery move that has not finished in this time (s) ends (the robot is stopped)."""
+    turn_rate_rad_s: float = 0.6
+    """Yaw rate (rad/s) of the turn on the spot towards the goal."""
+    face_goal_tolerance_rad: float = 0.2
+    """The turn ends within this angle (rad) of the goal's bearing."""
+
+
+@dataclass(frozen=True)
 class ModeConfig:
     """Ground-versus-aerial decision (thesis, Multimodal decision).
 
@@ -129,6 +154,12 @@ class PlannerConfig:
     """Cost the search gives a cell next to an impassable one (below ``lethal_cost``)."""
     inflation_decay_per_m: float = 8.0
     """The inflation cost falls as exp(-this * (d - one cell)) with the distance d (m)."""
+    footprint_clearance_m: float = 0.0
+    """Cells whose centre lies within this distance (m) of an impassable cell are impassable for
+    the search, so that the controller's footprint check fits wherever a path leads (0: off, the
+    thesis's planner). ``m4bt.planning.footprint.search_clearance_m`` gives what the footprint
+    needs: width / 2 + padding - (label radius - one cell) = 0.285 - 0.185 = 0.1 m on the 0.1 m
+    costmap (one cell); the simulated missions use it."""
 
 
 @dataclass(frozen=True)
@@ -727,6 +758,7 @@ class M4Config:
 
     executive: ExecutiveConfig = field(default_factory=ExecutiveConfig)
     detectors: DetectorConfig = field(default_factory=DetectorConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     modes: ModeConfig = field(default_factory=ModeConfig)
     energy: EnergyConfig = field(default_factory=EnergyConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)

@@ -6,7 +6,9 @@ doc: >
   goal, lands, transforms back and resets the detectors; ground navigation then resumes
   and confirms the goal. A failed bypass (transform, flight) fails the mission with its
   reason. Ground failures (no path, controller abort) are retried, so that the detectors
-  can see them.
+  can see them; a controller abort is first met by ground recoveries (clear the map round
+  the robot, back up, turn to face the goal, replan: recovery.max_attempts per goal), and
+  only when they are spent does it reach the ControllerAborted and RetryLoop detectors.
 
 inputs:
   goals: "the mission's goals not yet started: a tuple of (x, y) in metres, map frame"
@@ -60,9 +62,26 @@ root:
                   - failure_is_running: RetryGround
                     doc: a failed plan or a controller abort is retried; the detectors decide when to stop
                     child:
-                      sequence: GroundNavigation
-                      memory: false
+                      selector: GroundWithRecovery
+                      memory: true
                       children:
-                        - behaviour: ComputeGroundPath
-                        - behaviour: FollowPath
-                        - behaviour: GoalReached
+                        - sequence: GroundNavigation
+                          memory: false
+                          children:
+                            - behaviour: ComputeGroundPath
+                            - behaviour: FollowPath
+                              doc: its aborts go to the recovery first, which passes them on when spent
+                              ports: {abort: "{/controller_abort}"}
+                            - behaviour: GoalReached
+                        - success_is_failure: RecoverThenRetry
+                          doc: after a recovery, ground navigation starts again and replans
+                          child:
+                            sequence: GroundRecovery
+                            memory: true
+                            children:
+                              - behaviour: RecoveryAllowed
+                              - behaviour: ClearCostmapAroundRobot
+                              - failure_is_success: TryBackUp
+                                child: {behaviour: BackUp}
+                              - failure_is_success: TryTurnToGoal
+                                child: {behaviour: TurnToGoal}

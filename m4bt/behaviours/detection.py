@@ -13,13 +13,17 @@ import functools
 import math
 from typing import Any, ClassVar
 
+import numpy as np
 from py_trees.common import Status
 
 from m4bt.behaviours.aerial import RESET_STAMP, SWITCH_REASON
 from m4bt.behaviours.base import Leaf, behaviour
 from m4bt.behaviours.detectors import NoPathMonitor, RetryLoopMonitor, SpinMonitor, StuckMonitor
-from m4bt.behaviours.navigation import ABORT, GOAL, ODOMETRY, PLAN
-from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D, StampedPlan
+from m4bt.behaviours.navigation import ABORT, COMMAND, GOAL, ODOMETRY, PATH, PLAN
+from m4bt.behaviours.recovery import RECOVERY
+from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D, StampedPlan, VelocityCommand
+from m4bt.planning.footprint import Footprint, label_radius_m
+from m4bt.planning.geometry import length_left_m
 from m4bt.types import ReasonCode
 
 
@@ -74,12 +78,13 @@ _DETECTOR_WRITES = {"switch_reason": SWITCH_REASON}
 
 @behaviour(
     "SpinDetector",
-    reads={"odometry": ODOMETRY, **_DETECTOR_PORTS},
+    reads={"odometry": ODOMETRY, "command": COMMAND, **_DETECTOR_PORTS},
     writes=_DETECTOR_WRITES,
     is_condition=True,
 )
 class SpinDetector(DetectorLeaf):
-    """SPIN: turning on the spot (|w_z| high, |v_x| low) for longer than the limit, seen twice.
+    """SPIN: yawing on the spot (|w_z| high, |v_x| low) against or without the command, for longer
+    than the limit, seen twice; a rotation that the latest ``/cmd_vel`` asked for is no spin.
 
     See :class:`~m4bt.behaviours.detectors.SpinMonitor` for what "seen twice" means.
     """
@@ -97,17 +102,22 @@ class SpinDetector(DetectorLeaf):
         odometry: Odometry | None = self.fresh("odometry")
         if odometry is None:
             return self.monitor.fired
-        return self.monitor.observe(odometry.stamp_s, odometry.twist.v_mps, odometry.twist.w_rad_s)
+        command: VelocityCommand | None = self.read("command", None)
+        commanded_w = command.twist.w_rad_s if command is not None else 0.0
+        twist = odometry.twist
+        return self.monitor.observe(odometry.stamp_s, twist.v_mps, twist.w_rad_s, commanded_w)
 
 
 @behaviour(
     "StuckDetector",
-    reads={"odometry": ODOMETRY, "goal": GOAL, **_DETECTOR_PORTS},
+    reads={"odometry": ODOMETRY, "goal": GOAL, "path": PATH, "recovery": RECOVERY, **_DETECTOR_PORTS},
     writes=_DETECTOR_WRITES,
     is_condition=True,
 )
 class StuckDetector(DetectorLeaf):
-    """STUCK: the distance to the goal changed by less than the limit within the window."""
+    """STUCK: within the window, neither the path length left (on the path being followed) shrank
+    nor the straight distance to the goal changed by the limit. A ground recovery that runs
+    (a newer ``/recovery``) starts the window afresh: a recovery is no stall."""
 
     REASON = ReasonCode.STUCK
 
@@ -119,12 +129,20 @@ class StuckDetector(DetectorLeaf):
         self.monitor.reset()
 
     def observe(self) -> bool:
+        if self.fresh("recovery") is not None:
+            self.monitor.reset()
+            return False
         goal: Point2D | None = self.read("goal", None)
         odometry: Odometry | None = self.fresh("odometry")
         if odometry is None or goal is None:
             return self.monitor.fired
-        distance_m = odometry.pose.distance_to(goal[0], goal[1])
-        return self.monitor.observe(odometry.stamp_s, goal, distance_m)
+        pose = odometry.pose
+        distance_m = pose.distance_to(goal[0], goal[1])
+        path = self.read("path", None)
+        path_left_m = math.nan
+        if path is not None and len(path) > 0:
+            path_left_m = length_left_m(np.asarray(path, dtype=np.float64), np.array([pose.x, pose.y]))
+        return self.monitor.observe(odometry.stamp_s, goal, distance_m, path_left_m)
 
 
 @behaviour(
@@ -184,16 +202,24 @@ class NoPathTwiceDetector(DetectorLeaf):
     is_condition=True,
 )
 class ImpassableDetector(DetectorLeaf):
-    """IMPASSABLE: the newest path to the current goal is impassable for the mode selector (max cost > 80)."""
+    """IMPASSABLE: the newest path to the current goal is impassable for the mode selector (a known
+    cost above 80, on the costmap it was planned on) *ahead of the robot*: the cells whose labels'
+    disc reaches the robot's own footprint at the path's start (footprint corner plus label
+    radius, 0.66 m) are not judged, since the robot stands there and the LiDAR sees that ground
+    least. A plan without its costmap is judged by its own highest cost."""
 
     REASON = ReasonCode.IMPASSABLE
+
+    @functools.cached_property
+    def skip_m(self) -> float:
+        return Footprint.from_config(self.config).circumscribed_radius_m + label_radius_m(self.config)
 
     def observe(self) -> bool:
         goal: Point2D | None = self.read("goal", None)
         plan: StampedPlan | None = self.fresh("plan")
         if plan is None or not plan.result.found or plan.goal_xy != goal:
             return False
-        return self.services.mode_selector.impassable(plan.result)
+        return self.services.mode_selector.impassable(plan.result, plan.grid, self.skip_m)
 
 
 @behaviour(

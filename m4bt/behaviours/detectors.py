@@ -41,6 +41,12 @@ class _Monitor:
 class SpinMonitor(_Monitor):
     """Spin: |w_z| above a yaw rate while |v_x| stays below a forward speed, for long enough, seen twice.
 
+    Only an *uncommanded* yaw counts: a sample spins when the measured yaw rate differs from the
+    commanded one by more than the yaw-rate threshold (the body yaws against the command, or
+    without one, as wheels that slip on cloth make it). Turning on the spot because the
+    controller asked for it is never a spin. With no command given, the command reads zero (the
+    thesis's rule).
+
     The thesis says "for more than 1 s, seen twice" without defining "seen". Here a
     *sighting* is a stretch of continuous spinning lasting more than ``duration_s``
     (measured between the first and the latest spinning sample). After a sighting is
@@ -75,11 +81,16 @@ class SpinMonitor(_Monitor):
         self.sightings = 0
         self._stretch_start_s = None
 
-    def observe(self, stamp_s: float, v_mps: float, w_rad_s: float) -> bool:
-        """Feed one velocity sample; True once the spin has been seen ``occurrences`` times."""
-        if self.fired or not self._accept(stamp_s, v_mps, w_rad_s):
+    def observe(self, stamp_s: float, v_mps: float, w_rad_s: float, commanded_w_rad_s: float = 0.0) -> bool:
+        """Feed one velocity sample (measured v, w and the yaw rate commanded then); True once the
+        spin has been seen ``occurrences`` times."""
+        if self.fired or not self._accept(stamp_s, v_mps, w_rad_s, commanded_w_rad_s):
             return self.fired
-        spinning = abs(w_rad_s) > self.yaw_rate_rad_s and abs(v_mps) < self.forward_speed_mps
+        spinning = (
+            abs(w_rad_s) > self.yaw_rate_rad_s
+            and abs(v_mps) < self.forward_speed_mps
+            and abs(w_rad_s - commanded_w_rad_s) > self.yaw_rate_rad_s
+        )
         if not spinning:
             self._stretch_start_s = None
         elif self._stretch_start_s is None:
@@ -92,12 +103,15 @@ class SpinMonitor(_Monitor):
 
 
 class StuckMonitor(_Monitor):
-    """Stuck: the distance to the goal has changed by less than ``progress_m`` over ``window_s``.
+    """Stuck: no progress of ``progress_m`` over ``window_s``, neither along the path nor towards the goal.
 
-    The change is measured between the latest sample and the newest sample at least
-    ``window_s`` older, so the monitor needs ``window_s`` of history before it can fire
-    (moving back and forth without getting closer counts as stuck). A new goal starts the
-    history afresh.
+    Progress is measured between the latest sample and the newest sample at least ``window_s``
+    older, so the monitor needs ``window_s`` of history before it can fire. A sample carries the
+    straight distance to the goal and, when a path is being followed, the path length left from
+    the robot's nearest point on it to its end. The robot progresses when the path left shrank
+    by ``progress_m`` (a detour that leads round an obstacle, away from the goal, is progress),
+    or when the straight distance changed by ``progress_m``. Moving back and forth without
+    either counts as stuck. A new goal starts the history afresh.
     """
 
     def __init__(self, progress_m: float, window_s: float) -> None:
@@ -105,7 +119,7 @@ class StuckMonitor(_Monitor):
         self.progress_m = progress_m
         self.window_s = window_s
         self._goal: Point2D | None = None
-        self._history: deque[tuple[float, float]] = deque()
+        self._history: deque[tuple[float, float, float]] = deque()
 
     @classmethod
     def from_config(cls, config: DetectorConfig) -> StuckMonitor:
@@ -116,20 +130,25 @@ class StuckMonitor(_Monitor):
         self._goal = None
         self._history.clear()
 
-    def observe(self, stamp_s: float, goal_xy: Point2D, distance_m: float) -> bool:
-        """Feed the distance to ``goal_xy`` at ``stamp_s``; True once no progress was made for the window."""
-        if self.fired or not self._accept(stamp_s, distance_m):
+    def observe(
+        self, stamp_s: float, goal_xy: Point2D, distance_m: float, path_left_m: float = math.nan
+    ) -> bool:
+        """Feed the straight distance to ``goal_xy`` and the path length left (NaN: no path) at
+        ``stamp_s``; True once no progress was made for the window."""
+        if self.fired or not self._accept(stamp_s, distance_m) or math.isinf(path_left_m):
             return self.fired
         if goal_xy != self._goal:
             self._goal = goal_xy
             self._history.clear()
-        self._history.append((stamp_s, distance_m))
+        self._history.append((stamp_s, distance_m, path_left_m))
         # Keep one sample at or before the window start (the anchor) and everything after it.
         while len(self._history) >= 2 and self._history[1][0] <= stamp_s - self.window_s + CLOCK_SLACK_S:
             self._history.popleft()
-        anchor_s, anchor_distance_m = self._history[0]
+        anchor_s, anchor_distance_m, anchor_path_left_m = self._history[0]
         if stamp_s - anchor_s >= self.window_s - CLOCK_SLACK_S:
-            self.fired = abs(anchor_distance_m - distance_m) < self.progress_m
+            towards_goal = abs(anchor_distance_m - distance_m) >= self.progress_m
+            along_path = anchor_path_left_m - path_left_m >= self.progress_m  # False with a NaN
+            self.fired = not (towards_goal or along_path)
         return self.fired
 
 

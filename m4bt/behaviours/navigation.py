@@ -14,10 +14,10 @@ import numpy as np
 from py_trees.common import Status
 
 from m4bt.behaviours.base import Leaf, behaviour
-from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D, StampedPlan
+from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D, StampedPlan, VelocityCommand
 from m4bt.behaviours.worker import Worker
 from m4bt.tree.registry import PortSpec
-from m4bt.types import ZERO_TWIST, ControlStatus, Mode, PlanResult, ReasonCode
+from m4bt.types import ZERO_TWIST, ControlStatus, CostGrid, Mode, PlanResult, ReasonCode, Twist2D
 
 ODOMETRY = PortSpec("/odometry", "the robot's latest Odometry (pose, twist, stamp)")
 GOAL = PortSpec("/goal", "the current goal (x, y) in metres, map frame")
@@ -26,6 +26,14 @@ PLAN = PortSpec("/plan", "the latest StampedPlan (planner result with its start,
 PATH = PortSpec("/path", "the path being followed: (K, 2) float64 map-frame x, y in metres")
 ROBOT_MODE = PortSpec("/mode", "the robot's locomotion Mode after the last transform")
 ABORT = PortSpec("/nav_abort", "the latest NavigationAbort (failed plan or controller abort)")
+COMMAND = PortSpec("/cmd_vel", "the latest VelocityCommand sent to the robot (stamp, twist)")
+
+
+def send_command(leaf: Leaf, twist: Twist2D) -> None:
+    """Send ``twist`` to the robot and write it, stamped, to the leaf's ``command`` port (the spin
+    detector tells a commanded rotation from an uncommanded one by it)."""
+    leaf.services.robot.send_velocity(twist)
+    leaf.write("command", VelocityCommand(leaf.now(), twist))
 
 
 def within_tolerance(odometry: Odometry | None, goal: Point2D | None, tolerance_m: float) -> bool:
@@ -124,7 +132,7 @@ class ComputeGroundPath(Leaf):
         self.worker: Worker[PlanResult] = Worker(self.context.executor if self.context else None)
         self.no_path_count = 0
         self._path_goal: Point2D | None = None
-        self._request: tuple[Point2D, Point2D] | None = None
+        self._request: tuple[Point2D, Point2D, CostGrid] | None = None
         self._last_request_s: float | None = None
 
     def update(self) -> Status:
@@ -141,14 +149,15 @@ class ComputeGroundPath(Leaf):
             if outcome.error is not None:
                 raise outcome.error
             assert outcome.value is not None
-            start_xy, request_goal = self._request
+            start_xy, request_goal, grid = self._request
             if request_goal == goal:
-                failure = self._take_result(StampedPlan(now_s, start_xy, request_goal, outcome.value))
+                failure = self._take_result(StampedPlan(now_s, start_xy, request_goal, outcome.value, grid))
         if self.worker.idle and self.elapsed(self._last_request_s, 1.0 / self.config.planner.replan_rate_hz):
             start_xy = (odometry.pose.x, odometry.pose.y)
-            self._request = (start_xy, goal)
+            grid = self.services.perception.costmap()
+            self._request = (start_xy, goal, grid)
             self._last_request_s = now_s
-            self.worker.start(self.services.planner.plan, self.services.perception.costmap(), start_xy, goal)
+            self.worker.start(self.services.planner.plan, grid, start_xy, goal)
         if failure is not None:
             return self.fail(failure)
         return Status.SUCCESS if self._path_goal == goal else Status.RUNNING
@@ -175,7 +184,7 @@ class ComputeGroundPath(Leaf):
 @behaviour(
     "FollowPath",
     reads={"path": PATH, "odometry": ODOMETRY},
-    writes={"abort": ABORT},
+    writes={"abort": ABORT, "command": COMMAND},
 )
 class FollowPath(Leaf):
     """Follow the current path with the local controller, at most ``controller.rate_hz``.
@@ -210,9 +219,9 @@ class FollowPath(Leaf):
             odometry.pose, odometry.twist, np.asarray(path), services.perception.costmap(), now_s
         )
         if output.status == ControlStatus.RUNNING:
-            services.robot.send_velocity(output.twist)
+            send_command(self, output.twist)
             return Status.RUNNING
-        services.robot.send_velocity(ZERO_TWIST)
+        send_command(self, ZERO_TWIST)
         if output.status == ControlStatus.SUCCEEDED:
             return Status.SUCCESS
         reason = output.reason if output.reason != ReasonCode.NONE else ReasonCode.CONTROLLER_ABORTED
@@ -221,15 +230,15 @@ class FollowPath(Leaf):
 
     def terminate(self, new_status: Status) -> None:
         if self.context is not None and self.context.services is not None:
-            self.context.services.robot.send_velocity(ZERO_TWIST)
+            send_command(self, ZERO_TWIST)
 
 
-@behaviour("StopRobot")
+@behaviour("StopRobot", writes={"command": COMMAND})
 class StopRobot(Leaf):
     """Command zero velocity; SUCCESS at once (the drive brings the wheels to rest)."""
 
     def update(self) -> Status:
-        self.services.robot.send_velocity(ZERO_TWIST)
+        send_command(self, ZERO_TWIST)
         return Status.SUCCESS
 
 

@@ -34,6 +34,10 @@ class PerceptionService(Protocol):
         """The latest costmap snapshot (cheap; safe to call while an update runs)."""
         ...
 
+    def clear_around(self, x_m: float, y_m: float, radius_m: float) -> None:
+        """Forget the map within ``radius_m`` of (x_m, y_m), to be observed afresh (a ground recovery)."""
+        ...
+
 
 class GroundPlannerService(Protocol):
     """Energy-aware A* on the costmap."""
@@ -61,6 +65,11 @@ class ControllerService(Protocol):
         """One control step along ``path_xy`` (K, 2); ABORTED with CONTROLLER_ABORTED when following fails."""
         ...
 
+    def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:
+        """Whether the robot's footprint can move ``forward_m`` straight (negative: reverse) and then
+        turn ``turn_rad`` on the spot from ``pose`` without meeting an obstacle on ``grid``."""
+        ...
+
 
 class ModeSelectorService(Protocol):
     """Ground-versus-aerial decision (thesis, Multimodal decision)."""
@@ -73,8 +82,9 @@ class ModeSelectorService(Protocol):
         """The gamma-hysteresis rule: whether to be in aerial mode, given the current ``mode``."""
         ...
 
-    def impassable(self, plan: PlanResult) -> bool:
-        """True when the path's highest cost exceeds the impassable threshold."""
+    def impassable(self, plan: PlanResult, grid: CostGrid | None = None, skip_m: float = 0.0) -> bool:
+        """True when the path's highest cost exceeds the impassable threshold (read on ``grid``
+        past the first ``skip_m`` metres when given)."""
         ...
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from m4bt.types import PlanResult, Pose2D, ReasonCode, Twist2D
+from m4bt.types import CostGrid, PlanResult, Pose2D, ReasonCode, Twist2D
 
 Point2D = tuple[float, float]
 """A map-frame point (x, y) in metres."""
@@ -34,6 +34,8 @@ class StampedPlan:
     start_xy: Point2D
     goal_xy: Point2D
     result: PlanResult
+    grid: CostGrid | None = None
+    """The costmap the plan was made on (an immutable snapshot), when known."""
 
 
 @dataclass(frozen=True)
@@ -42,3 +44,11 @@ class NavigationAbort:
 
     stamp_s: float
     reason: ReasonCode
+
+
+@dataclass(frozen=True)
+class VelocityCommand:
+    """The body velocity that a leaf commanded the robot at ``stamp_s`` (clock seconds)."""
+
+    stamp_s: float
+    twist: Twist2D

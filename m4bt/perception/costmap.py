@@ -152,6 +152,25 @@ class Costmap:
         """Cells the planner never enters: C >= ``lethal_cost`` (bool, rows x cols)."""
         return self.grid().data >= lethal_cost
 
+    def clear_within(self, x_m: float, y_m: float, radius_m: float) -> int:
+        """Set the cells whose centre lies within ``radius_m`` of (x_m, y_m) (world metres) back to
+        ``initial_cost``, to be observed afresh. Returns the number of cells cleared."""
+        res = self.resolution_m
+        reach = math.ceil(radius_m / res) + 1
+        col = math.floor((x_m - self.config.origin_x_m) / res)
+        row = math.floor((y_m - self.config.origin_y_m) / res)
+        r0, r1 = max(row - reach, 0), min(row + reach + 1, self.cells)
+        c0, c1 = max(col - reach, 0), min(col + reach + 1, self.cells)
+        if r0 >= r1 or c0 >= c1:
+            return 0
+        centre_x = self.config.origin_x_m + (np.arange(c0, c1) + 0.5) * res
+        centre_y = self.config.origin_y_m + (np.arange(r0, r1) + 0.5) * res
+        inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
+        with self._lock:
+            self._data[r0:r1, c0:c1][inside] = self.config.initial_cost
+            self._version += 1
+        return int(inside.sum())
+
     def update_from_elevation(
         self,
         traversability: torch.Tensor | npt.NDArray[np.floating],

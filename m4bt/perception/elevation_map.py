@@ -237,6 +237,20 @@ class ElevationMap:
             )
         self._layers[2].copy_(traversability)
 
+    def clear_within(self, x_m: float, y_m: float, radius_m: float) -> int:
+        """Forget the cells whose centre lies within ``radius_m`` of (x_m, y_m) (world metres): they
+        become unknown and are observed afresh. Returns the number of cells cleared."""
+        origin_x, origin_y = self.grid_origin
+        centres = (
+            torch.arange(self.cells, device=self.device, dtype=torch.float64) + 0.5
+        ) * self.resolution_m
+        dx = centres + origin_x - x_m
+        dy = centres + origin_y - y_m
+        inside = (dy[:, None] ** 2 + dx[None, :] ** 2) <= radius_m**2
+        self._layers[:, inside] = math.nan
+        self._last_update[inside] = math.nan
+        return int(inside.sum())
+
     def snapshot(self) -> ElevationLayers:
         """Copies of all layers as numpy arrays with the map's geometry."""
         layers = self._layers.cpu().numpy().copy()

@@ -103,6 +103,12 @@ class PerceptionPipeline:
         """The latest world costmap (read-only snapshot; cheap when unchanged)."""
         return self.world_costmap.grid()
 
+    def clear_around(self, x_m: float, y_m: float, radius_m: float) -> None:
+        """Forget the map within ``radius_m`` of (x_m, y_m) (world metres), in the elevation map and
+        the costmap alike, so that the next scans observe it afresh (a ground recovery)."""
+        self.elevation_map.clear_within(x_m, y_m, radius_m)
+        self.world_costmap.clear_within(x_m, y_m, radius_m)
+
     def layers(self) -> ElevationLayers | None:
         """Copies of the elevation map's layers after the last accepted scan (None before it)."""
         return self._layers

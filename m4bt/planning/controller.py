@@ -255,6 +255,25 @@ class LocalController:
         best = int(np.argmin(np.where(valid, score, np.inf)))
         return ControlOutput(Twist2D(float(v[best]), float(w[best])), ControlStatus.RUNNING)
 
+    def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:
+        """Whether the footprint can move ``forward_m`` straight (negative: reverse) and then turn
+        ``turn_rad`` on the spot from ``pose`` without holding more obstacle cells than it does
+        now, checked every 2 cm and 0.05 rad (for the recovery moves of the tree)."""
+        if not (pose.is_finite() and math.isfinite(forward_m) and math.isfinite(turn_rad)):
+            return False
+        reach_m = abs(forward_m) + self.footprint.circumscribed_radius_m + 0.2
+        obstacles = _LocalWindow(grid, pose, reach_m, self._table, self.label_radius_m).obstacles_xy
+        steps = np.linspace(0.0, forward_m, max(2, math.ceil(abs(forward_m) / 0.02) + 1))
+        turns = np.linspace(0.0, turn_rad, max(2, math.ceil(abs(turn_rad) / 0.05) + 1))
+        x = np.concatenate([pose.x + steps * math.cos(pose.yaw), np.full(len(turns), pose.x)])
+        y = np.concatenate([pose.y + steps * math.sin(pose.yaw), np.full(len(turns), pose.y)])
+        x[len(steps) :] = x[len(steps) - 1]
+        y[len(steps) :] = y[len(steps) - 1]
+        yaw = np.concatenate([np.full(len(steps), pose.yaw), pose.yaw + turns])
+        hits = footprint_hits(self.footprint, x, y, yaw, obstacles)
+        hits_now = int(footprint_hits(self.footprint, pose.x, pose.y, pose.yaw, obstacles))
+        return bool(hits.max() <= hits_now)
+
     # ----------------------------------------------------------------- motions besides the arcs
 
     def _heading_error(self, pose: Pose2D, path: npt.NDArray[np.float64]) -> float:

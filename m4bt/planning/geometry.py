@@ -26,3 +26,12 @@ def closest_point(
     distance = np.hypot(*(closest - query).T)
     best = int(np.argmin(distance))
     return best + first_segment, closest[best], float(distance[best])
+
+
+def length_left_m(points: npt.NDArray[np.float64], query: npt.NDArray[np.float64]) -> float:
+    """Length (m) of the polyline ``points`` (K >= 1, 2) from the point nearest to ``query`` to its end."""
+    if len(points) < 2:
+        return 0.0
+    segment, closest, _ = closest_point(points, query)
+    arcs = arc_lengths(points)
+    return float(arcs[-1] - arcs[segment] - np.hypot(*(closest - points[segment])))

@@ -4,7 +4,8 @@ Both costs are energies in joules (``m4bt.planning.energy``): the ground cost is
 the planned ground path (``PlanResult.energy_j``), the aerial cost that of the direct hop,
 d * P_f / v_f + 2 * C_t. With hysteresis gamma: in ground mode, go aerial when aerial <
 ground; in aerial mode, go back to ground only when ground < gamma * aerial. The impassable
-check fires when the highest cost along the path exceeds ``ModeConfig.impassable_cost``.
+check fires when the highest cost along the path exceeds ``ModeConfig.impassable_cost``
+(optionally read on the costmap past the path's first metres, see :meth:`ModeSelector.impassable`).
 The tree's AerialCheaper and Impassable conditions call this service.
 """
 
@@ -12,9 +13,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+import numpy.typing as npt
+
 from m4bt.config import EnergyConfig, ModeConfig
 from m4bt.planning import energy as energy_model
-from m4bt.types import Mode, PlanResult
+from m4bt.planning import geometry
+from m4bt.types import CostGrid, Mode, PlanResult
 
 
 class ModeSelector:
@@ -42,6 +47,34 @@ class ModeSelector:
             return aerial_energy_j < ground_energy_j
         return not ground_energy_j < self._modes.hysteresis_gamma * aerial_energy_j
 
-    def impassable(self, plan: PlanResult) -> bool:
-        """True when ``plan`` found a path whose highest cell cost exceeds ``impassable_cost``."""
-        return plan.found and plan.max_cost > self._modes.impassable_cost
+    def impassable(self, plan: PlanResult, grid: CostGrid | None = None, skip_m: float = 0.0) -> bool:
+        """True when ``plan`` found a path whose highest cell cost exceeds ``impassable_cost``.
+
+        With ``grid``, the cost is read on it along the path's waypoints (every half cell),
+        leaving out the first ``skip_m`` metres and unknown cells; without, the plan's own
+        ``max_cost`` (the whole path) is judged.
+        """
+        if not plan.found:
+            return False
+        if grid is None:
+            return plan.max_cost > self._modes.impassable_cost
+        return _known_max_cost(plan.waypoints, grid, skip_m) > self._modes.impassable_cost
+
+
+def _known_max_cost(waypoints: npt.NDArray[np.float64], grid: CostGrid, skip_m: float) -> int:
+    """Highest known cost (0..100) on ``grid`` along the polyline past its first ``skip_m`` metres
+    (-1 when no known cell lies there; cells off the grid are unknown)."""
+    points = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)
+    if len(points) < 2:
+        return -1
+    arcs = geometry.arc_lengths(points)
+    s = np.arange(skip_m, arcs[-1] + 1e-9, grid.resolution_m / 2.0)
+    if len(s) == 0:
+        return -1
+    x, y = np.interp(s, arcs, points[:, 0]), np.interp(s, arcs, points[:, 1])
+    rows = np.floor((y - grid.origin_y_m) / grid.resolution_m).astype(np.int64)
+    cols = np.floor((x - grid.origin_x_m) / grid.resolution_m).astype(np.int64)
+    inside = (rows >= 0) & (rows < grid.shape[0]) & (cols >= 0) & (cols < grid.shape[1])
+    values = np.asarray(grid.data)[rows[inside], cols[inside]].astype(np.int64)
+    known = values[(values >= 0) & (values <= 100)]
+    return int(known.max()) if known.size else -1

@@ -160,6 +160,7 @@ class RemoteCostmap:
     def __init__(self, runtime: RosRuntime, config: M4Config, clock: RosClock) -> None:
         node = runtime.node
         self._grid = world_costmap(config)
+        self._initial_cost = config.costmap.initial_cost
         self._tolerance = config.ros.quaternion_norm_tolerance
         self.drops = DropCounter(
             f"{node.get_name()} {topics.COSTMAP}", clock, config.ros.drop_warning_period_s
@@ -181,6 +182,20 @@ class RemoteCostmap:
 
     def costmap(self) -> CostGrid:
         return self._grid
+
+    def clear_around(self, x_m: float, y_m: float, radius_m: float) -> None:
+        """Clear this executive's copy within ``radius_m`` of (x_m, y_m) to the initial cost. The
+        perception node owns the map: its next ``/m4bt/costmap`` (2 Hz) replaces the copy, so the
+        clearing lasts until then (the recovery's replan runs on the cleared copy)."""
+        grid = self._grid
+        res = grid.resolution_m
+        rows, cols = grid.shape
+        centre_x = grid.origin_x_m + (np.arange(cols) + 0.5) * res
+        centre_y = grid.origin_y_m + (np.arange(rows) + 0.5) * res
+        inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
+        data = np.array(grid.data, copy=True)
+        data[inside] = self._initial_cost
+        self._grid = CostGrid(data, res, grid.origin_x_m, grid.origin_y_m)
 
 
 class PathKeepingPlanner:

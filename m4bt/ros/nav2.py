@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from m4bt.config import ConfigError, M4Config
+from m4bt.planning.controller import LocalController
 from m4bt.ros.clock import RosClock
 from m4bt.ros.runtime import RosRuntime
 from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCode, Twist2D
@@ -61,7 +62,12 @@ class Nav2FollowPath:
         self._goal_handle: Any = None
         self._outcome: ControlOutput | None = None
         self._last_compute_s = -float("inf")
+        self._footprint_checker = LocalController.from_config(config)
         runtime.node.create_timer(self._period_s, self._watchdog)
+
+    def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:
+        """The recovery moves are m4bt's own: checked with the built-in controller's footprint."""
+        return self._footprint_checker.motion_is_safe(pose, grid, forward_m, turn_rad)
 
     def driving(self) -> bool:
         """True while a FollowPath goal is active: Nav2, not m4bt, commands the wheels."""

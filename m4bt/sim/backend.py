@@ -151,6 +151,9 @@ class RecordingPerception:
                     layers.elevation_m, layers.traversability, layers.origin_x_m, layers.origin_y_m
                 )
 
+    def clear_around(self, x_m: float, y_m: float, radius_m: float) -> None:
+        self.pipeline.clear_around(x_m, y_m, radius_m)
+
     def costmap(self) -> CostGrid:
         grid = self.pipeline.costmap()
         pose = self.robot_pose()
@@ -272,6 +275,9 @@ class RecordingController:
     def reset(self) -> None:
         self.controller.reset()
 
+    def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:
+        return self.controller.motion_is_safe(pose, grid, forward_m, turn_rad)
+
     def compute(
         self, pose: Pose2D, velocity: Twist2D, path_xy: FloatArray, grid: CostGrid, now_s: float
     ) -> ControlOutput:
@@ -355,9 +361,7 @@ class SimBackend:
             fence_m=world.extent_m,
             fence_cost=config.planner.lethal_cost,
         )
-        self.controller = RecordingController(
-            LocalController.from_config(config), self.wall
-        )
+        self.controller = RecordingController(LocalController.from_config(config), self.wall)
         self.services = Services(
             robot=self.robot,
             perception=self.perception,

@@ -97,6 +97,11 @@ class FakePerception:
     def costmap(self) -> CostGrid:
         return self.grid
 
+    cleared: list[tuple[float, float, float]] = field(default_factory=list)
+
+    def clear_around(self, x_m: float, y_m: float, radius_m: float) -> None:
+        self.cleared.append((x_m, y_m, radius_m))
+
 
 @dataclass
 class FakePlanner:
@@ -125,6 +130,14 @@ class FakeController:
         self.steps.append(now_s)
         return self.outputs.pop(0) if len(self.outputs) > 1 else self.outputs[0]
 
+    safe_up_to_m: float = float("inf")
+    """motion_is_safe answers True for reverses up to this long (m) and for every turn."""
+    safety_checks: list[tuple[float, float]] = field(default_factory=list)
+
+    def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:
+        self.safety_checks.append((forward_m, turn_rad))
+        return abs(forward_m) <= self.safe_up_to_m
+
 
 @dataclass
 class FakeModeSelector:
@@ -139,7 +152,10 @@ class FakeModeSelector:
         self.decisions.append((mode, ground_energy_j, aerial_energy_j))
         return aerial_energy_j < ground_energy_j
 
-    def impassable(self, plan: PlanResult) -> bool:
+    skips_m: list[float] = field(default_factory=list)
+
+    def impassable(self, plan: PlanResult, grid: CostGrid | None = None, skip_m: float = 0.0) -> bool:
+        self.skips_m.append(skip_m)
         return plan.max_cost > self.impassable_above
 
 

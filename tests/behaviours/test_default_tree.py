@@ -46,6 +46,10 @@ def scripts(**overrides: Script) -> dict[str, Any]:
         "ComputeGroundPath": script(SUCCESS),
         "FollowPath": script(RUNNING),
         "GoalReached": script(FAILURE),
+        "RecoveryAllowed": script(FAILURE),
+        "ClearCostmapAroundRobot": script(SUCCESS),
+        "BackUp": script(RUNNING, SUCCESS),
+        "TurnToGoal": script(RUNNING, SUCCESS),
         "StopRobot": script(SUCCESS),
         "ToAerial": script(RUNNING, SUCCESS),
         "FlyToTarget": script(RUNNING, RUNNING, SUCCESS),
@@ -297,8 +301,25 @@ def by_hand(leaf: Mapping[str, Behaviour]) -> Behaviour:
         memory=False,
         children=[leaf["ComputeGroundPath"], leaf["FollowPath"], leaf["GoalReached"]],
     )
+    recovery = seq(
+        "GroundRecovery",
+        memory=True,
+        children=[
+            leaf["RecoveryAllowed"],
+            leaf["ClearCostmapAroundRobot"],
+            dec.FailureIsSuccess("TryBackUp", leaf["BackUp"]),
+            dec.FailureIsSuccess("TryTurnToGoal", leaf["TurnToGoal"]),
+        ],
+    )
+    ground_with_recovery = sel(
+        "GroundWithRecovery",
+        memory=True,
+        children=[ground, dec.SuccessIsFailure("RecoverThenRetry", recovery)],
+    )
     navigate_to_goal = seq(
-        "NavigateToGoal", memory=False, children=[bypass, dec.FailureIsRunning("RetryGround", ground)]
+        "NavigateToGoal",
+        memory=False,
+        children=[bypass, dec.FailureIsRunning("RetryGround", ground_with_recovery)],
     )
     visit = seq("VisitGoal", memory=True, children=[leaf["NextGoal"], navigate_to_goal])
     navigate = sel(
@@ -322,9 +343,10 @@ SCENARIOS: dict[str, dict[str, Script]] = {
         Impassable=fires_on_third_tick(),
         ToAerial=script(RUNNING, step(FAILURE, reason=ReasonCode.TRANSFORM_TIMEOUT)),
     ),
-    "controller aborts, flight fails": dict(
+    "controller aborts, a recovery runs, then flight fails": dict(
         FollowPath=script(RUNNING, step(FAILURE, reason=ReasonCode.CONTROLLER_ABORTED), RUNNING),
-        ControllerAborted=script(FAILURE, FAILURE, FAILURE, SUCCESS),
+        RecoveryAllowed=script(SUCCESS, then=FAILURE),
+        ControllerAborted=script(FAILURE, FAILURE, FAILURE, FAILURE, FAILURE, FAILURE, SUCCESS),
         FlyToTarget=script(RUNNING, step(FAILURE, reason=ReasonCode.FLIGHT_FAILED)),
     ),
 }

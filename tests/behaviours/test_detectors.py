@@ -164,3 +164,48 @@ def test_thresholds_come_from_the_config() -> None:
     assert RetryLoopMonitor.from_config(config).aborts == 3
     monitor = SpinMonitor.from_config(config)
     assert feed_spin(monitor, 0.0, 1.2, v=0.0, w=0.5)
+
+
+def test_a_commanded_turn_on_the_spot_is_no_spin() -> None:
+    """The controller turns the robot round on the spot (a goal behind it): the measured yaw rate
+    is the commanded one, so no sighting counts, however long it turns."""
+    monitor = SpinMonitor.from_config(CONFIG)
+    for i in range(60):
+        assert not monitor.observe(i * 0.1, 0.0, 0.8, commanded_w_rad_s=0.8)
+    assert monitor.sightings == 0
+
+
+@pytest.mark.parametrize("commanded_w", [0.0, -0.5])
+def test_a_yaw_without_or_against_the_command_is_a_spin(commanded_w: float) -> None:
+    monitor = SpinMonitor.from_config(CONFIG)
+    fired = False
+    for i in range(26):
+        fired = monitor.observe(i * 0.1, 0.0, 0.5, commanded_w_rad_s=commanded_w)
+    assert fired
+
+
+def test_following_a_detour_is_progress_even_when_the_goal_stays_as_far() -> None:
+    """Round rubble on a detour: the straight distance to the goal barely changes for 20 s, but the
+    path left shrinks at 0.2 m/s, so the robot is never stuck."""
+    monitor = StuckMonitor.from_config(CONFIG)
+    for i in range(200):
+        assert not monitor.observe(i * 0.1, (5.0, 0.0), 4.0 + 0.01 * math.sin(i / 7), 8.0 - 0.02 * i)
+
+
+def test_a_stall_on_the_path_fires_within_the_window() -> None:
+    monitor = StuckMonitor.from_config(CONFIG)
+    fired_at = None
+    for i in range(150):
+        t = i * 0.1
+        if monitor.observe(t, (5.0, 0.0), 4.0, 6.0 + 0.01 * math.sin(t)) and fired_at is None:
+            fired_at = t
+    assert fired_at is not None and fired_at <= CONFIG.stuck_window_s + 1e-9
+
+
+def test_a_path_that_grows_longer_is_no_progress() -> None:
+    """Replans that lengthen the path while the robot stands: the path left grows, the distance stays."""
+    monitor = StuckMonitor.from_config(CONFIG)
+    fired = False
+    for i in range(120):
+        fired = monitor.observe(i * 0.1, (5.0, 0.0), 4.0, 6.0 + 0.01 * i)
+    assert fired

@@ -265,7 +265,12 @@ def test_all_goals_reached_waits_for_the_transform_back_to_ground(rig: Rig) -> N
 
 def test_built_directly_a_leaf_takes_its_default_ports_and_rejects_unknown_ones(rig: Rig) -> None:
     leaf = FollowPath("FollowPath", context=rig.context)
-    assert leaf.ports == {"path": "/path", "odometry": "/odometry", "abort": "/nav_abort"}
+    assert leaf.ports == {
+        "path": "/path",
+        "odometry": "/odometry",
+        "abort": "/nav_abort",
+        "command": "/cmd_vel",
+    }
     remapped = FollowPath("F", ports={"path": "/other/path"}, context=rig.context)
     assert remapped.key("path") == "/other/path"
     with pytest.raises(TypeError, match="unknown ports"):

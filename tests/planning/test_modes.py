@@ -10,7 +10,7 @@ import pytest
 
 from m4bt.config import EnergyConfig, ModeConfig
 from m4bt.planning.modes import ModeSelector
-from m4bt.types import Mode, PlanResult, ReasonCode
+from m4bt.types import CostGrid, Mode, PlanResult, ReasonCode
 
 SELECTOR = ModeSelector(ModeConfig(), EnergyConfig())
 
@@ -58,3 +58,18 @@ def test_impassable_when_the_max_cost_exceeds_80() -> None:
 def test_bad_gamma_is_refused() -> None:
     with pytest.raises(ValueError, match="hysteresis_gamma"):
         ModeSelector(dataclasses.replace(ModeConfig(), hysteresis_gamma=1.5), EnergyConfig())
+
+
+def test_impassable_ahead_leaves_out_the_ground_under_the_robot() -> None:
+    """Read on the costmap, the path's first metres (the robot's own ring of unseen, dear ground)
+    and unknown cells are not judged; a dear cell farther on is."""
+    data = np.zeros((10, 40), dtype=np.int8)
+    data[:, 0:5] = 95  # the ring round the robot at x < 0.5
+    data[:, 20:22] = -1  # unknown at x in [2.0, 2.2)
+    grid = CostGrid(data, 0.1, 0.0, 0.0)
+    path = PlanResult(ReasonCode.NONE, np.array([[0.05, 0.5], [3.95, 0.5]]), max_cost=95)
+    assert SELECTOR.impassable(path)  # the plan's own maximum counts the ring
+    assert not SELECTOR.impassable(path, grid, skip_m=0.66)
+    data[5, 30] = 85
+    assert SELECTOR.impassable(path, grid, skip_m=0.66)
+    assert not SELECTOR.impassable(PlanResult(ReasonCode.NO_PATH, np.zeros((0, 2))), grid, 0.66)
