@@ -13,7 +13,15 @@ Figures (one JSON object with ``--json``), over the generated worlds unless name
 - ``success_rate``: share of our runs that SUCCEEDED; ``baseline_success_rate`` likewise.
 - ``lethal_contacts``: contacts with impassable ground summed over our runs (all worlds).
 - ``realtime_factor``: median of sim time / wall time over our runs (all worlds), at the
-  fidelity in ``fidelity`` (every 20,000-point scan fused at 10 Hz, ...).
+  fidelity in ``fidelity`` (every 20,000-point scan fused at 10 Hz, ...); ``realtime_factor_min``
+  the slowest run's.
+- The oracle (:mod:`benchmarks.oracle`, on each world's true heights and materials):
+  ``ground_worlds``, the generated worlds where a ground route exists and is cheaper than flying
+  on every leg; ``ground_success_rate``, the share of those we reached with no flight;
+  ``unneeded_flights``, our flights there; ``energy_vs_oracle``, our total energy over the
+  oracle's (the cheaper of its ground route and flying, per leg) on the generated worlds.
+- ``controller_aborts`` (the controller gave up, before any recovery), ``stuck_fired`` and
+  ``recoveries`` (ground recoveries started): counts over all our runs.
 - ``terrain_cost_reduction_pct`` / ``distance_increase_pct``: ours against the baseline,
   summed over the worlds where both succeeded (terrain cost of the driven ground path on the
   world's reference costmap; distance driven plus flown).
@@ -30,14 +38,16 @@ import dataclasses
 import statistics
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
+from benchmarks.oracle import oracle_legs
 from m4bt.config import apply_overrides
-from m4bt.executive import EventLog, Mission, load_mission, run_mission
+from m4bt.executive import Event, EventLog, Mission, load_mission, run_mission
 from m4bt.report import EVENTS_FILE, build_summary, write_run_folder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,8 +77,13 @@ TIME_LIMIT_S = 150.0
 SIM_CONFIG = {
     "executive": {"tick_rate_hz": 20.0},
     "costmap": {"initial_cost": -1, "warmup_updates": 6},
-    "elevation_map": {"time_variance_m2_per_s": 0.0},
-    "planner": {"unknown_cost": 5, "lethal_cost": 81, "inflation_radius_m": 0.4, "footprint_clearance_m": 0.1},
+    "elevation_map": {"time_variance_m2_per_s": 0.0, "robot_ground_radius_m": 0.4},
+    "planner": {
+        "unknown_cost": 5,
+        "lethal_cost": 81,
+        "inflation_radius_m": 0.4,
+        "footprint_search": True,
+    },
     "detectors": {"spin_duration_s": 3.0},
     "perception": {"traversability_period_s": 0.45, "torch_threads": 1},
 }
@@ -172,12 +187,15 @@ def run_one(mission: Mission, world: str, planner: str, reports: Path | None = N
     from m4bt.sim.backend import create_backend  # torch and numba: only when a run starts
 
     backend = create_backend(mission)
+    start = backend.world.start
+    legs = oracle_legs(backend.world, mission.config, (start.x, start.y), mission.goals)
     folder = reports / f"{world}-{planner}" if reports is not None else None
     events = EventLog.to_file(backend.clock, folder / EVENTS_FILE) if folder else EventLog(backend.clock)
     result = run_mission(mission, backend, events=events)
     events.close()
     record = backend.run_record()
     backend.close()
+    counts = event_counts(events.events)
     if folder is not None:
         summary = write_run_folder(folder, mission.file, result, events.events, record, mission.config.report)
     else:
@@ -195,6 +213,15 @@ def run_one(mission: Mission, world: str, planner: str, reports: Path | None = N
         "terrain_cost": summary["terrain_cost"],
         "lethal_contacts": summary["lethal_contacts"],
         "mode_switches": summary["mode_switches"],
+        "flights": sum(1 for switch in summary["mode_switch_list"] if switch["to"] == "aerial"),
+        **counts,
+        "oracle": {
+            "ground_route": all(leg.ground_route for leg in legs),
+            "ground_cheaper": all(leg.ground_cheaper for leg in legs),
+            "energy_j": round(sum(leg.best_j for leg in legs), 1),
+            "ground_j": [round(leg.ground_j, 1) if leg.ground_route else None for leg in legs],
+            "aerial_j": [round(leg.aerial_j, 1) for leg in legs],
+        },
         "wall_s": summary["wall_s"],
         "realtime_factor": summary["realtime_factor"],
         "fidelity": summary["fidelity"],
@@ -202,6 +229,42 @@ def run_one(mission: Mission, world: str, planner: str, reports: Path | None = N
         "traversability_rate_hz": summary["perception"]["traversability_rate_hz"],
         "planning_rate_hz": summary["planning"]["rate_hz"],
         "control_rate_hz": summary["control"]["rate_hz"],
+    }
+
+
+def event_counts(events: Sequence[Event]) -> dict[str, int]:
+    """Controller aborts (FollowPath failures, before any recovery), STUCK firings and ground
+    recoveries started, counted in a run's events."""
+    return {
+        "controller_aborts": sum(
+            1 for e in events if e.kind == "status" and e.node.endswith("/FollowPath") and e.new == "FAILURE"
+        ),
+        "stuck_fired": sum(
+            1 for e in events if e.kind == "detector_fired" and e.detail.get("reason") == "STUCK"
+        ),
+        "recoveries": sum(1 for e in events if e.kind == "recovery_started"),
+    }
+
+
+def oracle_figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Our runs against the oracle (docs/missions.md): over the worlds where a ground route exists
+    and is cheaper than flying, the share reached without a flight and the flights there; the
+    counts over every run; our total energy over the oracle's."""
+    ground_worlds = [run for run in runs if run["oracle"]["ground_cheaper"]]
+    oracle_j = sum(run["oracle"]["energy_j"] for run in runs)
+    ours_j = sum(run["energy_j"]["total"] for run in runs)
+    return {
+        "ground_worlds": len(ground_worlds),
+        "ground_success_rate": round(
+            sum(1 for run in ground_worlds if run["outcome"] == "SUCCEEDED" and run["flights"] == 0)
+            / len(ground_worlds),
+            3,
+        )
+        if ground_worlds
+        else None,
+        "unneeded_flights": sum(run["flights"] for run in ground_worlds),
+        "energy_vs_oracle": round(ours_j / oracle_j, 3) if oracle_j else None,
+        "oracle_energy_j": round(oracle_j, 1),
     }
 
 
@@ -276,6 +339,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             round(statistics.median(run["realtime_factor"] for run in ours_all), 3) if ours_all else 0.0
         ),
         "realtime_factor_min": round(min((run["realtime_factor"] for run in ours_all), default=0.0), 3),
+    }
+    figures |= oracle_figures(ours)
+    figures |= {
+        key: sum(run[key] for run in ours_all) for key in ("controller_aborts", "stuck_fired", "recoveries")
     }
     figures |= comparison(ours, base)
     figures |= {

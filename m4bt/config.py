@@ -154,12 +154,11 @@ class PlannerConfig:
     """Cost the search gives a cell next to an impassable one (below ``lethal_cost``)."""
     inflation_decay_per_m: float = 8.0
     """The inflation cost falls as exp(-this * (d - one cell)) with the distance d (m)."""
-    footprint_clearance_m: float = 0.0
-    """Cells whose centre lies within this distance (m) of an impassable cell are impassable for
-    the search, so that the controller's footprint check fits wherever a path leads (0: off, the
-    thesis's planner). ``m4bt.planning.footprint.search_clearance_m`` gives what the footprint
-    needs: width / 2 + padding - (label radius - one cell) = 0.285 - 0.185 = 0.1 m on the 0.1 m
-    costmap (one cell); the simulated missions use it."""
+    footprint_search: bool = False
+    """Plan with the robot's footprint (``m4bt.planning.footprint.FootprintSearch``): cells whose
+    centre lies within the padded half-width (0.285 m) of the controller's obstacle estimate are
+    impassable for the search, so that every path can be followed by a controller that checks
+    the rectangle (False: the thesis's point planner; the simulated missions use True)."""
 
 
 @dataclass(frozen=True)

@@ -278,10 +278,6 @@ class GroundPlanner:
         goal = self._cell_of(grid, goal_xy)
         if goal is None:
             return failed(ReasonCode.GOAL_OUT_OF_MAP)
-        if self._table[codes2d[start]] < 0 <= self._table[measured_codes[start]]:
-            # Inflation's footprint clearance never takes the robot's own cell: it stands there.
-            codes2d = codes2d.copy()
-            codes2d[start] = measured_codes[start]
         if self._table[codes2d[start]] < 0:
             return failed(ReasonCode.START_LETHAL)
         if self._table[codes2d[goal]] < 0:

@@ -17,13 +17,12 @@ line, a geofence, a costmap from another source) are obstacles themselves, so th
 drops a lethal cell unexplained. A pose collides when the centre of an obstacle cell lies inside
 the rectangle grown by ``controller.footprint_padding_m`` on every side.
 
-The search's side of it (``planner.footprint_clearance_m``, :func:`search_clearance_m`): a robot
-centred at distance d from the lethal band has the obstacle estimate about
-``d + label_radius_m - resolution`` away, so its sides clear it when d is at least
-``width / 2 + padding - (label_radius_m - resolution)``: 0.1 m (one cell) with the defaults.
-Cells nearer to a lethal cell than that are lethal for the search, so every path the planner
-returns can be followed by a controller that checks the rectangle; the rectangle's length is
-the controller's to align (it turns on the spot where the inscribed disc is not enough).
+The search's side of it (``planner.footprint_search``, :class:`FootprintSearch`): the cells
+whose centre lies within the padded half-width of the obstacle estimate are lethal for the
+search, so every path the planner returns keeps the rectangle's sides clear of what the
+controller checks; the rectangle's length is the controller's to align (it turns on the spot
+where the inscribed disc is not enough). The robot's own surroundings (within the half-width of
+the start) are left as they are, so that a robot standing close to an obstacle can still leave.
 """
 
 from __future__ import annotations
@@ -37,6 +36,7 @@ import numpy.typing as npt
 from scipy import ndimage
 
 from m4bt.config import M4Config
+from m4bt.types import CostGrid
 
 
 def label_radius_m(config: M4Config) -> float:
@@ -114,10 +114,45 @@ def _disc(radius_cells: float) -> npt.NDArray[np.bool_]:
     return disc
 
 
-def search_clearance_m(footprint: Footprint, label_radius: float, resolution_m: float) -> float:
-    """Distance (m) from the lethal band within which the search must not place the robot's centre,
-    so that the rectangle's sides clear the obstacle estimate (see the module docstring)."""
-    return max(0.0, footprint.half_width_m - max(0.0, label_radius - resolution_m))
+class FootprintSearch:
+    """Makes a costmap the search's: lethal wherever the padded rectangle's sides would meet the
+    obstacle estimate (see the module docstring). Works on the bounding box of the lethal cells."""
+
+    def __init__(self, footprint: Footprint, label_radius: float, lethal_cost: int) -> None:
+        self.footprint = footprint
+        self.label_radius_m = label_radius
+        self.lethal_cost = lethal_cost
+
+    @classmethod
+    def from_config(cls, config: M4Config) -> FootprintSearch:
+        return cls(Footprint.from_config(config), label_radius_m(config), config.planner.lethal_cost)
+
+    def apply(self, grid: CostGrid, start_xy: tuple[float, float]) -> CostGrid:
+        """``grid`` (a copy) with the cells within the half-width of the obstacle estimate set to
+        ``lethal_cost``, except those within the half-width of ``start_xy``; ``grid`` itself when
+        nothing changes."""
+        data = np.asarray(grid.data)
+        res = grid.resolution_m
+        lethal = (data >= self.lethal_cost) & (data <= 100)
+        rows, cols = np.nonzero(lethal)
+        if len(rows) == 0:
+            return grid
+        reach_m = self.footprint.half_width_m
+        margin = math.ceil((self.label_radius_m + reach_m) / res) + 2
+        r0, r1 = max(int(rows.min()) - margin, 0), min(int(rows.max()) + margin + 1, data.shape[0])
+        c0, c1 = max(int(cols.min()) - margin, 0), min(int(cols.max()) + margin + 1, data.shape[1])
+        obstacles = obstacle_mask(lethal[r0:r1, c0:c1], res, self.label_radius_m)
+        near = ndimage.binary_dilation(obstacles, structure=_disc(reach_m / res))
+        centre_x = grid.origin_x_m + (np.arange(c0, c1) + 0.5) * res
+        centre_y = grid.origin_y_m + (np.arange(r0, r1) + 0.5) * res
+        near &= np.hypot(centre_x[None, :] - start_xy[0], centre_y[:, None] - start_xy[1]) > reach_m
+        window = data[r0:r1, c0:c1]
+        raise_to_lethal = near & (window >= 0) & (window < self.lethal_cost)
+        if not raise_to_lethal.any():
+            return grid
+        result = data.copy()
+        result[r0:r1, c0:c1][raise_to_lethal] = self.lethal_cost
+        return CostGrid(result, res, grid.origin_x_m, grid.origin_y_m)
 
 
 @numba.njit(cache=True, nogil=True)

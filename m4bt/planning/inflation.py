@@ -15,10 +15,6 @@ next to an obstacle and stays below ``lethal_cost``. A cell keeps its own cost w
 higher; an unknown cell becomes known at C_infl when C_infl is above ``unknown_cost``.
 Impassable cells themselves are unchanged.
 
-The footprint's share (``footprint_clearance_m``, see :mod:`m4bt.planning.footprint`): cells
-whose centre lies within that distance of an impassable cell become impassable for the search,
-so that the rectangle the controller checks fits wherever the path leads.
-
 Inflation steers the search only: the planner measures the path it finds (length, terrain cost,
 energy) on the costmap as it is, so the energies that the mode selector compares with flight
 are the terrain's, not the inflation's.
@@ -50,28 +46,22 @@ def validate_inflation(planner: PlannerConfig) -> None:
         )
     if not (math.isfinite(planner.inflation_decay_per_m) and planner.inflation_decay_per_m >= 0.0):
         raise ValueError(f"planner.inflation_decay_per_m must be >= 0, found {planner.inflation_decay_per_m}")
-    if not (math.isfinite(planner.footprint_clearance_m) and planner.footprint_clearance_m >= 0.0):
-        raise ValueError(f"planner.footprint_clearance_m must be >= 0, found {planner.footprint_clearance_m}")
 
 
 def inflation_profile(planner: PlannerConfig, resolution_m: float) -> npt.NDArray[np.uint8]:
-    """The code spread to each cell offset (2R + 1, 2R + 1) around an impassable cell: C_infl, or
-    ``lethal_cost`` within ``footprint_clearance_m``; R = the larger radius in cells.
+    """C_infl of each cell offset (2R + 1, 2R + 1) around an impassable cell; R = radius in cells.
 
-    Empty (0 x 0) when both are off (radii below one cell, or zero cost and no clearance)."""
-    inflation_m = planner.inflation_radius_m if planner.inflation_cost > 0 else 0.0
-    radius_cells = int(max(inflation_m, planner.footprint_clearance_m) / resolution_m + 1e-9)
-    if radius_cells < 1:
+    Empty (0 x 0) when inflation is off (radius below one cell or zero cost)."""
+    radius_cells = int(planner.inflation_radius_m / resolution_m + 1e-9)
+    if radius_cells < 1 or planner.inflation_cost == 0:
         return np.zeros((0, 0), dtype=np.uint8)
     offsets = np.arange(-radius_cells, radius_cells + 1)
     distance_m = np.hypot(offsets[:, None], offsets[None, :]) * resolution_m
     cost = np.floor(
         planner.inflation_cost * np.exp(-planner.inflation_decay_per_m * (distance_m - resolution_m)) + 1e-9
     )
-    cost[(distance_m > inflation_m + 1e-9) | (distance_m == 0.0)] = 0
-    cost = np.clip(cost, 0, planner.inflation_cost)
-    cost[(distance_m <= planner.footprint_clearance_m + 1e-9) & (distance_m > 0.0)] = planner.lethal_cost
-    return cost.astype(np.uint8)
+    cost[(distance_m > planner.inflation_radius_m + 1e-9) | (distance_m == 0.0)] = 0
+    return np.clip(cost, 0, planner.inflation_cost).astype(np.uint8)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -40,6 +40,7 @@ from m4bt.hardware.estimation import StateEstimator
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.planning.astar import GroundPlanner
 from m4bt.planning.controller import LocalController
+from m4bt.planning.footprint import FootprintSearch
 from m4bt.planning.modes import ModeSelector
 from m4bt.planning.replanning import PathKeeper
 from m4bt.ros import topics
@@ -201,6 +202,8 @@ class RemoteCostmap:
 class PathKeepingPlanner:
     """The A* planner behind :class:`PathKeeper`, publishing the path it chooses on ``/m4bt/path``.
 
+    With ``planner.footprint_search`` each request plans on the grid made the search's (the
+    robot's footprint, :class:`~m4bt.planning.footprint.FootprintSearch`), as on the simulator.
     The path being followed is kept unless a new one is clearly better (docs/planning.md);
     each chosen path that differs from the one before is published (latched, so a late RViz
     gets it). ``plan`` runs in the leaves' worker thread; rclpy's ``publish`` is thread-safe.
@@ -209,6 +212,9 @@ class PathKeepingPlanner:
     def __init__(self, runtime: RosRuntime, config: M4Config) -> None:
         self._planner = GroundPlanner(config.planner, config.energy)
         self._keeper = PathKeeper(config.planner, config.energy)
+        self._footprint_search = (
+            FootprintSearch.from_config(config) if config.planner.footprint_search else None
+        )
         self._frame = config.ros.map_frame
         self._clock = RosClock(runtime.node.get_clock())
         self._publisher = runtime.node.create_publisher(Path, topics.PATH, latched_qos())
@@ -218,6 +224,8 @@ class PathKeepingPlanner:
         self.paths_published = 0
 
     def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
+        if self._footprint_search is not None:
+            grid = self._footprint_search.apply(grid, start_xy)
         fresh = self._planner.plan(grid, start_xy, goal_xy)
         current = self._current if goal_xy == self._current_goal else None
         chosen = self._keeper.choose(current, fresh, grid)

@@ -40,6 +40,7 @@ from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.planning.astar import GroundPlanner
 from m4bt.planning.controller import LocalController
 from m4bt.planning.energy import path_metrics
+from m4bt.planning.footprint import FootprintSearch
 from m4bt.planning.modes import ModeSelector
 from m4bt.planning.replanning import PathKeeper
 from m4bt.report import ENERGY_MODES, GridLayer, PlanRecord, RunRecord, Timeline, TimelinePhase
@@ -191,6 +192,9 @@ class KeepingPlanner:
     the current path to the same goal unless the new one is clearly better or the current one
     is no longer valid.
 
+    With ``footprint_search`` the grid is then made the search's (the robot's footprint against
+    the controller's obstacle estimate, :class:`~m4bt.planning.footprint.FootprintSearch`).
+
     A found path ends at the goal itself: the planner's waypoints end at the centre of the goal's
     cell, up to 0.07 m from the goal, while the controller stops within its goal tolerance of the
     path's end and GoalReached asks for that tolerance from the goal, so the robot could stop
@@ -205,12 +209,14 @@ class KeepingPlanner:
         clock: Clock,
         fence_m: tuple[float, float, float, float] | None = None,
         fence_cost: int = 100,
+        footprint_search: FootprintSearch | None = None,
     ) -> None:
         self.planner = planner
         self.keeper = keeper
         self.clock = clock
         self.fence_m = fence_m
         self.fence_cost = fence_cost
+        self.footprint_search = footprint_search
         self.records: list[PlanRecord] = []
         self._current: PlanResult | None = None
         self._current_goal: tuple[float, float] | None = None
@@ -233,6 +239,8 @@ class KeepingPlanner:
 
     def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
         grid = self.fenced(grid)
+        if self.footprint_search is not None:
+            grid = self.footprint_search.apply(grid, start_xy)
         fresh = self.planner.plan(grid, start_xy, goal_xy)
         current = self._current if goal_xy == self._current_goal else None
         chosen = _ending_at(self.keeper.choose(current, fresh, grid), goal_xy)
@@ -360,6 +368,7 @@ class SimBackend:
             self.clock,
             fence_m=world.extent_m,
             fence_cost=config.planner.lethal_cost,
+            footprint_search=FootprintSearch.from_config(config) if config.planner.footprint_search else None,
         )
         self.controller = RecordingController(LocalController.from_config(config), self.wall)
         self.services = Services(

@@ -1,0 +1,55 @@
+"""The missions bench's oracle on small true worlds: a ground route where one exists, at 150 J/m,
+none through a wall or over cloth, and the cheaper of the ground route and flying per leg."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from benchmarks.oracle import oracle_legs
+from m4bt.config import M4Config
+from m4bt.planning.energy import aerial_energy_j
+from m4bt.sim.world import load_world
+
+CONFIG = M4Config()
+
+
+def world_file(tmp_path: Path, features: list[dict[str, object]]) -> Path:
+    path = tmp_path / "world.yaml"
+    world = {"size_m": [8.0, 4.0], "start": {"x": 1.0, "y": 2.0, "yaw_rad": 0.0}, "features": features}
+    path.write_text(yaml.safe_dump({"world": world}), encoding="utf-8")
+    return path
+
+
+def test_open_floor_has_a_straight_ground_route_at_the_drive_energy(tmp_path: Path) -> None:
+    world = load_world(world_file(tmp_path, []), CONFIG)
+    (leg,) = oracle_legs(world, CONFIG, (1.0, 2.0), ((7.0, 2.0),))
+    drive_j_per_m = CONFIG.energy.drive_power_w / CONFIG.energy.drive_speed_mps
+    assert leg.ground_route and leg.ground_cheaper
+    assert leg.ground_j == pytest.approx(6.0 * drive_j_per_m, rel=0.03)
+    assert leg.aerial_j == pytest.approx(aerial_energy_j(6.0, CONFIG.energy))
+    assert leg.best_j == leg.ground_j
+
+
+def test_a_wall_across_the_world_leaves_only_flying(tmp_path: Path) -> None:
+    wall = {"type": "wall", "x0": 4.0, "y0": 0.0, "x1": 4.0, "y1": 4.0}
+    world = load_world(world_file(tmp_path, [wall]), CONFIG)
+    (leg,) = oracle_legs(world, CONFIG, (1.0, 2.0), ((7.0, 2.0),))
+    assert not leg.ground_route and not leg.ground_cheaper
+    assert math.isinf(leg.ground_j) and leg.best_j == leg.aerial_j
+
+
+def test_a_gap_narrower_than_the_footprint_is_no_route_and_a_leg_past_it_drives(
+    tmp_path: Path,
+) -> None:
+    walls = [
+        {"type": "wall", "x0": 4.0, "y0": 0.0, "x1": 4.0, "y1": 1.8},
+        {"type": "wall", "x0": 4.0, "y0": 2.25, "x1": 4.0, "y1": 4.0},  # a 0.35 m gap
+    ]
+    world = load_world(world_file(tmp_path, walls), CONFIG)
+    legs = oracle_legs(world, CONFIG, (1.0, 2.0), ((7.0, 2.0), (7.0, 3.0)))
+    assert not legs[0].ground_route
+    assert legs[1].ground_route and legs[1].ground_cheaper  # the second leg starts past the wall
