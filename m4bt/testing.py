@@ -214,19 +214,37 @@ _STATUS_PATTERN = re.compile(
 )
 
 
+def is_key_pattern(pattern: str) -> bool:
+    """Whether ``pattern`` is a blackboard pattern (``/key`` or ``/key=VALUE``), not a node path.
+
+    A node path also starts with ``/``; it is told apart by the ``:STATUS`` before any ``=``.
+    """
+    return pattern.startswith("/") and ":" not in pattern.partition("=")[0]
+
+
+def node_matches(path: str, node_pattern: str) -> bool:
+    """Whether the node ``path`` matches ``node_pattern``: a glob over the path or the name, or a
+    path suffix."""
+    return (
+        fnmatch.fnmatchcase(path, node_pattern)
+        or fnmatch.fnmatchcase(path.rsplit("/", 1)[-1], node_pattern)
+        or path.endswith("/" + node_pattern)
+    )
+
+
 def event_matches(event: Event, pattern: str) -> bool:
     """Whether ``event`` matches ``pattern``.
 
-    * ``"NODE:STATUS"``: NODE went to STATUS. NODE is a glob over the node's name or path, or
-      a path suffix (``"GroundNavigation"``, ``"*/AerialNeeded/Spin"``). STATUS is SUCCESS,
-      FAILURE, RUNNING, INVALID or ``*``.
+    * ``"NODE:STATUS"``: NODE went to STATUS. NODE is a glob over the node's name or path
+      (``"/Mission/Navigate/AerialNeeded/Spin"``), or a path suffix (``"GroundNavigation"``,
+      ``"*/AerialNeeded/Spin"``). STATUS is SUCCESS, FAILURE, RUNNING, INVALID or ``*``.
     * ``"NODE:OLD->NEW"``: that exact transition; ``"NODE:FAILURE[TRANSFORM_TIMEOUT]"``: with
       that reason.
     * ``"/key"``: the blackboard key changed; ``"/key=VALUE"``: changed to a value whose JSON
       form (strings without quotes) is VALUE, e.g. ``"/switch_reason=NO_PATH"``.
     * ``"kind:NAME"`` for other events, e.g. ``"detector_fired:NoPathTwice"``.
     """
-    if pattern.startswith("/"):
+    if is_key_pattern(pattern):
         if event.kind != "blackboard":
             return False
         key, has_value, expected = pattern.partition("=")
@@ -238,12 +256,7 @@ def event_matches(event: Event, pattern: str) -> bool:
         return shown == expected
     match = _STATUS_PATTERN.match(pattern)
     if match is not None and event.kind == "status":
-        node = match["node"]
-        if not (
-            fnmatch.fnmatchcase(event.node, node)
-            or fnmatch.fnmatchcase(event.node.rsplit("/", 1)[-1], node)
-            or event.node.endswith("/" + node)
-        ):
+        if not node_matches(event.node, match["node"]):
             return False
         for part, actual in (("old", event.old), ("new", event.new), ("reason", event.reason)):
             wanted = match[part]
@@ -251,7 +264,7 @@ def event_matches(event: Event, pattern: str) -> bool:
                 return False
         return True
     kind, _, node = pattern.partition(":")
-    return event.kind == kind and (not node or fnmatch.fnmatchcase(event.node, node))
+    return event.kind == kind and (not node or node_matches(event.node, node))
 
 
 def _compact(value: Any) -> str:
@@ -328,6 +341,7 @@ class TreeHarness:
         if callable(until) and not isinstance(until, Status):
             return until
         if isinstance(until, str) and (":" in until or until.startswith("/")):
+            self.check_pattern(until)
             start = len(self.events.events)
             return lambda harness: any(event_matches(e, until) for e in harness.events.events[start:])
         wanted = as_status(until)
@@ -382,8 +396,31 @@ class TreeHarness:
 
     # --- assertions --------------------------------------------------------------
 
+    def check_pattern(self, pattern: str) -> None:
+        """Raise ValueError when ``pattern`` can match no event of this tree.
+
+        A key pattern must name a watched blackboard key; any other pattern must name, in its
+        node part, at least one node of the tree. So an assertion never passes vacuously
+        because of a typo or a pattern of the wrong form.
+        """
+        if is_key_pattern(pattern):
+            key = pattern.partition("=")[0]
+            if key not in self.runner.watched_keys:
+                raise ValueError(
+                    f"pattern {pattern!r} names blackboard key {key!r}, which the tree does not use "
+                    f"(keys: {', '.join(self.runner.watched_keys) or 'none'}); a node path needs ':STATUS'"
+                )
+            return
+        match = _STATUS_PATTERN.match(pattern)
+        node = match["node"] if match is not None else pattern.partition(":")[2]
+        if not node or node == "*":
+            return
+        if not any(node_matches(path, node) for path in self.runner.paths.values()):
+            raise ValueError(f"pattern {pattern!r} matches no node of the tree (node part {node!r})")
+
     def find(self, pattern: str) -> list[Event]:
-        """Every event matching ``pattern``."""
+        """Every event matching ``pattern`` (ValueError for a pattern that can match nothing)."""
+        self.check_pattern(pattern)
         return [event for event in self.events.events if event_matches(event, pattern)]
 
     def assert_order(self, *patterns: str) -> list[Event]:
@@ -391,6 +428,8 @@ class TreeHarness:
 
         Each pattern is searched after the event that matched the one before it.
         """
+        for pattern in patterns:
+            self.check_pattern(pattern)
         matched: list[Event] = []
         position = 0
         events = self.events.events

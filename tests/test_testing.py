@@ -203,3 +203,44 @@ def test_the_harness_needs_no_ros() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
     )
     assert completed.stdout.strip() == "False"
+
+
+def test_patterns_with_a_full_node_path_match_that_node() -> None:
+    tree = testing.load(
+        SUBTREE, substitute={**BYPASS, "FlyToTarget": script(RUNNING)}, inputs={"/target": (0, 0)}
+    )
+    tree.tick(4)
+    assert tree.find("/TransformToAerial/FlyToTarget:RUNNING")
+    with pytest.raises(AssertionError, match="matched 1 events"):
+        tree.assert_never("/TransformToAerial/FlyToTarget:RUNNING")
+    assert event_matches(status_event("/A/B", "RUNNING", "SUCCESS"), "/A/B:SUCCESS")
+    assert not event_matches(status_event("/A/B", "RUNNING", "SUCCESS"), "/A/C:SUCCESS")
+
+
+@pytest.mark.parametrize(
+    "pattern",
+    [
+        "/Mission/Navigate/FollowPath:RUNNING",  # a path that is not in this tree
+        "FlyToTraget:RUNNING",  # a typo
+        "/no_such_key",
+        "/no_such_key=1",
+        "detector_fired:NoSuchNode",
+    ],
+)
+def test_a_pattern_that_can_match_nothing_is_an_error(pattern: str) -> None:
+    tree = testing.load(SUBTREE, substitute=BYPASS, inputs={"/target": (0, 0)})
+    tree.tick_until(SUCCESS)
+    for check in (tree.assert_never, tree.find, tree.assert_order, tree.tick_until):
+        with pytest.raises(ValueError, match=r"names blackboard key|matches no node"):
+            check(pattern)
+
+
+def test_a_fired_timeout_ends_the_mission_with_reason_timeout(tmp_path: Path) -> None:
+    tree_file = tmp_path / "t.yaml"
+    tree_file.write_text(
+        "root:\n  timeout: Deadline\n  seconds: 1.0\n  child:\n    behaviour: StopRobot\n", encoding="utf-8"
+    )
+    tree = testing.load(tree_file, substitute={"StopRobot": script(RUNNING)})
+    result = tree.executive().run()
+    assert result.reason == ReasonCode.TIMEOUT
+    tree.assert_order("/Deadline:RUNNING->FAILURE[TIMEOUT]")

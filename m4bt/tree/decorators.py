@@ -13,17 +13,20 @@ import py_trees
 from py_trees.common import Status
 
 from m4bt.clock import Clock
+from m4bt.types import ReasonCode
 
 PERIOD_TOLERANCE_S = 1e-6
-"""Slack on the rate limiter's period, so that clock steps that add up to it in floating
-point (ten steps of 0.1 s are 0.9999999999999999 s) still count as a full period."""
+"""Slack on the rate limiter's period and the timeout's deadline, so that clock steps that add
+up to it in floating point (ten steps of 0.1 s are 0.9999999999999999 s) still count as a full
+period."""
 
 
 class ClockTimeout(py_trees.decorators.Decorator):
     """Fail, and halt the child, once the child has been RUNNING for ``seconds`` (clock time).
 
     The deadline starts when the decorator starts (its first tick after it was not RUNNING).
-    On the first tick at or after the deadline the child is halted without another tick.
+    On the first tick at or after the deadline (less :data:`PERIOD_TOLERANCE_S`) the child is
+    halted without another tick, and ``reason`` is :attr:`ReasonCode.TIMEOUT`.
     """
 
     def __init__(self, name: str, child: py_trees.behaviour.Behaviour, seconds: float, clock: Clock) -> None:
@@ -31,20 +34,26 @@ class ClockTimeout(py_trees.decorators.Decorator):
         self.seconds = seconds
         self.clock = clock
         self.deadline_s = 0.0
+        self.reason = ReasonCode.NONE
 
     def initialise(self) -> None:
         self.deadline_s = self.clock.now() + self.seconds
+        self.reason = ReasonCode.NONE
+
+    def _expired(self) -> bool:
+        return self.clock.now() >= self.deadline_s - PERIOD_TOLERANCE_S
 
     def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
-        if self.status == Status.RUNNING and self.clock.now() >= self.deadline_s:
+        if self.status == Status.RUNNING and self._expired():
             # Behaviour.tick: update() -> FAILURE, then stop() halts the running child.
             yield from py_trees.behaviour.Behaviour.tick(self)
         else:
             yield from super().tick()
 
     def update(self) -> Status:
-        if self.decorated.status == Status.RUNNING and self.clock.now() >= self.deadline_s:
+        if self.decorated.status == Status.RUNNING and self._expired():
             self.feedback_message = f"timed out after {self.seconds:g} s"
+            self.reason = ReasonCode.TIMEOUT
             return Status.FAILURE
         self.feedback_message = ""
         return self.decorated.status
@@ -58,7 +67,8 @@ class RateLimiter(py_trees.decorators.Decorator):
     decorator returns the child's last finished status (``between="last_status"``, useful
     in a reactive sequence: a path planned at 5 Hz stays valid between replans) or RUNNING
     (``between="running"``, Nav2's behaviour). Halting the decorator resets it, so the
-    child runs on the next tick if it was interrupted while RUNNING.
+    child is ticked on the next tick whatever it returned last (Nav2 ticks its child on
+    re-entry too): a halted patrol leg never reuses the previous leg's result.
     """
 
     def __init__(
@@ -99,9 +109,24 @@ class RateLimiter(py_trees.decorators.Decorator):
         return self.last_finished if self.hold_last_status else Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
-        # Interrupted while the child was working: start it afresh on the next tick.
-        if new_status == Status.INVALID and self.decorated.status == Status.RUNNING:
+        # Halted: the next tick is a fresh entry, so the child is ticked, never the cache.
+        if new_status == Status.INVALID:
             self.last_start_s = None
+            self.last_finished = Status.RUNNING
+
+
+class HaltingRetry(py_trees.decorators.Retry):
+    """py_trees' ``Retry`` that halts its child after each failed attempt, as BT.CPP's RetryNode.
+
+    The halt makes every attempt a fresh start of the child, so that a decorator below (a
+    rate limiter) cannot answer an attempt with a cached failure without ticking its child.
+    """
+
+    def update(self) -> Status:
+        status = super().update()
+        if status == Status.RUNNING and self.decorated.status == Status.FAILURE:
+            self.decorated.stop(Status.INVALID)
+        return status
 
 
 class Guard(py_trees.composites.Sequence):

@@ -13,7 +13,7 @@ import py_trees
 from py_trees.behaviour import Behaviour
 
 from m4bt.clock import Clock
-from m4bt.tree.decorators import ClockTimeout, RateLimiter
+from m4bt.tree.decorators import ClockTimeout, HaltingRetry, RateLimiter
 from m4bt.tree.registry import REQUIRED
 
 
@@ -109,9 +109,7 @@ DECORATORS: dict[str, DecoratorKind] = {
     "retry": DecoratorKind(
         "retry",
         "Tick the child again after it fails, up to 'attempts' failures in all; then fail.",
-        lambda name, child, args, clock: py_trees.decorators.Retry(
-            name, child, num_failures=args["attempts"]
-        ),
+        lambda name, child, args, clock: HaltingRetry(name, child, num_failures=args["attempts"]),
         {"attempts": ArgSpec(int, "number of failures after which the decorator fails", minimum=1)},
     ),
     "repeat": DecoratorKind(

@@ -181,3 +181,65 @@ def test_rate_limiter_restarts_a_child_interrupted_while_running(tmp_path: Path)
     clock.advance(0.1)
     tick(tree)
     assert child_of(tree).ticks == 3, "halted while RUNNING: the child starts again at once"
+
+
+def test_rate_limiter_ticks_the_child_again_after_a_halt(tmp_path: Path) -> None:
+    # A patrol leg: Plan succeeded, the leg was halted, the next leg starts within 1/hz.
+    clock = ManualClock()
+    tree = decorated(tmp_path, "rate_limiter", ["SUCCESS", "FAILURE"], "  hz: 1\n", clock)
+    assert tick(tree) == [Status.SUCCESS]
+    tree.root.stop(Status.INVALID)
+    clock.advance(0.1)
+    assert tick(tree) == [Status.FAILURE], "re-entered after a halt: the child is ticked, not the cache"
+    assert child_of(tree).ticks == 2
+
+
+def test_retry_around_rate_limiter_ticks_the_child_on_every_attempt(tmp_path: Path) -> None:
+    text = """
+    root:
+      retry: R
+      attempts: 3
+      child:
+        rate_limiter: Limit
+        hz: 1
+        child:
+          behaviour: Scripted
+          name: Plan
+          params: {script: [FAILURE, SUCCESS]}
+    """
+    clock = ManualClock()
+    tree = load_tree(write(tmp_path, "t.yaml", text), registry=REGISTRY, clock=clock)
+    plan = tree.nodes["/R/Limit/Plan"].behaviour
+    assert isinstance(plan, RecordingLeaf)
+    statuses = []
+    for _ in range(2):
+        statuses += tick(tree)
+        clock.advance(0.1)
+    assert statuses == [Status.RUNNING, Status.SUCCESS]
+    assert plan.ticks == 2, "a cached failure is not an attempt"
+
+
+@pytest.mark.parametrize("seconds", [1.0, 7.0])
+def test_timeout_fires_on_the_tick_of_its_deadline(tmp_path: Path, seconds: float) -> None:
+    clock = ManualClock()
+    tree = decorated(tmp_path, "timeout", ["RUNNING"], f"  seconds: {seconds}\n", clock)
+    ticks = 0
+    while tick(tree) == [Status.RUNNING]:
+        ticks += 1
+        clock.advance(0.1)  # 10 Hz: the steps add up to slightly less than the deadline
+    assert ticks == round(seconds * 10)
+
+
+def test_a_fired_timeout_has_the_timeout_reason(tmp_path: Path) -> None:
+    from m4bt.executive import failure_reason
+    from m4bt.types import ReasonCode
+
+    clock = ManualClock()
+    tree = decorated(tmp_path, "timeout", ["RUNNING"], "  seconds: 1\n", clock)
+    tick(tree)
+    clock.advance(1.0)
+    assert tick(tree) == [Status.FAILURE]
+    assert failure_reason(tree.root) == ReasonCode.TIMEOUT
+    clock.advance(0.1)
+    assert tick(tree) == [Status.RUNNING]
+    assert tree.root.reason == ReasonCode.NONE, "a new run clears the reason"
