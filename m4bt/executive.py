@@ -444,6 +444,8 @@ class Executive:
 
 MISSION_KEYS: dict[str, str] = {
     "tree": "the tree file, relative to the mission file",
+    "trees_root": "the folder that the tree's includes may not leave, relative to the mission file "
+    "(default: the tree file's folder)",
     "parameters": "values for the tree's parameters",
     "config": "overrides of the m4bt configuration (section: {field: value})",
     "goals": "the goals, in order: a list of [x, y] in metres, map frame",
@@ -471,6 +473,8 @@ class Mission:
     goals: tuple[Point2D, ...]
     plugins: tuple[str, ...]
     backend: str
+    trees_root: Path | None = None
+    """The folder that the tree's includes may not leave (None: the tree file's folder)."""
 
     def initial_values(self) -> dict[str, Any]:
         """What the executive writes to the blackboard before the first tick."""
@@ -549,11 +553,12 @@ def _goal_errors(data: YamlMap) -> tuple[tuple[Point2D, ...], list[TreeError]]:
     return tuple(parsed), errors
 
 
-def load_mission(path: str | Path) -> Mission:
+def load_mission(path: str | Path, *, trees_root: Path | None = None) -> Mission:
     """Read and check a mission file; raises :class:`~m4bt.tree.TreeLoadError` with every problem.
 
     The tree itself is not built here (see :func:`validate_mission` and :func:`build_tree`),
     but the mission's plugins are imported, so that their behaviours can be found.
+    ``trees_root`` (``--trees-root``) replaces the mission's own ``trees_root:``.
     """
     mission_path = Path(path)
     data = load_yaml_file(mission_path, what="mission file")
@@ -582,6 +587,19 @@ def load_mission(path: str | Path) -> Mission:
             errors.append(
                 _error(data.value_loc("tree"), f"tree file '{tree}' not found", found=str(tree_file))
             )
+    if trees_root is None and "trees_root" in data:
+        written = data["trees_root"]
+        trees_root = mission_path.parent / str(written)
+        if not isinstance(written, str) or not written or not trees_root.is_dir():
+            errors.append(
+                _error(
+                    data.value_loc("trees_root"),
+                    f"trees_root {written!r} is not a folder",
+                    expected="a folder, relative to the mission file",
+                    found=str(trees_root),
+                )
+            )
+            trees_root = None
     parameters = data.get("parameters", {})
     if not isinstance(parameters, dict):
         errors.append(
@@ -633,22 +651,33 @@ def load_mission(path: str | Path) -> Mission:
         goals=goals,
         plugins=tuple(plugins),
         backend=str(backend),
+        trees_root=trees_root,
     )
 
 
-def validate_mission(path: str | Path) -> list[TreeError]:
+def validate_mission(path: str | Path, *, trees_root: Path | None = None) -> list[TreeError]:
     """Every problem of a mission file, of its tree and, for a simulated mission, of its world and
-    goals (empty when all load); needs no services."""
+    goals (empty when all load); needs no services. ``trees_root`` as for :func:`load_mission`."""
     try:
-        mission = load_mission(path)
+        mission = load_mission(path, trees_root=trees_root)
     except TreeLoadError as error:
         return error.errors
-    errors = validate_file(mission.tree_file, parameters=mission.parameters, supplied_keys=[GOALS_KEY])
+    errors = validate_tree(mission)
     if mission.backend == "sim":
         from m4bt.sim.world import mission_world_errors  # numpy and scipy: only for sim missions
 
         errors = errors + mission_world_errors(mission.file, mission.goals, mission.config)
     return errors
+
+
+def validate_tree(mission: Mission) -> list[TreeError]:
+    """Every problem of the mission's tree, loaded with its parameters, goals and trees root."""
+    return validate_file(
+        mission.tree_file,
+        parameters=mission.parameters,
+        supplied_keys=[GOALS_KEY],
+        trees_root=mission.trees_root,
+    )
 
 
 def build_tree(
@@ -662,6 +691,7 @@ def build_tree(
         clock=context.clock,
         leaf_override=leaf_override,
         supplied_keys=[GOALS_KEY],
+        trees_root=mission.trees_root,
     )
 
 
@@ -803,14 +833,20 @@ def cli_main(argv: Sequence[str]) -> int:
         "--show-tree", action="store_true", help="print a unicode snapshot of the tree each tick"
     )
     parser.add_argument("--quiet", action="store_true", help="no live progress line")
+    parser.add_argument(
+        "--trees-root",
+        type=Path,
+        help="folder that the tree's includes may not leave (default: the mission's trees_root, "
+        "else the tree file's folder)",
+    )
     args = parser.parse_args(list(argv))
     try:
-        mission = load_mission(args.mission)
+        mission = load_mission(args.mission, trees_root=args.trees_root)
     except TreeLoadError as error:
         for problem in error.errors:
             print(problem, file=sys.stderr)
         return EXIT_BAD_MISSION
-    problems = validate_file(mission.tree_file, parameters=mission.parameters, supplied_keys=[GOALS_KEY])
+    problems = validate_tree(mission)
     if problems:
         for problem in problems:
             print(problem, file=sys.stderr)

@@ -229,7 +229,12 @@ def main(argv: list[str]) -> int:
         parser.error("--mission is required: the tree and parameters come from a mission file")
     try:
         mission = load_mission(args.mission)
-        problems = validate_file(mission.tree_file, parameters=mission.parameters, supplied_keys=[GOALS_KEY])
+        problems = validate_file(
+            mission.tree_file,
+            parameters=mission.parameters,
+            supplied_keys=[GOALS_KEY],
+            trees_root=mission.trees_root,
+        )
         if problems:
             raise TreeLoadError(problems)
     except TreeLoadError as error:

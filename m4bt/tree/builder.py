@@ -19,6 +19,7 @@ import py_trees
 from py_trees.behaviour import Behaviour
 
 from m4bt.clock import Clock
+from m4bt.tree.btcpp import suggestion_for
 from m4bt.tree.decorators import Guard
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
 from m4bt.tree.grammar import (
@@ -67,6 +68,15 @@ def _plain(value: Any) -> Any:
     if isinstance(value, list):
         return [_plain(item) for item in value]
     return value
+
+
+def _shown(value: Any) -> str:
+    """``value`` as a tree file writes it: ``true``, ``null``, ``'fast'``, ``[1, 2]``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    return repr(_plain(value))
 
 
 def _type_name(expected: type) -> str:
@@ -189,6 +199,13 @@ class Builder:
         """(file, subtree name) of every subtree definition that was instantiated."""
         self.keys_incomplete = False
         """True when some leaf could not be checked, so the read-before-write check would mislead."""
+        self.failed_plugins: list[str] = []
+        """Plugin modules that failed to import (an unknown behaviour may be theirs)."""
+        self.reported_includes: set[Location] = set()
+        """Include lines already reported as outside the trees folder (one error per line)."""
+        self.unremapped_inputs: dict[str, tuple[Location, str, str, str]] = {}
+        """Absolute key -> (instance location, instance path, subtree, input) for each input of an
+        included subtree that its instance does not remap."""
 
     def error(self, loc: Location, message: str, node_path: str = "", **details: Any) -> None:
         self.errors.append(TreeError.at(loc, message, node_path=node_path, **details))
@@ -298,7 +315,9 @@ class Builder:
                 data.value_loc("plugins"), "'plugins' must be a list", expected="a list of module names"
             )
             return
-        self.errors.extend(import_plugins(modules, [modules.item_loc(i) for i in range(len(modules))]))
+        plugin_errors = import_plugins(modules, [modules.item_loc(i) for i in range(len(modules))])
+        self.errors.extend(plugin_errors)
+        self.failed_plugins.extend(error.found for error in plugin_errors if error.found)
         self.plugins.extend(name for name in modules if isinstance(name, str) and name not in self.plugins)
 
     def input_declarations(self, data: YamlMap) -> dict[str, str]:
@@ -448,13 +467,16 @@ class Builder:
             return None
         path = (source.path.parent / reference).resolve()
         if not path.is_relative_to(self.trees_root):
-            self.error(
-                loc,
-                f"include '{reference}' is outside the trees folder",
-                node_path,
-                expected=f"a file inside {display_path(self.trees_root)}",
-                found=display_path(path),
-            )
+            if loc not in self.reported_includes:
+                self.reported_includes.add(loc)
+                self.error(
+                    loc,
+                    f"include '{reference}' is outside the trees folder {self.trees_root}",
+                    node_path,
+                    expected="a file inside the trees folder, or a wider trees_root (--trees-root, "
+                    "or trees_root: in the mission)",
+                    found=display_path(path),
+                )
             return None
         if not path.is_file():
             self.error(
@@ -542,13 +564,15 @@ class Builder:
             if unknown is None:
                 self.error(node.loc, "node has no type", parent_path, expected=expected)
             else:
+                written = suggestion_for(str(unknown))
                 self.error(
                     node.key_loc(unknown),
-                    f"unknown node type '{unknown}'",
+                    f"unknown node type '{unknown}'"
+                    + (f" (a BehaviorTree.CPP name: in m4bt it is {written})" if written else ""),
                     parent_path,
                     expected="one of " + ", ".join(NODE_KINDS),
                     found=str(unknown),
-                    suggestions=_suggest(unknown, NODE_KINDS),
+                    suggestions=[written.split(" ")[0]] if written else _suggest(unknown, NODE_KINDS),
                 )
             return None
         return kinds[0]
@@ -713,19 +737,20 @@ class Builder:
         doc: str = "",
     ) -> Any:
         checked = _check_type(value, expected)
+        listed = ", one of " + ", ".join(str(choice) for choice in choices) if choices else ""
         if checked is _INVALID:
             self.error(
                 loc,
-                f"{what} has the wrong type: {value!r}",
+                f"{what} has the wrong type: {_shown(value)}",
                 path,
-                expected=_type_name(expected) + (f" ({doc})" if doc else ""),
+                expected=_type_name(expected) + listed + (f" ({doc})" if doc else ""),
                 found=type(value).__name__,
             )
             return _INVALID
         if choices and checked not in choices:
             self.error(
                 loc,
-                f"{what} is {checked!r}",
+                f"{what} is {_shown(checked)}",
                 path,
                 expected="one of " + ", ".join(str(choice) for choice in choices),
                 found=repr(checked),
@@ -805,6 +830,15 @@ class Builder:
             )
         args = self.args(node, spec.args, kind, path, scope)
         children_value = node.get("children")
+        if isinstance(children_value, YamlMap):
+            self.error(
+                node.value_loc("children"),
+                f"'children' of {_a(kind)} is a mapping, not a list",
+                path,
+                expected="'children:' with a list of nodes, each item starting with '- '",
+                found="a mapping",
+            )
+            return None
         if not isinstance(children_value, YamlList) or not children_value:
             found = "no 'children'" if "children" not in node else f"children: {children_value!r}"
             self.error(
@@ -959,9 +993,15 @@ class Builder:
             spec = self.registry.get(str(behaviour_name))
         except UnknownBehaviourError as unknown:
             self.keys_incomplete = True
+            failed = (
+                f" (plugin {', '.join(repr(name) for name in self.failed_plugins)} failed to import: "
+                "it may be the one that registers it)"
+                if self.failed_plugins
+                else ""
+            )
             self.error(
                 node.value_loc("behaviour"),
-                f"unknown behaviour '{behaviour_name}'",
+                f"unknown behaviour '{behaviour_name}'{failed}",
                 path,
                 expected="a registered behaviour name",
                 found=str(behaviour_name),
@@ -1153,6 +1193,10 @@ class Builder:
             remaps=remaps,
             chain=chain,
         )
+        for key in target_file.inputs if target_file is not source else ():
+            relative = key.lstrip("/")  # an included file's inputs are relative to its root
+            if relative.split("/")[0] not in remaps:
+                self.unremapped_inputs[f"{path}/{relative}"] = (loc, path, name, relative)
         parent_path, _, instance_name = path.rpartition("/")
         root = self.build_node(root_node, root_loc, parent_path, scope, instance_name)
         if root is None:
@@ -1302,6 +1346,18 @@ class Builder:
         available = {use.key for use in self.writes} | supplied
         for use in self.reads:
             if use.key in available:
+                continue
+            if use.key in self.unremapped_inputs:
+                loc, instance_path, subtree, name = self.unremapped_inputs[use.key]
+                self.error(
+                    loc,
+                    f"subtree '{subtree}' reads its input '{name}' (at {use.loc}, port '{use.port}'), "
+                    f"which this instance does not remap, and no node writes '{use.key}'",
+                    instance_path,
+                    expected=f'a remapping of the input: ports: {{{name}: "{{key}}"}} with a key that a '
+                    "node writes or the mission supplies",
+                    found=use.key,
+                )
                 continue
             self.error(
                 use.loc,

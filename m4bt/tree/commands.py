@@ -35,7 +35,7 @@ def _is_mission(path: Path) -> bool:
         return False  # the tree-file check reports the problem
 
 
-def _mission_validator() -> tuple[Callable[[Path], list[TreeError]] | None, str]:
+def _mission_validator() -> tuple[Callable[..., list[TreeError]] | None, str]:
     """``m4bt.executive.validate_mission`` if it can be imported, else why not."""
     try:
         executive = importlib.import_module("m4bt.executive")
@@ -47,8 +47,8 @@ def _mission_validator() -> tuple[Callable[[Path], list[TreeError]] | None, str]
     return validator, ""
 
 
-def _mission_tree(path: Path) -> tuple[Path, dict[str, Any]]:
-    """The tree file and parameter overrides of the mission file ``path``.
+def _mission_tree(path: Path, trees_root: Path | None) -> tuple[Path, dict[str, Any], Path | None]:
+    """The tree file, parameter overrides and trees root of the mission file ``path``.
 
     Raises :class:`TreeLoadError` for a bad mission, or when missions cannot be read here.
     """
@@ -58,8 +58,8 @@ def _mission_tree(path: Path) -> tuple[Path, dict[str, Any]]:
     except (ImportError, AttributeError) as error:
         where = Location(display_path(path))
         raise TreeLoadError([TreeError.at(where, f"cannot read mission files: {error}")]) from None
-    mission = load_mission(path)
-    return Path(mission.tree_file), dict(mission.parameters)
+    mission = load_mission(path, trees_root=trees_root)
+    return Path(mission.tree_file), dict(mission.parameters), mission.trees_root
 
 
 def _validate_one(path: Path, trees_root: Path | None) -> list[TreeError]:
@@ -67,7 +67,7 @@ def _validate_one(path: Path, trees_root: Path | None) -> list[TreeError]:
         validator, why = _mission_validator()
         if validator is None:
             return [TreeError.at(Location(display_path(path)), f"mission validation is unavailable: {why}")]
-        return list(validator(path))
+        return list(validator(path, trees_root=trees_root))
     return validate_file(path, trees_root=trees_root)
 
 
@@ -123,13 +123,17 @@ def show_main(argv: list[str]) -> int:
     if args.format == "png" and args.output is None:
         parser.error("--format png needs --output FILE")
     try:
-        tree_file, parameters = _mission_tree(args.file) if _is_mission(args.file) else (args.file, {})
+        tree_file, parameters, trees_root = (
+            _mission_tree(args.file, args.trees_root)
+            if _is_mission(args.file)
+            else (args.file, {}, args.trees_root)
+        )
         tree = load_tree(
             tree_file,
             parameters=parameters,
             leaf_override=placeholder_leaf,
             subtree=args.subtree,
-            trees_root=args.trees_root,
+            trees_root=trees_root,
             check_reads=False,
         )
         if args.format in TEXT_FORMATS:

@@ -135,7 +135,7 @@ def test_unknown_parameter_suggests_the_declared_one(tmp_path: Path) -> None:
     ("value", "message"),
     [
         ("fast", "parameter 'gain' has the wrong type: 'fast'"),
-        ("true", "parameter 'gain' has the wrong type: True"),
+        ("true", "parameter 'gain' has the wrong type: true"),  # as YAML writes it
         ("[1, 2]", "parameter 'gain' has the wrong type: [1, 2]"),
     ],
 )
@@ -159,7 +159,7 @@ def test_int_is_accepted_for_a_float_and_converted(tmp_path: Path) -> None:
 def test_bool_is_not_an_int(tmp_path: Path) -> None:
     path = write(tmp_path, "t.yaml", "root:\n  behaviour: NeedsCount\n  params: {count: yes}\n")
     error = only_error(path)
-    assert error.message == "parameter 'count' has the wrong type: True"
+    assert error.message == "parameter 'count' has the wrong type: true"
     assert error.expected.startswith("an integer")
 
 
@@ -274,7 +274,9 @@ def test_include_outside_the_trees_folder_is_refused(tmp_path: Path) -> None:
     path = write(tmp_path, "trees/t.yaml", "subtrees:\n  X: {file: ../elsewhere.yaml}\nroot:\n  subtree: X\n")
     error = only_error(path)
     assert (error.line, error.column) == (2, 13)
-    assert error.message == "include '../elsewhere.yaml' is outside the trees folder"
+    assert error.message == (
+        f"include '../elsewhere.yaml' is outside the trees folder {(tmp_path / 'trees').resolve()}"
+    )
     assert error.found == str(tmp_path / "elsewhere.yaml")
 
 

@@ -1,0 +1,97 @@
+"""BehaviorTree.CPP v4 and Nav2 node names and what they are in m4bt's tree language.
+
+One table serves the YAML loader (an unknown node type that is a BT.CPP name gets the m4bt
+kind as its suggestion), the XML importer (each element becomes that kind) and the XML
+exporter (each kind becomes the element).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ControlName:
+    """A BT.CPP control or decorator element and the m4bt node it is.
+
+    ``kind`` is the m4bt node kind, ``args`` the arguments that the name fixes (a BT.CPP
+    ``Sequence`` is a ``sequence`` with ``memory: true``), ``ports`` maps the element's
+    attributes to m4bt arguments (``num_attempts`` -> ``attempts``).
+    """
+
+    kind: str
+    args: Mapping[str, Any] = field(default_factory=dict)
+    ports: Mapping[str, str] = field(default_factory=dict)
+
+    def written(self) -> str:
+        """How the node is written in YAML, for a suggestion: ``sequence (memory: false)``."""
+        fixed = ", ".join(f"{arg}: {_yaml_word(value)}" for arg, value in self.args.items())
+        return f"{self.kind} ({fixed})" if fixed else self.kind
+
+
+def _yaml_word(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+CONTROL_NAMES: dict[str, ControlName] = {
+    # BT.CPP's Sequence and Fallback keep their place while a child is RUNNING, and start again
+    # from the first child after a result: m4bt's memory: true. The Reactive ones start from
+    # the first child every tick: memory: false.
+    "Sequence": ControlName("sequence", {"memory": True}),
+    "SequenceWithMemory": ControlName("sequence", {"memory": True}),
+    "SequenceStar": ControlName("sequence", {"memory": True}),
+    "ReactiveSequence": ControlName("sequence", {"memory": False}),
+    "Fallback": ControlName("selector", {"memory": True}),
+    "ReactiveFallback": ControlName("selector", {"memory": False}),
+    "Parallel": ControlName("parallel", {"policy": "success_on_all"}),
+    "ParallelAll": ControlName("parallel", {"policy": "success_on_all"}),
+    "Inverter": ControlName("inverter"),
+    "RetryUntilSuccessful": ControlName("retry", ports={"num_attempts": "attempts"}),
+    "Repeat": ControlName("repeat", ports={"num_cycles": "times"}),
+    "Timeout": ControlName("timeout", ports={"msec": "seconds"}),
+    "RunOnce": ControlName("oneshot", {"policy": "on_completion"}),
+    "ForceSuccess": ControlName("failure_is_success"),
+    "ForceFailure": ControlName("success_is_failure"),
+    "RateController": ControlName("rate_limiter", {"between": "running"}, ports={"hz": "hz"}),
+}
+"""BT.CPP / Nav2 control and decorator elements that m4bt has, by element name."""
+
+LOWER_CASE_NAMES: dict[str, str] = {
+    "fallback": "selector",
+    "reactive_sequence": "sequence (memory: false)",
+    "reactive_fallback": "selector (memory: false)",
+    "force_success": "failure_is_success",
+    "force_failure": "success_is_failure",
+    "run_once": "oneshot",
+    "retry_until_successful": "retry",
+    "rate_controller": "rate_limiter",
+    "action": "behaviour",
+    "condition": "behaviour",
+}
+"""Names a BT.CPP or py_trees user may write in YAML, and the m4bt kind to write instead."""
+
+NAV2_LEAVES: dict[str, str] = {
+    "ComputePathToPose": "ComputeGroundPath",
+    "FollowPath": "FollowPath",
+    "GoalReached": "GoalReached",
+    "ClearEntireCostmap": "ClearEntireCostmap",
+    "Spin": "Spin",
+    "BackUp": "BackUp",
+    "Wait": "Wait",
+}
+"""Nav2 behaviour-tree leaves and the registered m4bt behaviour each becomes on import."""
+
+
+def suggestion_for(name: str) -> str | None:
+    """The m4bt way to write ``name`` when it is a BT.CPP or py_trees node name, else None."""
+    if name in CONTROL_NAMES:
+        return CONTROL_NAMES[name].written()
+    if name in ("Action", "Condition"):
+        return "behaviour"
+    if name == "SubTree":
+        return "subtree"
+    return LOWER_CASE_NAMES.get(name)
