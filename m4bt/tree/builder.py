@@ -25,6 +25,7 @@ from m4bt.tree.errors import Location, TreeError, TreeLoadError
 from m4bt.tree.grammar import (
     COMPOSITES,
     DECORATORS,
+    INSTANCE_KEYS,
     LEAF_KEYS,
     NODE_KINDS,
     SUBTREE_KEYS,
@@ -34,6 +35,7 @@ from m4bt.tree.grammar import (
 from m4bt.tree.model import LeafOverride, LeafRequest, LoadedTree, NodeInfo
 from m4bt.tree.plugins import import_plugins
 from m4bt.tree.registry import BehaviourSpec, Registry, UnknownBehaviourError
+from m4bt.tree.xml_source import is_xml, load_xml_tree_file
 from m4bt.tree.yaml_source import YamlList, YamlMap, display_path, load_yaml_file
 
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -280,7 +282,10 @@ class Builder:
         if resolved in self.files:
             return self.files[resolved]
         try:
-            data = load_yaml_file(path)
+            if is_xml(path):
+                data = load_xml_tree_file(path, self.registry, needs_main=not self.files)
+            else:
+                data = load_yaml_file(path)
         except TreeLoadError as error:
             self.errors.extend(error.errors)
             self.files[resolved] = None
@@ -1143,7 +1148,11 @@ class Builder:
         return {port: scope.resolve_key(references.get(port, declared[port].key)) for port in declared}
 
     def build_instance(self, node: YamlMap, loc: Location, path: str, scope: _Scope) -> Behaviour | None:
-        ok = self.check_keys(node, {"subtree": "", **LEAF_KEYS}, "subtree instance", path)
+        ok = self.check_keys(node, {"subtree": "", **INSTANCE_KEYS}, "subtree instance", path)
+        autoremap = node.get("autoremap", False)
+        if not isinstance(autoremap, bool):
+            ok = False
+            self.error(node.value_loc("autoremap"), "'autoremap' must be true or false", path)
         ok = self.check_name(node, "subtree", path) and ok
         name = node["subtree"]
         definition = self.subtree_definition(scope.file, name, node.value_loc("subtree"), path)
@@ -1186,14 +1195,15 @@ class Builder:
         if parameters is None or remaps is None:
             self.keys_incomplete = True
             return None
+        shares_keys = instance_node.get("autoremap") is True
         scope = _Scope(
             target_file,
             {**target_file.parameter_values, **parameters},
-            namespace=path,
-            remaps=remaps,
+            namespace=outer.namespace if shares_keys else path,
+            remaps={**outer.remaps, **remaps} if shares_keys else remaps,
             chain=chain,
         )
-        for key in target_file.inputs if target_file is not source else ():
+        for key in target_file.inputs if target_file is not source and not shares_keys else ():
             relative = key.lstrip("/")  # an included file's inputs are relative to its root
             if relative.split("/")[0] not in remaps:
                 self.unremapped_inputs[f"{path}/{relative}"] = (loc, path, name, relative)

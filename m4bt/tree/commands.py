@@ -1,4 +1,4 @@
-"""``m4bt validate``, ``m4bt show`` and ``m4bt schema``.
+"""``m4bt validate``, ``m4bt show``, ``m4bt convert`` and ``m4bt schema``.
 
 A bad file never produces a Python traceback: every problem is printed as
 ``file:line:col: node path: message`` and the command exits with status 1.
@@ -19,6 +19,7 @@ from m4bt.tree.loader import import_plugins, load_tree, placeholder_leaf, valida
 from m4bt.tree.registry import DEFAULT_REGISTRY
 from m4bt.tree.render import GRAPH_FORMATS, TEXT_FORMATS, RenderError, dot_tree, graphviz, text_tree
 from m4bt.tree.schema import tree_schema
+from m4bt.tree.xml_export import groot_model_xml, tree_to_xml, tree_to_yaml
 from m4bt.tree.yaml_source import display_path, load_yaml_file
 
 EXIT_OK = 0
@@ -180,6 +181,12 @@ def schema_main(argv: list[str]) -> int:
         metavar="MODULE",
         help="also include this plugin's behaviours",
     )
+    parser.add_argument(
+        "--format",
+        choices=("json", "groot"),
+        default="json",
+        help="json: the JSON Schema; groot: a BT.CPP <TreeNodesModel> of every behaviour, for Groot2",
+    )
     args = parser.parse_args(argv)
     importlib.import_module("m4bt.behaviours")
     errors = import_plugins(args.plugin, Location("--plugin", 1, 1))
@@ -187,6 +194,47 @@ def schema_main(argv: list[str]) -> int:
         for error in errors:
             print(error, file=sys.stderr)
         return EXIT_INVALID
+    if args.format == "groot":
+        _write(groot_model_xml(DEFAULT_REGISTRY), args.output)
+        return EXIT_OK
     schema: dict[str, Any] = tree_schema(DEFAULT_REGISTRY)
     _write(json.dumps(schema, indent=2) + "\n", args.output)
+    return EXIT_OK
+
+
+def convert_main(argv: list[str]) -> int:
+    """``m4bt convert FILE --to yaml|xml``: a tree file in the other format (BT.CPP v4 XML or YAML)."""
+    parser = argparse.ArgumentParser(
+        prog="m4bt convert",
+        description="Convert a tree file (YAML or BehaviorTree.CPP v4 XML) to YAML or XML. The result is "
+        "the tree as built: subtrees inlined, blackboard keys absolute, parameters replaced by their "
+        "values; loading it gives the same nodes, parameters and keys.",
+    )
+    parser.add_argument("file", type=Path, metavar="FILE", help="a tree file (.yaml or .xml)")
+    parser.add_argument("--to", choices=("yaml", "xml"), required=True, help="the format to write")
+    parser.add_argument("--output", "-o", type=Path, help="write here instead of standard output")
+    parser.add_argument("--subtree", help="convert this subtree of the file instead of its root")
+    parser.add_argument("--trees-root", type=Path, help="folder that includes may not leave")
+    parser.add_argument(
+        "--model", action="store_true", help="xml: add the <TreeNodesModel> of every behaviour"
+    )
+    args = parser.parse_args(argv)
+    try:
+        tree = load_tree(
+            args.file,
+            leaf_override=placeholder_leaf,
+            subtree=args.subtree,
+            trees_root=args.trees_root,
+            check_reads=False,
+        )
+    except TreeLoadError as error:
+        for tree_error in error.errors:
+            print(tree_error, file=sys.stderr)
+        return EXIT_INVALID
+    text = (
+        tree_to_yaml(tree)
+        if args.to == "yaml"
+        else tree_to_xml(tree, DEFAULT_REGISTRY if args.model else None)
+    )
+    _write(text, args.output)
     return EXIT_OK

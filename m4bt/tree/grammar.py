@@ -212,3 +212,8 @@ LEAF_KEYS = {
     "params": "typed parameters of the behaviour",
     "ports": "blackboard key remappings",
 }
+AUTOREMAP_DOC = (
+    "true: the subtree's keys that 'ports' does not remap mean the same keys where the instance is "
+    "(BT.CPP's _autoremap), instead of keys in the instance's own namespace"
+)
+INSTANCE_KEYS = {**LEAF_KEYS, "autoremap": AUTOREMAP_DOC}

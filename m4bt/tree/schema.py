@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from m4bt.tree.grammar import (
+    AUTOREMAP_DOC,
     BEHAVIOUR_DOC,
     COMMON_KEYS,
     COMPOSITES,
@@ -164,6 +165,7 @@ def tree_schema(registry: Registry) -> dict[str, Any]:
             "subtree": {"type": "string", "description": SUBTREE_DOC},
             **_common_properties(),
             "params": {"type": "object", "description": "the subtree's parameters"},
+            "autoremap": {"type": "boolean", "description": AUTOREMAP_DOC},
             "ports": {
                 "type": "object",
                 "additionalProperties": {"$ref": "#/$defs/key_reference"},

@@ -1,0 +1,272 @@
+"""BehaviorTree.CPP v4 XML trees: import (hardened), export, round trips and the Groot2 palette."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ElementTree
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from m4bt.executive import validate_mission
+from m4bt.tree import DEFAULT_REGISTRY, LoadedTree, TreeError, load_tree, placeholder_leaf, validate_file
+from m4bt.tree.commands import convert_main, schema_main, show_main, validate_main
+from m4bt.tree.xml_export import tree_to_xml, tree_to_yaml
+from m4bt.tree.xml_source import MAX_XML_DEPTH
+from tests.tree.tree_testing import REGISTRY, write
+
+ROOT = Path(__file__).parents[2]
+DEFAULT_TREE = ROOT / "trees" / "default.yaml"
+
+
+def shape(tree: LoadedTree) -> list[tuple[str, str, str, dict[str, Any], dict[str, str]]]:
+    """What makes two trees equal: each node's path, kind, behaviour, parameters and keys, in order."""
+    return [(path, i.kind, i.type_name, i.params, i.ports) for path, i in tree.nodes.items()]
+
+
+def load(path: Path, **kwargs: Any) -> LoadedTree:
+    return load_tree(path, leaf_override=placeholder_leaf, **kwargs)
+
+
+def test_the_default_tree_round_trips_through_xml_and_yaml(tmp_path: Path) -> None:
+    original = load(DEFAULT_TREE, supplied_keys=["/goals"])
+    as_xml = write(tmp_path, "default.xml", tree_to_xml(original))
+    from_xml = load(as_xml, supplied_keys=["/goals"])
+    assert shape(from_xml) == shape(original)
+    assert from_xml.inputs == original.inputs
+    back = write(tmp_path, "back.yaml", tree_to_yaml(from_xml))
+    assert shape(load(back)) == shape(original)
+    assert validate_file(as_xml) == [], "the XML checks on its own: its inputs come from <TreeNodesModel>"
+
+
+def test_m4bt_convert_both_ways(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    xml_file, yaml_file = tmp_path / "d.xml", tmp_path / "d.yaml"
+    assert convert_main([str(DEFAULT_TREE), "--to", "xml", "-o", str(xml_file)]) == 0
+    assert convert_main([str(xml_file), "--to", "yaml", "-o", str(yaml_file)]) == 0
+    assert shape(load(yaml_file)) == shape(load(DEFAULT_TREE))
+    assert convert_main([str(tmp_path / "missing.xml"), "--to", "yaml"]) == 1
+    assert "tree file not found" in capsys.readouterr().err
+
+
+BTCPP_TREE = """
+<root BTCPP_format="4" main_tree_to_execute="Mission">
+  <include path="lib/flight.xml"/>
+  <BehaviorTree ID="Mission">
+    <Sequence name="Mission">
+      <ReadOdometry/>
+      <NextGoal/>
+      <ReactiveFallback name="Go">
+        <GoalReached/>
+        <ReactiveSequence name="Ground">
+          <RetryUntilSuccessful num_attempts="3">
+            <ComputePathToPose name="Plan"/>
+          </RetryUntilSuccessful>
+          <FollowPath/>
+          <ForceFailure><GoalReached name="Check"/></ForceFailure>
+        </ReactiveSequence>
+        <SubTree ID="Fly" target="{goal}"/>
+        <SubTree ID="Fly" name="FlyShared" _autoremap="true"/>
+        <SubTree ID="Stop"/>
+      </ReactiveFallback>
+    </Sequence>
+  </BehaviorTree>
+  <TreeNodesModel>
+    <SubTree ID="Mission">
+      <input_port name="goals">the goals</input_port>
+      <input_port name="target">where FlyShared flies</input_port>
+    </SubTree>
+  </TreeNodesModel>
+</root>
+"""
+FLIGHT = """
+<root BTCPP_format="4">
+  <BehaviorTree ID="Fly">
+    <Timeout msec="1500">
+      <Sequence><TransformTo mode="aerial"/><Action ID="FlyTo" target="{target}"/></Sequence>
+    </Timeout>
+  </BehaviorTree>
+  <BehaviorTree ID="Stop"><StopRobot/></BehaviorTree>
+</root>
+"""
+
+
+def test_a_btcpp_tree_with_nav2_names_subtrees_and_includes(tmp_path: Path) -> None:
+    write(tmp_path, "lib/flight.xml", FLIGHT)
+    path = write(tmp_path, "mission.xml", BTCPP_TREE)
+    tree = load(path)
+    nodes = tree.nodes
+    assert nodes["/Mission/Go/Ground/Retry"].kind == "retry"
+    assert nodes["/Mission/Go/Ground/Retry"].params == {"attempts": 3}
+    assert nodes["/Mission/Go/Ground/Retry/Plan"].type_name == "ComputeGroundPath", "Nav2 name mapped"
+    assert nodes["/Mission/Go"].params == {"memory": False}
+    assert nodes["/Mission"].params == {"memory": True}
+    assert nodes["/Mission/Go/Ground/SuccessIsFailure"].kind == "success_is_failure"
+    assert nodes["/Mission/Go/Fly"].params == {"seconds": 1.5}
+    assert nodes["/Mission/Go/Fly/Sequence/FlyTo"].ports == {"target": "/goal"}, "remapped"
+    assert nodes["/Mission/Go/FlyShared/Sequence/FlyTo"].ports == {"target": "/target"}, "autoremap"
+    assert nodes["/Mission/Go/Fly/Sequence/TransformTo"].params == {"mode": "aerial"}
+    assert nodes["/Mission/Go/Stop"].type_name == "StopRobot"
+    assert tree.inputs == {"/goals": "the goals", "/target": "where FlyShared flies"}
+
+
+def test_a_subtree_port_of_the_same_name(tmp_path: Path) -> None:
+    write(tmp_path, "lib/flight.xml", FLIGHT)
+    path = write(
+        tmp_path,
+        "t.xml",
+        '<root BTCPP_format="4"><include path="lib/flight.xml"/>'
+        '<BehaviorTree ID="M"><SubTree ID="Fly" name="F" target="{=}"/></BehaviorTree>'
+        '<TreeNodesModel><SubTree ID="M"><input_port name="target"/></SubTree></TreeNodesModel></root>',
+    )
+    assert load(path).nodes["/M/Sequence/FlyTo"].ports == {"target": "/target"}
+
+
+def errors_of(text: str, tmp_path: Path, name: str = "t.xml") -> list[TreeError]:
+    return validate_file(write(tmp_path, name, text), registry=REGISTRY)
+
+
+def only_error(text: str, tmp_path: Path) -> TreeError:
+    errors = errors_of(text, tmp_path)
+    assert len(errors) == 1, "\n".join(map(str, errors))
+    return errors[0]
+
+
+def test_xml_that_is_not_well_formed(tmp_path: Path) -> None:
+    error = only_error(
+        '<root BTCPP_format="4">\n  <BehaviorTree ID="A">\n    <Scripted>\n  </BehaviorTree>\n</root>\n',
+        tmp_path,
+    )
+    assert (error.line, error.column) == (4, 5)
+    assert error.message == "XML is not well formed: mismatched tag"
+    assert error.file.endswith("t.xml")
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "message"),
+    [
+        (
+            '<root BTCPP_format="4">\n  <BehaviorTree>\n    <Scripted/>\n  </BehaviorTree>\n</root>',
+            2,
+            "a <BehaviorTree> needs an ID",
+        ),
+        (
+            '<root BTCPP_format="4" main_tree_to_execute="Mian">\n'
+            '  <BehaviorTree ID="Main"><Scripted/></BehaviorTree>\n</root>',
+            1,
+            "main_tree_to_execute 'Mian' names no BehaviorTree",
+        ),
+        (
+            '<root BTCPP_format="4">\n<BehaviorTree ID="A"><Scripted/></BehaviorTree>\n'
+            '<BehaviorTree ID="B"><Scripted/></BehaviorTree>\n</root>',
+            1,
+            "2 BehaviorTree IDs and no main_tree_to_execute",
+        ),
+        (
+            '<root BTCPP_format="3">\n<BehaviorTree ID="A"><Scripted/></BehaviorTree></root>',
+            1,
+            "BTCPP_format '3' is not supported",
+        ),
+        ("<tree/>", 1, "the top element is <tree>"),
+        (
+            '<root>\n<BehaviorTree ID="A">\n  <Scripted _skipIf="x"/>\n</BehaviorTree></root>',
+            3,
+            "attribute '_skipIf' of <Scripted> is not supported",
+        ),
+        (
+            '<root>\n<BehaviorTree ID="A">\n  <SubTree ID="A" x="3"/>\n</BehaviorTree></root>',
+            3,
+            "SubTree port 'x' has the literal value '3'",
+        ),
+        (
+            '<root>\n<BehaviorTree ID="A">\n'
+            "  <Inverter><Scripted/><Scripted/></Inverter>\n</BehaviorTree></root>",
+            3,
+            "<Inverter> decorates exactly one child, found 2",
+        ),
+    ],
+)
+def test_bad_xml_trees(tmp_path: Path, text: str, line: int, message: str) -> None:
+    error = only_error(text, tmp_path)
+    assert error.line == line
+    assert error.message == message
+
+
+def test_an_unsupported_node_is_named(tmp_path: Path) -> None:
+    error = only_error(
+        '<root>\n<BehaviorTree ID="A">\n  <Sequence>\n    <Scripted/>\n    <Scriptd/>\n'
+        "  </Sequence>\n</BehaviorTree></root>",
+        tmp_path,
+    )
+    assert (error.line, error.column) == (5, 5)
+    assert error.message == "unknown behaviour 'Scriptd'" and error.suggestions == ("Scripted",)
+
+
+BILLION_LAUGHS = """<?xml version="1.0"?>
+<!DOCTYPE lolz [
+ <!ENTITY lol "lol">
+ <!ENTITY lol2 "&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;">
+ <!ENTITY lol3 "&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;">
+]>
+<root BTCPP_format="4"><BehaviorTree ID="A"><Scripted name="&lol3;"/></BehaviorTree></root>
+"""
+
+
+def test_entity_expansion_is_refused(tmp_path: Path) -> None:
+    error = only_error(BILLION_LAUGHS, tmp_path)
+    assert error.message == "XML entity declaration 'lol' refused"
+    assert error.line == 3
+
+
+def test_external_entities_are_refused(tmp_path: Path) -> None:
+    secret = write(tmp_path, "secret.txt", "SECRET")
+    text = (
+        f'<?xml version="1.0"?>\n<!DOCTYPE root [ <!ENTITY xxe SYSTEM "file://{secret}"> ]>\n'
+        '<root BTCPP_format="4"><BehaviorTree ID="A"><Scripted name="&xxe;"/></BehaviorTree></root>\n'
+    )
+    error = only_error(text, tmp_path)
+    assert error.message == "XML external entity 'xxe' refused"
+    assert "SECRET" not in str(error)
+
+
+def test_nesting_is_capped(tmp_path: Path) -> None:
+    depth = MAX_XML_DEPTH + 5
+    text = '<root><BehaviorTree ID="A">' + "<Inverter>" * depth + "<Scripted/>" + "</Inverter>" * depth
+    error = only_error(text + "</BehaviorTree></root>", tmp_path)
+    assert error.message == f"XML nesting deeper than {MAX_XML_DEPTH} elements"
+
+
+def test_subtree_recursion_is_an_error(tmp_path: Path) -> None:
+    text = (
+        '<root main_tree_to_execute="A">\n<BehaviorTree ID="A"><SubTree ID="B"/></BehaviorTree>\n'
+        '<BehaviorTree ID="B"><SubTree ID="A"/></BehaviorTree>\n</root>'
+    )
+    errors = errors_of(text, tmp_path)
+    assert errors and all("subtree cycle" in error.message for error in errors)
+
+
+def test_validate_show_and_missions_take_xml(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    write(tmp_path, "lib/flight.xml", FLIGHT)
+    tree = write(tmp_path, "mission.xml", BTCPP_TREE)
+    assert validate_main([str(tree)]) == 0
+    assert show_main([str(tree), "--format", "ascii"]) == 0
+    assert "Plan  [ComputeGroundPath]" in capsys.readouterr().out
+    mission = write(tmp_path, "m.yaml", "tree: mission.xml\nbackend: ros\ngoals: [[1, 2]]\n")
+    assert validate_mission(mission) == []
+
+
+def test_schema_format_groot_lists_every_behaviour(tmp_path: Path) -> None:
+    out = tmp_path / "model.xml"
+    assert schema_main(["--format", "groot", "-o", str(out)]) == 0
+    model = ElementTree.fromstring(out.read_text()).find("TreeNodesModel")
+    assert model is not None
+    by_id = {element.get("ID"): element for element in model}
+    assert {spec.name for spec in DEFAULT_REGISTRY} <= set(by_id)
+    assert by_id["GoalReached"].tag == "Condition" and by_id["FollowPath"].tag == "Action"
+    mode = by_id["TransformTo"].find("input_port[@name='mode']")
+    assert mode is not None and mode.get("type") == "std::string" and "aerial" in (mode.text or "")
+    path = by_id["FollowPath"].find("input_port[@name='path']")
+    assert (
+        path is not None
+        and path.get("default") == "{" + DEFAULT_REGISTRY.get("FollowPath").reads["path"].key + "}"
+    )
+    assert by_id["rate_limiter"].tag == "Decorator"
