@@ -20,10 +20,13 @@ from py_trees.behaviour import Behaviour
 
 from m4bt.clock import Clock
 from m4bt.tree.btcpp import suggestion_for
+from m4bt.tree.controls import attach_conditions
 from m4bt.tree.decorators import Guard
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
 from m4bt.tree.grammar import (
+    ACTIONS,
     COMPOSITES,
+    CONDITION_KEYS,
     DECORATORS,
     INSTANCE_KEYS,
     LEAF_KEYS,
@@ -31,10 +34,12 @@ from m4bt.tree.grammar import (
     SUBTREE_KEYS,
     TREE_FILE_KEYS,
     ArgSpec,
+    CompositeKind,
 )
 from m4bt.tree.model import LeafOverride, LeafRequest, LoadedTree, NodeInfo
 from m4bt.tree.plugins import import_plugins
 from m4bt.tree.registry import BehaviourSpec, Registry, UnknownBehaviourError
+from m4bt.tree.script import CompiledScript, ScriptError, compile_script
 from m4bt.tree.xml_source import is_xml, load_xml_tree_file
 from m4bt.tree.yaml_source import YamlList, YamlMap, display_path, load_yaml_file
 
@@ -205,6 +210,8 @@ class Builder:
         """Plugin modules that failed to import (an unknown behaviour may be theirs)."""
         self.reported_includes: set[Location] = set()
         """Include lines already reported as outside the trees folder (one error per line)."""
+        self.read_only_keys: set[str] = set()
+        """Keys that scripts may not assign: the loaded file's ``inputs``."""
         self.unremapped_inputs: dict[str, tuple[Location, str, str, str]] = {}
         """Absolute key -> (instance location, instance path, subtree, input) for each input of an
         included subtree that its instance does not remap."""
@@ -222,6 +229,7 @@ class Builder:
         if source is None:
             return None
         data = source.data
+        self.read_only_keys = set(source.inputs)
         chain = (self.chain_label(source, None),)
         if subtree is None:
             if "tree" in data and "root" not in data:
@@ -540,15 +548,116 @@ class Builder:
         if kind is None:
             return None
         path = f"{parent_path}/{name or self.default_name(node, kind)}"
+        conditions = {key: node[key] for key in CONDITION_KEYS if key in node}
+        if conditions:
+            node = self.without_keys(node, conditions)
+        built = self.build_kind(node, kind, loc, path, scope)
+        if built is None or not conditions:
+            return built
+        scripts = {}
+        for key, code in conditions.items():
+            mode = "condition" if key in ("_failureIf", "_successIf", "_skipIf", "_while") else "statements"
+            compiled = self.compile_code(
+                code, self.key_value_loc(node, key, loc), path, scope, f"'{key}'", mode
+            )
+            if compiled is None:
+                return None
+            scripts[key] = compiled
+        attach_conditions(built, scripts)
+        self.nodes[path].conditions = {key: str(code) for key, code in conditions.items()}
+        return built
+
+    def build_kind(
+        self, node: YamlMap, kind: str, loc: Location, path: str, scope: _Scope
+    ) -> Behaviour | None:
         if kind == "behaviour":
             return self.build_leaf(node, loc, path, scope)
         if kind == "subtree":
             return self.build_instance(node, loc, path, scope)
         if kind in COMPOSITES:
             return self.build_composite(node, kind, loc, path, scope)
+        if kind in ACTIONS:
+            return self.build_action(node, kind, loc, path, scope)
         if kind == "guard":
             return self.build_guard(node, loc, path, scope)
         return self.build_decorator(node, kind, loc, path, scope)
+
+    @staticmethod
+    def without_keys(node: YamlMap, keys: Mapping[str, Any]) -> YamlMap:
+        """A copy of ``node`` without ``keys`` (locations kept); the pre- and post-conditions."""
+        kept = YamlMap(node.loc)
+        for key, value in node.items():
+            if key not in keys:
+                kept[key] = value
+                kept.key_locs[key] = node.key_loc(key)
+                kept.value_locs[key] = node.value_loc(key)
+        kept.key_locs.update({key: node.key_loc(key) for key in keys})
+        kept.value_locs.update({key: node.value_loc(key) for key in keys})
+        return kept
+
+    @staticmethod
+    def key_value_loc(node: YamlMap, key: str, fallback: Location) -> Location:
+        return node.value_locs.get(key, fallback)
+
+    def compile_code(
+        self, code: Any, loc: Location, path: str, scope: _Scope, what: str, mode: str
+    ) -> CompiledScript | None:
+        """Compile a script of a node where it is (keys resolved as ports); None after an error."""
+        try:
+            compiled = compile_script(
+                code,
+                resolve=scope.resolve_key,
+                read_only=self.read_only_keys,
+                allow_assignment=mode == "statements",
+            )
+        except ScriptError as error:
+            where = Location(loc.file, loc.line, loc.column + error.offset)
+            self.error(
+                where,
+                f"{what}: {error.message} (at character {error.offset + 1} of the script)",
+                path,
+                expected="a condition script that gives true or false, without assignments"
+                if mode == "condition"
+                else "a script (docs/trees.md, Scripts)",
+                found=repr(code),
+            )
+            return None
+        for key in compiled.reads:
+            self.reads.append(_KeyUse(key, what, path, loc))
+        for key in compiled.writes:
+            self.writes.append(_KeyUse(key, what, path, loc))
+        return compiled
+
+    def build_action(
+        self, node: YamlMap, kind: str, loc: Location, path: str, scope: _Scope
+    ) -> Behaviour | None:
+        spec = ACTIONS[kind]
+        ok = self.check_keys(node, {kind: "", **spec.args, "doc": ""}, kind, path)
+        ok = self.check_name(node, kind, path) and ok
+        args = self.args(node, spec.args, kind, path, scope)
+        if args is None or not ok:
+            return None
+        if kind == "set_blackboard":
+            args["copy_from"] = None
+            value = args["value"]
+            if isinstance(value, str) and value.startswith("{") and value.endswith("}"):
+                reference = self.parse_key_reference(value, "'value'", node.value_loc("value"), path)
+                if reference is None:
+                    return None
+                args["copy_from"] = scope.resolve_key(reference)
+                self.reads.append(_KeyUse(args["copy_from"], "value", path, node.value_loc("value")))
+        behaviour = spec.build(path.rsplit("/", 1)[1], args, self.clock)
+        self.record(path, kind, kind, loc, behaviour, self.recorded_args(args))
+        return behaviour
+
+    @staticmethod
+    def recorded_args(args: Mapping[str, Any]) -> dict[str, Any]:
+        """``args`` as the tree file wrote them (scripts as their source, no derived entries)."""
+        return {
+            arg: value.source if isinstance(value, CompiledScript) else value
+            for arg, value in args.items()
+            if arg != "copy_from"
+        }
 
     def node_kind(self, node: Any, loc: Location, parent_path: str) -> str | None:
         expected = "a mapping with one of the keys " + ", ".join(NODE_KINDS)
@@ -714,6 +823,16 @@ class Builder:
                 continue
             bound = self.check_bounds(checked, spec, arg, kind, loc, path)
             ok = ok and bound
+            if spec.script:
+                checked = self.compile_code(checked, loc, path, scope, f"'{arg}' of {_a(kind)}", spec.script)
+                ok = ok and checked is not None
+            elif spec.key:
+                reference = self.parse_key_reference(checked, f"'{arg}' of {_a(kind)}", loc, path)
+                if reference is None:
+                    ok = False
+                else:
+                    checked = scope.resolve_key(reference)
+                    self.writes.append(_KeyUse(checked, arg, path, loc))
             values[arg] = checked
         return values if ok else None
 
@@ -864,7 +983,20 @@ class Builder:
             return None
         name = path.rsplit("/", 1)[1]
         composite: Behaviour
-        if kind == "sequence":
+        if spec.build is not None:
+            if not self.child_count_fits(spec, len(children), children_value.loc, path):
+                return None
+            if kind == "switch" and len(args["cases"]) != len(children) - 1:
+                self.error(
+                    node.value_loc("cases"),
+                    f"a switch with {len(children)} children needs {len(children) - 1} cases, "
+                    f"found {len(args['cases'])}",
+                    path,
+                    expected="one case per child but the last (the default)",
+                )
+                return None
+            composite = spec.build(name, children, args, self.clock)
+        elif kind == "sequence":
             composite = py_trees.composites.Sequence(name, memory=args["memory"], children=children)
         elif kind == "selector":
             composite = py_trees.composites.Selector(name, memory=args["memory"], children=children)
@@ -873,8 +1005,19 @@ class Builder:
             if policy is None:
                 return None
             composite = py_trees.composites.Parallel(name, policy=policy, children=children)
-        self.record(path, kind, kind, loc, composite, args)
+        self.record(path, kind, kind, loc, composite, self.recorded_args(args))
         return composite
+
+    def child_count_fits(self, spec: CompositeKind, count: int, loc: Location, path: str) -> bool:
+        if spec.min_children <= count and (spec.max_children is None or count <= spec.max_children):
+            return True
+        wanted = (
+            f"{spec.min_children} to {spec.max_children}"
+            if spec.max_children is not None
+            else f"at least {spec.min_children}"
+        )
+        self.error(loc, f"{_a(spec.name)} has {count} children", path, expected=f"{wanted} children")
+        return False
 
     def parallel_policy(
         self, node: YamlMap, args: dict[str, Any], children: list[Behaviour], path: str
@@ -966,7 +1109,7 @@ class Builder:
         if child is None or args is None or not ok:
             return None
         decorator = spec.build(path.rsplit("/", 1)[1], child, args, self.clock)
-        self.record(path, kind, kind, loc, decorator, args)
+        self.record(path, kind, kind, loc, decorator, self.recorded_args(args))
         return decorator
 
     def build_child(self, node: Any, loc: Location, parent_path: str, scope: _Scope) -> Behaviour | None:

@@ -11,8 +11,10 @@ from typing import Any
 
 import py_trees
 from py_trees.behaviour import Behaviour
+from py_trees.common import Status
 
 from m4bt.clock import Clock
+from m4bt.tree import controls
 from m4bt.tree.decorators import ClockTimeout, HaltingRetry, RateLimiter
 from m4bt.tree.registry import REQUIRED
 
@@ -27,6 +29,11 @@ class ArgSpec:
     minimum: float | None = None
     exclusive_minimum: float | None = None
     choices: tuple[Any, ...] = ()
+    script: str = ""
+    """``condition`` or ``expression``: a script that may not assign; ``statements``: one that
+    may. The builder compiles it with the node's keys (:mod:`m4bt.tree.script`)."""
+    key: bool = False
+    """A blackboard reference (``"{key}"``) that the node writes."""
 
     @property
     def required(self) -> bool:
@@ -35,11 +42,29 @@ class ArgSpec:
 
 @dataclass(frozen=True)
 class CompositeKind:
-    """``sequence``, ``selector`` or ``parallel``: a node with ``children``."""
+    """A node with ``children``: ``sequence``, ``selector``, ``parallel`` (built by the builder),
+    or one that ``build(name, children, args, clock)`` makes, with ``min_children`` to
+    ``max_children`` children (None: no upper bound)."""
 
     name: str
     doc: str
     args: Mapping[str, ArgSpec]
+    build: controls.ControlBuilder | None = None
+    min_children: int = 1
+    max_children: int | None = None
+
+
+ActionBuilder = Callable[[str, Mapping[str, Any], Clock], Behaviour]
+
+
+@dataclass(frozen=True)
+class ActionKind:
+    """A leaf that m4bt provides itself (a script, a wait): ``build(name, args, clock)`` makes it."""
+
+    name: str
+    doc: str
+    build: ActionBuilder
+    args: Mapping[str, ArgSpec] = field(default_factory=dict)
 
 
 DecoratorBuilder = Callable[[str, Behaviour, Mapping[str, Any], Clock], Behaviour]
@@ -89,6 +114,93 @@ COMPOSITES: dict[str, CompositeKind] = {
                 False,
             ),
         },
+    ),
+    "if_then_else": CompositeKind(
+        "if_then_else",
+        "Tick the first child; on SUCCESS run the second, on FAILURE the third (or fail); the chosen "
+        "branch runs to completion.",
+        {},
+        lambda name, children, args, clock: controls.IfThenElse(name, children),
+        min_children=2,
+        max_children=3,
+    ),
+    "while_do_else": CompositeKind(
+        "while_do_else",
+        "Like if_then_else, but the first child is ticked every tick and a change halts the running branch.",
+        {},
+        lambda name, children, args, clock: controls.WhileDoElse(name, children),
+        min_children=2,
+        max_children=3,
+    ),
+    "switch": CompositeKind(
+        "switch",
+        "Tick the child of the case that 'value' equals (the last child is the default); reactive.",
+        {
+            "value": ArgSpec(str, "a script expression, e.g. mode or @switch_reason", script="expression"),
+            "cases": ArgSpec(list, "the case values, one per child but the last (the default)"),
+        },
+        lambda name, children, args, clock: controls.Switch(name, children, args["value"], args["cases"]),
+        min_children=2,
+    ),
+    "try_catch": CompositeKind(
+        "try_catch",
+        "Run the children but the last as a sequence; when one fails, run the last (the catch), then fail.",
+        {},
+        lambda name, children, args, clock: controls.TryCatch(name, children),
+        min_children=2,
+    ),
+    "pipeline_sequence": CompositeKind(
+        "pipeline_sequence",
+        "Nav2's PipelineSequence: tick every child up to the furthest reached, every tick.",
+        {},
+        lambda name, children, args, clock: controls.PipelineSequence(name, children),
+    ),
+    "recovery": CompositeKind(
+        "recovery",
+        "Nav2's RecoveryNode: when the first child fails, run the second and retry, 'retries' times.",
+        {"retries": ArgSpec(int, "how many times the recovery may run", 1, minimum=0)},
+        lambda name, children, args, clock: controls.RecoveryNode(name, children, args["retries"]),
+        min_children=2,
+        max_children=2,
+    ),
+    "round_robin": CompositeKind(
+        "round_robin",
+        "Nav2's RoundRobin: tick the children in turn; succeed at the first success, "
+        "fail after a round of failures.",
+        {},
+        lambda name, children, args, clock: controls.RoundRobin(name, children),
+    ),
+}
+
+_STATUSES = {"SUCCESS": Status.SUCCESS, "FAILURE": Status.FAILURE, "RUNNING": Status.RUNNING}
+
+ACTIONS: dict[str, ActionKind] = {
+    "script": ActionKind(
+        "script",
+        "Run a script of assignments ('x := 1; y := x + 2'); SUCCESS, or FAILURE if it fails while running.",
+        lambda name, args, clock: controls.ScriptNode(name, args["code"]),
+        {"code": ArgSpec(str, "the script (docs/trees.md, Scripts)", script="statements")},
+    ),
+    "script_condition": ActionKind(
+        "script_condition",
+        "SUCCESS when the condition script is true, else FAILURE.",
+        lambda name, args, clock: controls.ScriptCondition(name, args["code"]),
+        {"code": ArgSpec(str, "a condition, e.g. battery > 0.2 && mode == GROUND", script="condition")},
+    ),
+    "set_blackboard": ActionKind(
+        "set_blackboard",
+        "Write 'value' (a literal, or \"{key}\" to copy that key) to the key 'key'; SUCCESS.",
+        lambda name, args, clock: controls.SetBlackboard(name, args["key"], args["value"], args["copy_from"]),
+        {
+            "key": ArgSpec(str, 'the key to write, as "{key}"', key=True),
+            "value": ArgSpec(object, 'the value: a literal, or "{key}" to copy that key'),
+        },
+    ),
+    "wait": ActionKind(
+        "wait",
+        "RUNNING for 'seconds' of clock time, then SUCCESS (BT.CPP's Sleep, Nav2's Wait).",
+        lambda name, args, clock: controls.Wait(name, args["seconds"], clock),
+        {"seconds": ArgSpec(float, "how long, in seconds (s)", minimum=0.0)},
     ),
 }
 
@@ -157,6 +269,29 @@ DECORATORS: dict[str, DecoratorKind] = {
             ),
         },
     ),
+    "delay": DecoratorKind(
+        "delay",
+        "RUNNING for 'seconds' of clock time after it starts, then tick the child.",
+        lambda name, child, args, clock: controls.Delay(name, child, args["seconds"], clock),
+        {"seconds": ArgSpec(float, "the delay in seconds (s)", minimum=0.0)},
+    ),
+    "precondition": DecoratorKind(
+        "precondition",
+        "Tick the child while the condition 'if' holds (checked when the child is not RUNNING); "
+        "otherwise return 'else'.",
+        lambda name, child, args, clock: controls.Precondition(
+            name, child, args["if"], _STATUSES[args["else"]]
+        ),
+        {
+            "if": ArgSpec(str, "a condition script", script="condition"),
+            "else": ArgSpec(str, "the status when it does not hold", "FAILURE", choices=tuple(_STATUSES)),
+        },
+    ),
+    "keep_running_until_failure": DecoratorKind(
+        "keep_running_until_failure",
+        "SUCCESS -> RUNNING (the child runs again next tick); FAILURE ends it.",
+        _converter(py_trees.decorators.SuccessIsRunning),
+    ),
     "failure_is_success": DecoratorKind(
         "failure_is_success", "FAILURE -> SUCCESS.", _converter(py_trees.decorators.FailureIsSuccess)
     ),
@@ -188,8 +323,19 @@ COMMON_KEYS: dict[str, str] = {
     "name": "node name, unique among its siblings (default: generated from the kind or behaviour name)",
     "doc": "free text, kept for readers",
 }
+CONDITION_KEYS: dict[str, str] = {
+    "_failureIf": "condition script checked before the node starts: true -> FAILURE without ticking it",
+    "_successIf": "condition script checked before the node starts: true -> SUCCESS without ticking it",
+    "_skipIf": "condition script checked before the node starts: true -> skip it (SUCCESS)",
+    "_while": "condition script checked every tick: false -> halt the node if it runs, and skip it (SUCCESS)",
+    "_onSuccess": "script run when the node succeeds",
+    "_onFailure": "script run when the node fails",
+    "_onHalted": "script run when the node is halted while RUNNING",
+    "_post": "script run when the node succeeds or fails",
+}
+"""Pre- and post-conditions that any node may carry (BT.CPP v4's names)."""
 
-NODE_KINDS: tuple[str, ...] = (*COMPOSITES, *DECORATORS, "guard", "behaviour", "subtree")
+NODE_KINDS: tuple[str, ...] = (*COMPOSITES, *DECORATORS, *ACTIONS, "guard", "behaviour", "subtree")
 """Every key that makes a mapping a node of that kind."""
 
 TREE_FILE_KEYS: dict[str, str] = {

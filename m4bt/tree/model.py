@@ -47,6 +47,8 @@ class NodeInfo:
     """Leaf port name -> absolute blackboard key."""
     subtree: str | None = None
     """The subtree this node is the root of (as the instance named it), if any."""
+    conditions: dict[str, str] = field(default_factory=dict)
+    """Its pre- and post-condition scripts (``_skipIf``, ``_onSuccess``, ...) as written."""
 
     @property
     def location(self) -> Location:

@@ -1,0 +1,478 @@
+"""The BehaviorTree.CPP and Nav2 control nodes that py_trees lacks, on the injected clock.
+
+Scripts (:mod:`m4bt.tree.script`) run on the blackboard's storage of absolute keys. Every node
+here is non-blocking: waiting is RUNNING until the clock says the time has come.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import py_trees
+from py_trees.behaviour import Behaviour
+from py_trees.common import Status
+
+from m4bt.clock import Clock
+from m4bt.tree.decorators import PERIOD_TOLERANCE_S
+from m4bt.tree.script import CompiledScript, ScriptRuntimeError
+
+
+def storage() -> dict[str, Any]:
+    """The blackboard's storage: absolute key -> value (what scripts read and write)."""
+    return py_trees.blackboard.Blackboard.storage
+
+
+# --------------------------------------------------------------------------- leaves
+
+
+class ScriptNode(Behaviour):
+    """Run a script; SUCCESS, or FAILURE (with the fault as feedback) when it fails while running."""
+
+    def __init__(self, name: str, code: CompiledScript) -> None:
+        super().__init__(name)
+        self.code = code
+
+    def update(self) -> Status:
+        try:
+            self.code.evaluate(storage())
+        except ScriptRuntimeError as error:
+            self.feedback_message = str(error)
+            return Status.FAILURE
+        self.feedback_message = ""
+        return Status.SUCCESS
+
+
+class ScriptCondition(Behaviour):
+    """SUCCESS when the condition script is true, else FAILURE (also when it cannot be evaluated)."""
+
+    def __init__(self, name: str, code: CompiledScript) -> None:
+        super().__init__(name)
+        self.code = code
+
+    def update(self) -> Status:
+        try:
+            holds = self.code.truth(storage())
+        except ScriptRuntimeError as error:
+            self.feedback_message = str(error)
+            return Status.FAILURE
+        self.feedback_message = ""
+        return Status.SUCCESS if holds else Status.FAILURE
+
+
+class SetBlackboard(Behaviour):
+    """Write ``value`` (a literal, or the value of ``copy_from``) to ``key``; SUCCESS."""
+
+    def __init__(self, name: str, key: str, value: Any, copy_from: str | None) -> None:
+        super().__init__(name)
+        self.key = key
+        self.value = value
+        self.copy_from = copy_from
+
+    def update(self) -> Status:
+        values = storage()
+        if self.copy_from is not None:
+            if self.copy_from not in values:
+                self.feedback_message = f"key '{self.copy_from}' is not set"
+                return Status.FAILURE
+            values[self.key] = values[self.copy_from]
+        else:
+            values[self.key] = self.value
+        return Status.SUCCESS
+
+
+class Wait(Behaviour):
+    """RUNNING for ``seconds`` of clock time after it starts, then SUCCESS (BT.CPP's Sleep, Nav2's Wait)."""
+
+    def __init__(self, name: str, seconds: float, clock: Clock) -> None:
+        super().__init__(name)
+        self.seconds = seconds
+        self.clock = clock
+        self.until_s = 0.0
+
+    def initialise(self) -> None:
+        self.until_s = self.clock.now() + self.seconds
+
+    def update(self) -> Status:
+        return Status.SUCCESS if self.clock.now() >= self.until_s - PERIOD_TOLERANCE_S else Status.RUNNING
+
+
+# --------------------------------------------------------------------------- decorators
+
+
+class Delay(py_trees.decorators.Decorator):
+    """RUNNING for ``seconds`` after it starts, then tick the child and return its status."""
+
+    def __init__(self, name: str, child: Behaviour, seconds: float, clock: Clock) -> None:
+        super().__init__(name=name, child=child)
+        self.seconds = seconds
+        self.clock = clock
+        self.until_s = 0.0
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:  # a fresh start: the delay begins now
+            self.until_s = self.clock.now() + self.seconds
+        if self.clock.now() >= self.until_s - PERIOD_TOLERANCE_S:
+            yield from super().tick()
+        else:
+            yield from Behaviour.tick(self)
+
+    def update(self) -> Status:
+        if self.clock.now() < self.until_s - PERIOD_TOLERANCE_S:
+            return Status.RUNNING
+        return self.decorated.status
+
+
+class Precondition(py_trees.decorators.Decorator):
+    """Tick the child while the condition holds (checked when the child is not RUNNING); otherwise
+    return ``otherwise`` without ticking it (BT.CPP's Precondition)."""
+
+    def __init__(self, name: str, child: Behaviour, condition: CompiledScript, otherwise: Status) -> None:
+        super().__init__(name=name, child=child)
+        self.condition = condition
+        self.otherwise = otherwise
+        self.passed = True
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.decorated.status != Status.RUNNING:
+            try:
+                self.passed = self.condition.truth(storage())
+            except ScriptRuntimeError as error:
+                self.feedback_message = str(error)
+                self.passed = False
+        if self.passed:
+            yield from super().tick()
+        else:
+            yield from Behaviour.tick(self)
+
+    def update(self) -> Status:
+        return self.decorated.status if self.passed else self.otherwise
+
+
+# --------------------------------------------------------------------------- composites
+
+
+class _Control(py_trees.composites.Composite):
+    """A composite whose ``tick`` ticks chosen children; ``halt_child`` stops one if it runs."""
+
+    def __init__(self, name: str, children: Sequence[Behaviour]) -> None:
+        super().__init__(name=name, children=list(children))
+
+    def halt_child(self, child: Behaviour) -> None:
+        if child.status != Status.INVALID:
+            child.stop(Status.INVALID)
+
+    def halt_others(self, keep: Behaviour | None) -> None:
+        for child in self.children:
+            if child is not keep:
+                self.halt_child(child)
+
+    def finish(self, status: Status) -> Iterator[Behaviour]:
+        """End this tick with ``status`` (children that still run are halted)."""
+        if status != Status.RUNNING:
+            self.halt_others(None)
+        self.status = status
+        if status != Status.RUNNING:
+            self.stop(status)
+        yield self
+
+    def run(self, child: Behaviour) -> Iterator[Behaviour]:
+        self.current_child = child
+        yield from child.tick()
+
+    def update(self) -> Status:  # the composites set their status in tick()
+        return self.status
+
+
+class IfThenElse(_Control):
+    """Tick the condition (first child); on SUCCESS run the second child, on FAILURE the third (or
+    fail). The branch, once chosen, runs to completion without the condition being ticked again."""
+
+    def __init__(self, name: str, children: Sequence[Behaviour]) -> None:
+        super().__init__(name, children)
+        self.branch: Behaviour | None = None
+
+    def initialise(self) -> None:
+        self.branch = None
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        if self.branch is None:
+            condition = self.children[0]
+            yield from self.run(condition)
+            if condition.status == Status.RUNNING:
+                yield from self.finish(Status.RUNNING)
+                return
+            if condition.status == Status.SUCCESS:
+                self.branch = self.children[1]
+            elif len(self.children) == 3:
+                self.branch = self.children[2]
+            else:
+                yield from self.finish(Status.FAILURE)
+                return
+        yield from self.run(self.branch)
+        yield from self.finish(self.branch.status)
+
+
+class WhileDoElse(_Control):
+    """Reactive if-then-else: the condition is ticked every tick; when its result changes, the
+    branch that was running is halted."""
+
+    def tick(self) -> Iterator[Behaviour]:
+        condition = self.children[0]
+        yield from self.run(condition)
+        if condition.status == Status.RUNNING:
+            self.halt_others(condition)
+            yield from self.finish(Status.RUNNING)
+            return
+        if condition.status == Status.SUCCESS:
+            branch: Behaviour | None = self.children[1]
+        else:
+            branch = self.children[2] if len(self.children) == 3 else None
+        self.halt_others(condition if branch is None else branch)
+        if branch is None:
+            yield from self.finish(Status.FAILURE)
+            return
+        # the condition stays with its result; only the branch runs on
+        yield from self.run(branch)
+        yield from self.finish(branch.status)
+
+
+def _matches(value: Any, case: Any) -> bool:
+    if isinstance(value, enum.Enum):
+        return value == case or value.name == case or value.value == case
+    if isinstance(case, enum.Enum):
+        return case == value or case.name == value or case.value == value
+    return bool(value == case) or (isinstance(case, str) and str(value) == case)
+
+
+class Switch(_Control):
+    """Tick the child whose case equals the value (the last child is the default); reactive: when
+    the value moves to another case, the child that was running is halted."""
+
+    def __init__(
+        self, name: str, children: Sequence[Behaviour], value: CompiledScript, cases: list[Any]
+    ) -> None:
+        super().__init__(name, children)
+        self.value = value
+        self.cases = cases
+
+    def tick(self) -> Iterator[Behaviour]:
+        try:
+            current = self.value.evaluate(storage())
+        except ScriptRuntimeError as error:
+            self.feedback_message = str(error)
+            yield from self.finish(Status.FAILURE)
+            return
+        index = next((i for i, case in enumerate(self.cases) if _matches(current, case)), len(self.cases))
+        chosen = self.children[index]
+        self.halt_others(chosen)
+        yield from self.run(chosen)
+        yield from self.finish(chosen.status)
+
+
+class TryCatch(_Control):
+    """Run the children but the last as a sequence; when one fails, run the last (the catch) to
+    completion and then fail. Succeeds when the try children all succeed."""
+
+    def __init__(self, name: str, children: Sequence[Behaviour]) -> None:
+        super().__init__(name, children)
+        self.index = 0
+        self.catching = False
+
+    def initialise(self) -> None:
+        self.index = 0
+        self.catching = False
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        tries = self.children[:-1]
+        while not self.catching and self.index < len(tries):
+            child = tries[self.index]
+            yield from self.run(child)
+            if child.status == Status.RUNNING:
+                yield from self.finish(Status.RUNNING)
+                return
+            if child.status == Status.FAILURE:
+                self.catching = True
+                break
+            self.index += 1
+        if not self.catching:
+            yield from self.finish(Status.SUCCESS)
+            return
+        catch = self.children[-1]
+        yield from self.run(catch)
+        yield from self.finish(Status.RUNNING if catch.status == Status.RUNNING else Status.FAILURE)
+
+
+class PipelineSequence(_Control):
+    """Nav2's PipelineSequence: every tick, tick the children from the first up to the furthest
+    reached, so that earlier stages keep running while later ones work. Fails at a failure;
+    succeeds when the last child succeeds."""
+
+    def __init__(self, name: str, children: Sequence[Behaviour]) -> None:
+        super().__init__(name, children)
+        self.reached = 0
+
+    def initialise(self) -> None:
+        self.reached = 0
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        for index, child in enumerate(self.children):
+            yield from self.run(child)
+            if child.status == Status.FAILURE:
+                self.reached = 0
+                yield from self.finish(Status.FAILURE)
+                return
+            if child.status == Status.RUNNING and index >= self.reached:
+                self.reached = index
+                yield from self.finish(Status.RUNNING)
+                return
+        self.reached = 0
+        yield from self.finish(Status.SUCCESS)
+
+
+class RecoveryNode(_Control):
+    """Nav2's RecoveryNode: tick the first child; when it fails, tick the second (the recovery) and,
+    if that succeeds, the first again, up to ``retries`` recoveries. Fails when the recovery fails
+    or the retries are used up."""
+
+    def __init__(self, name: str, children: Sequence[Behaviour], retries: int) -> None:
+        super().__init__(name, children)
+        self.retries = retries
+        self.recoveries = 0
+        self.recovering = False
+
+    def initialise(self) -> None:
+        self.recoveries = 0
+        self.recovering = False
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        main, recovery = self.children
+        if not self.recovering:
+            yield from self.run(main)
+            if main.status != Status.FAILURE:
+                yield from self.finish(main.status)
+                return
+            if self.recoveries >= self.retries:
+                yield from self.finish(Status.FAILURE)
+                return
+            self.halt_child(main)
+            self.recovering = True
+        yield from self.run(recovery)
+        if recovery.status == Status.RUNNING:
+            yield from self.finish(Status.RUNNING)
+            return
+        if recovery.status == Status.FAILURE:
+            yield from self.finish(Status.FAILURE)
+            return
+        self.halt_child(recovery)
+        self.recoveries += 1
+        self.recovering = False
+        yield from self.finish(Status.RUNNING)
+
+
+class RoundRobin(_Control):
+    """Nav2's RoundRobin: tick the children in turn, starting after the last one that succeeded;
+    SUCCESS at the first success, FAILURE when every child has failed in one round."""
+
+    def __init__(self, name: str, children: Sequence[Behaviour]) -> None:
+        super().__init__(name, children)
+        self.next_index = 0
+        self.failures = 0
+
+    def tick(self) -> Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.failures = 0
+        while self.failures < len(self.children):
+            child = self.children[self.next_index]
+            yield from self.run(child)
+            if child.status == Status.RUNNING:
+                yield from self.finish(Status.RUNNING)
+                return
+            self.next_index = (self.next_index + 1) % len(self.children)
+            if child.status == Status.SUCCESS:
+                self.failures = 0
+                yield from self.finish(Status.SUCCESS)
+                return
+            self.failures += 1
+        self.failures = 0
+        yield from self.finish(Status.FAILURE)
+
+
+ControlBuilder = Callable[[str, list[Behaviour], dict[str, Any], Clock], Behaviour]
+
+
+# --------------------------------------------------------------------------- pre- and post-conditions
+
+_BEFORE_START = (("_failureIf", Status.FAILURE), ("_successIf", Status.SUCCESS), ("_skipIf", Status.SUCCESS))
+
+
+def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> None:
+    """Give ``node`` BT.CPP v4's pre- and post-conditions (keys of ``grammar.CONDITION_KEYS``).
+
+    Before the node starts (when it is not RUNNING) ``_failureIf``, ``_successIf`` and
+    ``_skipIf`` are checked in that order: the first that holds sets the node's status without
+    ticking it (a skipped node counts as SUCCESS, py_trees having no SKIPPED). ``_while`` is
+    checked every tick: when false, a RUNNING node is halted and the node is skipped. After a
+    tick that ends in SUCCESS, ``_onSuccess`` then ``_post`` run; after FAILURE, ``_onFailure``
+    then ``_post``; a halt while RUNNING runs ``_onHalted``. A condition that cannot be
+    evaluated fails the node, with the fault as its feedback message.
+    """
+    original_tick = node.tick
+    original_stop = node.stop
+
+    def holds(key: str) -> bool:
+        return scripts[key].truth(storage())
+
+    def run(key: str) -> None:
+        if key in scripts:
+            scripts[key].evaluate(storage())
+
+    def settle(status: Status, message: str = "") -> Iterator[Behaviour]:
+        node.status = status
+        node.feedback_message = message
+        yield node
+
+    def tick() -> Iterator[Behaviour]:
+        try:
+            if "_while" in scripts and not holds("_while"):
+                if node.status == Status.RUNNING:
+                    node.stop(Status.INVALID)
+                yield from settle(Status.SUCCESS, "skipped: _while is false")
+                return
+            if node.status != Status.RUNNING:
+                for key, status in _BEFORE_START:
+                    if key in scripts and holds(key):
+                        yield from settle(status, f"{key} holds")
+                        return
+            yield from original_tick()
+            if node.status == Status.SUCCESS:
+                run("_onSuccess")
+                run("_post")
+            elif node.status == Status.FAILURE:
+                run("_onFailure")
+                run("_post")
+        except ScriptRuntimeError as error:
+            if node.status == Status.RUNNING:
+                original_stop(Status.INVALID)
+            yield from settle(Status.FAILURE, str(error))
+
+    def stop(new_status: Status = Status.INVALID) -> None:
+        was_running = node.status == Status.RUNNING
+        original_stop(new_status)
+        if was_running and new_status == Status.INVALID and "_onHalted" in scripts:
+            try:
+                run("_onHalted")
+            except ScriptRuntimeError as error:
+                node.feedback_message = str(error)
+
+    setattr(node, "tick", tick)  # noqa: B010  (an instance attribute shadows the method)
+    setattr(node, "stop", stop)  # noqa: B010

@@ -1,0 +1,383 @@
+"""Scripts, pre- and post-conditions and the BT.CPP / Nav2 control nodes, built from YAML."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from m4bt.clock import ManualClock
+from m4bt.tree import LoadedTree, TreeError, load_tree, validate_file
+from m4bt.tree.script import ScriptError, ScriptRuntimeError, compile_script
+from m4bt.types import Mode
+from tests.tree.tree_testing import REGISTRY, RecordingLeaf, write
+
+storage = py_trees.blackboard.Blackboard.storage
+
+
+@pytest.fixture(autouse=True)
+def clean_blackboard() -> None:
+    py_trees.blackboard.Blackboard.clear()
+
+
+def build(tmp_path: Path, text: str, clock: ManualClock | None = None, **kwargs: object) -> LoadedTree:
+    return load_tree(
+        write(tmp_path, "t.yaml", text), registry=REGISTRY, clock=clock or ManualClock(), **kwargs
+    )  # type: ignore[arg-type]
+
+
+def errors(tmp_path: Path, text: str) -> list[TreeError]:
+    return validate_file(write(tmp_path, "t.yaml", text), registry=REGISTRY)
+
+
+def tick(tree: LoadedTree, times: int = 1) -> list[Status]:
+    statuses = []
+    for _ in range(times):
+        tree.root.tick_once()
+        statuses.append(tree.root.status)
+    return statuses
+
+
+def leaf(tree: LoadedTree, path: str) -> RecordingLeaf:
+    behaviour = tree.nodes[path].behaviour
+    assert isinstance(behaviour, RecordingLeaf)
+    return behaviour
+
+
+# --------------------------------------------------------------------------- the language
+
+
+def test_scripts_compute_compare_and_assign() -> None:
+    code = compile_script("battery := battery - 0.1; low := battery < 0.2 && mode == AERIAL")
+    values = {"/battery": 0.25, "/mode": Mode.AERIAL}
+    assert code.evaluate(values) is True
+    assert values["/battery"] == pytest.approx(0.15) and values["/low"] is True
+    assert code.reads == ["/battery", "/mode"] and code.writes == ["/battery", "/low"]
+    condition = compile_script(
+        "(n > 2 || !ok) && reason != NO_PATH && name + '!' == 'a!'", allow_assignment=False
+    )
+    assert condition.truth({"/n": 1, "/ok": False, "/reason": "SPIN", "/name": "a"})
+    assert compile_script("x > 1 ? 'big' : 'small'").evaluate({"/x": 3}) == "big"
+    assert compile_script("@goal.x", resolve=lambda name: f"/ns/{name}").reads == ["/goal/x"]
+    assert compile_script("k", resolve=lambda name: f"/ns/{name}").reads == ["/ns/k"]
+
+
+@pytest.mark.parametrize(
+    ("source", "message", "offset"),
+    [
+        ("x := ", "expected a value, found the end of the script", 5),
+        ("x > 'a'", "'>' needs number, found a string", 4),
+        ("1 + 'a'", "'+' of a string and a number", 2),
+        ("a && 3", "'&&' needs boolean, found a number", 5),
+        ("'open", "unclosed string", 0),
+        ("x $ 1", "unexpected character '$'", 2),
+        ("foo()", "unexpected '('", 3),
+        ("x[0]", "unexpected character '['", 1),
+        ("1 / 0", "division by zero", 2),
+        ("", "empty script", 0),
+        ("mode == 3 && mode == AERIAL || GROUND == 1", "'==' compares a Mode with a number", 38),
+    ],
+)
+def test_script_errors_give_the_fault_and_its_place(source: str, message: str, offset: int) -> None:
+    with pytest.raises(ScriptError) as raised:
+        compile_script(source)
+    assert raised.value.message.startswith(message)
+    assert raised.value.offset == offset
+
+
+def test_no_code_runs_from_a_script() -> None:
+    for source in ("__import__('os')", "open('x')", "x.y()", "[1]", "{}", "lambda: 1"):
+        with pytest.raises(ScriptError):
+            compile_script(source)
+
+
+def test_conditions_may_not_assign_and_inputs_are_read_only() -> None:
+    with pytest.raises(ScriptError, match="a condition cannot assign"):
+        compile_script("x = 1", allow_assignment=False)
+    with pytest.raises(ScriptError, match="read-only input"):
+        compile_script("goals := 1", read_only={"/goals"})
+
+
+def test_runtime_faults_are_script_runtime_errors() -> None:
+    with pytest.raises(ScriptRuntimeError, match="key '/x' is not set"):
+        compile_script("x + 1").evaluate({})
+    with pytest.raises(ScriptRuntimeError, match="needs numbers"):
+        compile_script("x + 1").evaluate({"/x": "a"})
+    with pytest.raises(ScriptRuntimeError, match="not true or false"):
+        compile_script("x").truth({"/x": 3})
+
+
+# --------------------------------------------------------------------------- in trees
+
+
+def test_script_nodes_in_a_tree(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          sequence: S
+          memory: true
+          children:
+            - script: Init
+              code: "count := 0; mode := GROUND"
+            - script: Step
+              code: "count += 1"
+            - script_condition: Enough
+              code: "count >= 1 && mode == GROUND"
+            - set_blackboard: Copy
+              key: "{copy}"
+              value: "{count}"
+            - set_blackboard: Label
+              key: "{label}"
+              value: done
+        """,
+    )
+    assert tick(tree) == [Status.SUCCESS]
+    assert storage["/count"] == 1 and storage["/copy"] == 1 and storage["/label"] == "done"
+    assert {"/count", "/mode", "/copy", "/label"} <= tree.blackboard_keys
+    assert tree.nodes["/S/Step"].params == {"code": "count += 1"}
+
+
+def test_a_script_error_names_file_line_and_column(tmp_path: Path) -> None:
+    [error] = errors(tmp_path, 'root:\n  script_condition: C\n  code: "ready = true"\n')
+    assert (error.line, error.column) == (3, 15)
+    assert "a condition cannot assign ('=')" in error.message
+    [unknown] = errors(tmp_path, 'root:\n  script_condition: C\n  code: "ready == true"\n')
+    assert "blackboard key '/ready'" in unknown.message and unknown.line == 3, (
+        "an unknown key is a load error"
+    )
+    [read_only] = errors(tmp_path, 'inputs: {goal: g}\nroot:\n  script: C\n  code: "goal := 1"\n')
+    assert "read-only input" in read_only.message
+
+
+def test_pre_and_post_conditions(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          sequence: S
+          memory: false
+          children:
+            - {script: Init, code: "armed := false; runs := 0; done := 0"}
+            - behaviour: Scripted
+              name: Fire
+              _skipIf: "!armed"
+              _onSuccess: "runs += 1"
+              _post: "done += 1"
+              params: {script: [SUCCESS]}
+            - behaviour: Scripted
+              name: Fail
+              _failureIf: "runs > 0"
+              params: {script: [SUCCESS]}
+        """,
+    )
+    assert tick(tree) == [Status.SUCCESS]
+    assert leaf(tree, "/S/Fire").ticks == 0, "skipped while not armed"
+    assert storage["/runs"] == 0
+    storage["/armed"] = True
+    tree.nodes["/S/Init"].behaviour.code = compile_script("runs := 0")  # type: ignore[attr-defined]
+    assert tick(tree) == [Status.FAILURE]
+    assert leaf(tree, "/S/Fire").ticks == 1 and storage["/runs"] == 1 and storage["/done"] == 1
+    assert leaf(tree, "/S/Fail").ticks == 1, "ticked on the first tick only: _failureIf held on the second"
+    assert tree.nodes["/S/Fire"].conditions == {
+        "_skipIf": "!armed",
+        "_onSuccess": "runs += 1",
+        "_post": "done += 1",
+    }
+
+
+def test_while_halts_a_running_node_and_on_halted_runs(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        inputs: {go: "keep going"}
+        root:
+          behaviour: Scripted
+          name: Work
+          _while: "go"
+          _onHalted: "@halted := true"
+          params: {script: [RUNNING]}
+        """,
+    )
+    storage["/go"] = True
+    assert tick(tree, 2) == [Status.RUNNING, Status.RUNNING]
+    storage["/go"] = False
+    assert tick(tree) == [Status.SUCCESS]
+    work = leaf(tree, "/Work")
+    assert work.halts == 1 and work.ticks == 2 and storage["/halted"] is True
+
+
+def test_wait_and_delay_use_the_clock(tmp_path: Path) -> None:
+    clock = ManualClock()
+    tree = build(
+        tmp_path,
+        """
+        root:
+          sequence: S
+          memory: true
+          children:
+            - wait: Pause
+              seconds: 0.3
+            - delay: Later
+              seconds: 0.2
+              child: {behaviour: Scripted, name: Go}
+        """,
+        clock,
+    )
+    statuses = []
+    for _ in range(6):
+        statuses += tick(tree)
+        clock.advance(0.1)
+    assert statuses == [Status.RUNNING] * 5 + [Status.SUCCESS]
+    assert leaf(tree, "/S/Later/Go").ticks == 1
+
+
+def test_if_then_else_and_while_do_else(tmp_path: Path) -> None:
+    text = """
+    root:
+      {kind}: Choice
+      children:
+        - {{script_condition: Ok, code: "ok"}}
+        - behaviour: Scripted
+          name: Then
+          params: {{script: [RUNNING]}}
+        - behaviour: Scripted
+          name: Else
+          params: {{script: [RUNNING]}}
+    inputs: {{ok: flag}}
+    """
+    storage["/ok"] = True
+    once = build(tmp_path, text.format(kind="if_then_else"))
+    tick(once)
+    storage["/ok"] = False
+    tick(once)
+    assert leaf(once, "/Choice/Then").ticks == 2 and leaf(once, "/Choice/Else").ticks == 0
+    storage["/ok"] = True
+    reactive = build(tmp_path, text.format(kind="while_do_else"))
+    tick(reactive)
+    storage["/ok"] = False
+    tick(reactive)
+    then = leaf(reactive, "/Choice/Then")
+    assert then.ticks == 1 and then.halts == 1 and leaf(reactive, "/Choice/Else").ticks == 1
+
+
+def test_switch_picks_the_case_and_halts_the_last(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        inputs: {mode: the mode}
+        root:
+          switch: ByMode
+          value: mode
+          cases: [GROUND, aerial]
+          children:
+            - {behaviour: Scripted, name: Drive, params: {script: [RUNNING]}}
+            - {behaviour: Scripted, name: Fly, params: {script: [RUNNING]}}
+            - {behaviour: Scripted, name: Other, params: {script: [FAILURE]}}
+        """,
+    )
+    storage["/mode"] = Mode.GROUND
+    tick(tree)
+    storage["/mode"] = Mode.AERIAL
+    tick(tree)
+    storage["/mode"] = "unknown"
+    assert tick(tree) == [Status.FAILURE]
+    drive, fly = leaf(tree, "/ByMode/Drive"), leaf(tree, "/ByMode/Fly")
+    assert (drive.ticks, drive.halts, fly.ticks, fly.halts) == (1, 1, 1, 1)
+    [error] = errors(
+        tmp_path, "root:\n  switch: S\n  value: '1'\n  cases: [1, 2]\n  children: [{behaviour: Scripted}]\n"
+    )
+    assert "a switch has 1 children" in error.message or "needs 2 cases" in error.message
+
+
+def test_try_catch_runs_the_catch_then_fails(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          try_catch: T
+          children:
+            - {behaviour: Scripted, name: A}
+            - {behaviour: Scripted, name: B, params: {script: [FAILURE]}}
+            - {behaviour: Scripted, name: Catch, params: {script: [RUNNING, SUCCESS]}}
+        """,
+    )
+    assert tick(tree, 2) == [Status.RUNNING, Status.FAILURE]
+    assert leaf(tree, "/T/Catch").ticks == 2
+
+
+def test_pipeline_sequence_keeps_earlier_stages_ticking(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          pipeline_sequence: P
+          children:
+            - {behaviour: Scripted, name: Plan, params: {script: [SUCCESS, RUNNING]}}
+            - {behaviour: Scripted, name: Follow, params: {script: [RUNNING, RUNNING, SUCCESS]}}
+        """,
+    )
+    assert tick(tree, 3) == [Status.RUNNING, Status.RUNNING, Status.SUCCESS]
+    assert leaf(tree, "/P/Plan").ticks == 3 and leaf(tree, "/P/Follow").ticks == 3
+
+
+def test_recovery_node_retries_after_a_recovery(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          recovery: R
+          retries: 2
+          children:
+            - {behaviour: Scripted, name: Nav, params: {script: [FAILURE, FAILURE, SUCCESS]}}
+            - {behaviour: Scripted, name: Clear}
+        """,
+    )
+    assert tick(tree, 3) == [Status.RUNNING, Status.RUNNING, Status.SUCCESS]
+    assert leaf(tree, "/R/Clear").ticks == 2
+    gives_up = build(
+        tmp_path,
+        "root:\n  recovery: R\n  retries: 1\n  children:\n"
+        "    - {behaviour: Scripted, name: Nav, params: {script: [FAILURE]}}\n"
+        "    - {behaviour: Scripted, name: Clear}\n",
+    )
+    assert tick(gives_up, 2) == [Status.RUNNING, Status.FAILURE]
+
+
+def test_round_robin_starts_after_the_last_success(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          round_robin: RR
+          children:
+            - {behaviour: Scripted, name: A, params: {script: [FAILURE]}}
+            - {behaviour: Scripted, name: B}
+            - {behaviour: Scripted, name: C}
+        """,
+    )
+    assert tick(tree, 2) == [Status.SUCCESS, Status.SUCCESS]
+    assert [leaf(tree, f"/RR/{n}").ticks for n in "ABC"] == [1, 1, 1]
+
+
+def test_precondition_and_keep_running_until_failure(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        inputs: {ready: flag}
+        root:
+          precondition: P
+          if: ready
+          else: RUNNING
+          child:
+            keep_running_until_failure: K
+            child: {behaviour: Scripted, name: Loop, params: {script: [SUCCESS, SUCCESS, FAILURE]}}
+        """,
+    )
+    storage["/ready"] = False
+    assert tick(tree) == [Status.RUNNING]
+    assert leaf(tree, "/P/K/Loop").ticks == 0
+    storage["/ready"] = True
+    assert tick(tree, 3) == [Status.RUNNING, Status.RUNNING, Status.FAILURE]
