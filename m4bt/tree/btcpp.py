@@ -18,12 +18,17 @@ class ControlName:
 
     ``kind`` is the m4bt node kind, ``args`` the arguments that the name fixes (a BT.CPP
     ``Sequence`` is a ``sequence`` with ``memory: true``), ``ports`` maps the element's
-    attributes to m4bt arguments (``num_attempts`` -> ``attempts``).
+    attributes to m4bt arguments (``num_attempts`` -> ``attempts``), ``milliseconds`` names
+    the arguments that BT.CPP gives in milliseconds and m4bt in seconds. The exporter writes
+    a node as the first ``exported`` name whose fixed arguments it has, if every other
+    argument of the node has an attribute.
     """
 
     kind: str
     args: Mapping[str, Any] = field(default_factory=dict)
     ports: Mapping[str, str] = field(default_factory=dict)
+    milliseconds: tuple[str, ...] = ()
+    exported: bool = True
 
     def written(self) -> str:
         """How the node is written in YAML, for a suggestion: ``sequence (memory: false)``."""
@@ -42,22 +47,38 @@ CONTROL_NAMES: dict[str, ControlName] = {
     # from the first child after a result: m4bt's memory: true. The Reactive ones start from
     # the first child every tick: memory: false.
     "Sequence": ControlName("sequence", {"memory": True}),
-    "SequenceWithMemory": ControlName("sequence", {"memory": True}),
-    "SequenceStar": ControlName("sequence", {"memory": True}),
+    "SequenceWithMemory": ControlName("sequence", {"memory": True}, exported=False),
+    "SequenceStar": ControlName("sequence", {"memory": True}, exported=False),
     "ReactiveSequence": ControlName("sequence", {"memory": False}),
     "Fallback": ControlName("selector", {"memory": True}),
     "ReactiveFallback": ControlName("selector", {"memory": False}),
-    "Parallel": ControlName("parallel", {"policy": "success_on_all"}),
-    "ParallelAll": ControlName("parallel", {"policy": "success_on_all"}),
+    "Parallel": ControlName("parallel", {"policy": "success_on_all"}, exported=False),
+    "ParallelAll": ControlName("parallel", {"policy": "success_on_all"}, exported=False),
     "Inverter": ControlName("inverter"),
     "RetryUntilSuccessful": ControlName("retry", ports={"num_attempts": "attempts"}),
     "Repeat": ControlName("repeat", ports={"num_cycles": "times"}),
-    "Timeout": ControlName("timeout", ports={"msec": "seconds"}),
-    "RunOnce": ControlName("oneshot", {"policy": "on_completion"}),
-    "ForceSuccess": ControlName("failure_is_success"),
-    "ForceFailure": ControlName("success_is_failure"),
+    "Timeout": ControlName("timeout", ports={"msec": "seconds"}, milliseconds=("seconds",)),
+    "RunOnce": ControlName("oneshot", {"policy": "on_completion"}, exported=False),
+    "ForceSuccess": ControlName("failure_is_success", exported=False),
+    "ForceFailure": ControlName("success_is_failure", exported=False),
+    "KeepRunningUntilFailure": ControlName("keep_running_until_failure"),
+    "Delay": ControlName("delay", ports={"delay_msec": "seconds"}, milliseconds=("seconds",)),
+    "Precondition": ControlName("precondition", ports={"if": "if", "else": "else"}),
+    "Script": ControlName("script", ports={"code": "code"}),
+    "ScriptCondition": ControlName("script_condition", ports={"code": "code"}),
+    "SetBlackboard": ControlName("set_blackboard", ports={"output_key": "key", "value": "value"}),
+    "Sleep": ControlName("wait", ports={"msec": "seconds"}, milliseconds=("seconds",)),
+    "Wait": ControlName("wait", ports={"wait_duration": "seconds"}, exported=False),  # Nav2's
+    "IfThenElse": ControlName("if_then_else"),
+    "WhileDoElse": ControlName("while_do_else"),
+    "TryCatch": ControlName("try_catch"),
+    "PipelineSequence": ControlName("pipeline_sequence"),
+    "RecoveryNode": ControlName("recovery", ports={"number_of_retries": "retries"}),
+    "RoundRobin": ControlName("round_robin"),
     "RateController": ControlName("rate_limiter", {"between": "running"}, ports={"hz": "hz"}),
 }
+SWITCH_NAMES = {f"Switch{count}": count for count in range(2, 7)}
+"""BT.CPP's ``SwitchN`` (``variable``, ``case_1`` .. ``case_N``, N + 1 children): m4bt's ``switch``."""
 """BT.CPP / Nav2 control and decorator elements that m4bt has, by element name."""
 
 LOWER_CASE_NAMES: dict[str, str] = {
@@ -81,7 +102,6 @@ NAV2_LEAVES: dict[str, str] = {
     "ClearEntireCostmap": "ClearEntireCostmap",
     "Spin": "Spin",
     "BackUp": "BackUp",
-    "Wait": "Wait",
 }
 """Nav2 behaviour-tree leaves and the registered m4bt behaviour each becomes on import."""
 
@@ -94,4 +114,6 @@ def suggestion_for(name: str) -> str | None:
         return "behaviour"
     if name == "SubTree":
         return "subtree"
+    if name in SWITCH_NAMES:
+        return "switch"
     return LOWER_CASE_NAMES.get(name)

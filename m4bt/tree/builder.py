@@ -564,7 +564,7 @@ class Builder:
                 return None
             scripts[key] = compiled
         attach_conditions(built, scripts)
-        self.nodes[path].conditions = {key: str(code) for key, code in conditions.items()}
+        self.nodes[path].conditions = {key: script.absolute_source for key, script in scripts.items()}
         return built
 
     def build_kind(
@@ -645,6 +645,7 @@ class Builder:
                 if reference is None:
                     return None
                 args["copy_from"] = scope.resolve_key(reference)
+                args["value"] = "{" + args["copy_from"] + "}"
                 self.reads.append(_KeyUse(args["copy_from"], "value", path, node.value_loc("value")))
         behaviour = spec.build(path.rsplit("/", 1)[1], args, self.clock)
         self.record(path, kind, kind, loc, behaviour, self.recorded_args(args))
@@ -654,7 +655,7 @@ class Builder:
     def recorded_args(args: Mapping[str, Any]) -> dict[str, Any]:
         """``args`` as the tree file wrote them (scripts as their source, no derived entries)."""
         return {
-            arg: value.source if isinstance(value, CompiledScript) else value
+            arg: value.absolute_source if isinstance(value, CompiledScript) else value
             for arg, value in args.items()
             if arg != "copy_from"
         }

@@ -131,6 +131,8 @@ class CompiledScript:
     reads: list[str] = field(default_factory=list)
     writes: list[str] = field(default_factory=list)
     result_type: str = UNKNOWN
+    absolute_source: str = ""
+    """The script with every key written absolute (``@ns.key``): the same script anywhere."""
 
     def evaluate(self, storage: Storage) -> Any:
         """Run the script; its last statement's value. :class:`ScriptRuntimeError` on a fault."""
@@ -202,6 +204,8 @@ class _Parser:
         self.allow_assignment = allow_assignment
         self.reads: list[str] = []
         self.writes: list[str] = []
+        self.key_spans: list[tuple[int, int, str]] = []
+        """(offset, length, absolute key) of every key name, for ``absolute_source``."""
 
     # --- token helpers
 
@@ -257,7 +261,14 @@ class _Parser:
             reads=list(dict.fromkeys(self.reads)),
             writes=list(dict.fromkeys(self.writes)),
             result_type=statements[-1].type,
+            absolute_source=self.absolute_source(),
         )
+
+    def absolute_source(self) -> str:
+        text = self.source
+        for offset, length, key in sorted(self.key_spans, reverse=True):
+            text = text[:offset] + "@" + key[1:].replace("/", ".") + text[offset + length :]
+        return text
 
     def statement(self) -> _Expr:
         token = self.current
@@ -304,7 +315,9 @@ class _Parser:
 
     def key_of(self, token: _Token) -> str:
         name = token.text.replace(".", "/")
-        return f"/{name[1:]}" if name.startswith("@") else self.resolve(name)
+        key = f"/{name[1:]}" if name.startswith("@") else self.resolve(name)
+        self.key_spans.append((token.offset, len(token.text), key))
+        return key
 
     # --- expressions, loosest first
 

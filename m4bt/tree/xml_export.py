@@ -13,29 +13,19 @@ tree can send :func:`tree_to_xml` of its ``LoadedTree``.
 
 from __future__ import annotations
 
+import enum
 import json
+import re
 import xml.etree.ElementTree as ElementTree
 from typing import Any
 
 import yaml
 from py_trees.behaviour import Behaviour
 
-from m4bt.tree.grammar import COMPOSITES, DECORATORS, ArgSpec
+from m4bt.tree.btcpp import CONTROL_NAMES, SWITCH_NAMES, ControlName
+from m4bt.tree.grammar import ACTIONS, COMPOSITES, DECORATORS, ArgSpec
 from m4bt.tree.model import LoadedTree, NodeInfo
 from m4bt.tree.registry import Registry
-
-_BTCPP_ELEMENTS: dict[tuple[str, bool | None], str] = {
-    ("sequence", True): "Sequence",
-    ("sequence", False): "ReactiveSequence",
-    ("selector", True): "Fallback",
-    ("selector", False): "ReactiveFallback",
-    ("inverter", None): "Inverter",
-    ("retry", None): "RetryUntilSuccessful",
-    ("repeat", None): "Repeat",
-    ("timeout", None): "Timeout",
-}
-"""m4bt kind (and memory) -> the BT.CPP element that behaves the same."""
-_BTCPP_ATTRIBUTES = {"retry": {"attempts": "num_attempts"}, "repeat": {"times": "num_cycles"}}
 
 
 def attribute_text(value: Any) -> str:
@@ -60,6 +50,69 @@ class _Walk:
         return self.info[id(behaviour)]
 
 
+def _btcpp_name(info: NodeInfo) -> tuple[str, ControlName] | None:
+    """The BT.CPP element that writes ``info`` exactly: its fixed arguments match and every
+    other argument has an attribute."""
+    for tag, control in CONTROL_NAMES.items():
+        if not control.exported or control.kind != info.kind:
+            continue
+        fixed = all(info.params.get(arg) == value for arg, value in control.args.items())
+        covered = set(info.params) <= set(control.args) | set(control.ports.values())
+        if fixed and covered:
+            return tag, control
+    return None
+
+
+def _switch_element(info: NodeInfo) -> ElementTree.Element | None:
+    """``SwitchN variable="{key}"`` when the switch's value is a single key and N is 2..6."""
+    value, cases = str(info.params["value"]), info.params["cases"]
+    if not re.fullmatch(r"@[A-Za-z_][A-Za-z0-9_.]*", value) or f"Switch{len(cases)}" not in SWITCH_NAMES:
+        return None
+    element = ElementTree.Element(
+        f"Switch{len(cases)}", {"name": info.name, "variable": "{/" + value[1:].replace(".", "/") + "}"}
+    )
+    for index, case in enumerate(cases, start=1):
+        element.set(f"case_{index}", attribute_text(case.value if isinstance(case, enum.Enum) else case))
+    return element
+
+
+def _control_element(info: NodeInfo) -> ElementTree.Element:
+    if info.kind == "switch":
+        switch = _switch_element(info)
+        if switch is not None:
+            return switch
+    named = _btcpp_name(info)
+    key_args = {arg for arg, spec in _arg_specs(info.kind).items() if spec.key}
+    if named is None:
+        milliseconds: tuple[str, ...] = ()
+        tag, attributes = info.kind, {arg: arg for arg in info.params}
+    else:
+        tag, control = named
+        attributes = {arg: attr for attr, arg in control.ports.items()}
+        milliseconds = control.milliseconds
+    element = ElementTree.Element(tag, {"name": info.name})
+    for arg, value in info.params.items():
+        if arg not in attributes:
+            continue  # fixed by the element's name
+        if arg in key_args:
+            text = "{" + str(value) + "}"
+        elif arg in milliseconds:
+            text = attribute_text(value * 1000.0)
+        elif arg == "selected":
+            text = ";".join(value)
+        else:
+            text = attribute_text(value)
+        element.set(attributes[arg], text)
+    return element
+
+
+def _arg_specs(kind: str) -> dict[str, ArgSpec]:
+    for table in (COMPOSITES, DECORATORS, ACTIONS):
+        if kind in table:
+            return dict(table[kind].args)
+    return {}
+
+
 def _element(walk: _Walk, behaviour: Behaviour) -> ElementTree.Element:
     info = walk.of(behaviour)
     if info.kind == "behaviour":
@@ -69,25 +122,12 @@ def _element(walk: _Walk, behaviour: Behaviour) -> ElementTree.Element:
                 element.set(param, attribute_text(value))
         for port, key in info.ports.items():
             element.set(port, "{" + key + "}")
-        return element
-    args = dict(info.params)
-    memory = args.get("memory") if info.kind in ("sequence", "selector") else None
-    tag = _BTCPP_ELEMENTS.get((info.kind, memory))
-    if tag is None:
-        tag = info.kind
     else:
-        args.pop("memory", None)
-    element = ElementTree.Element(tag, {"name": info.name})
-    renamed = _BTCPP_ATTRIBUTES.get(info.kind, {})
-    for arg, value in args.items():
-        if info.kind == "timeout" and arg == "seconds":
-            element.set("msec", attribute_text(value * 1000.0))
-        elif arg == "selected":
-            element.set(arg, ";".join(value))
-        else:
-            element.set(renamed.get(arg, arg), attribute_text(value))
-    for child in behaviour.children:
-        element.append(_element(walk, child))
+        element = _control_element(info)
+        for child in behaviour.children:
+            element.append(_element(walk, child))
+    for key, script in info.conditions.items():
+        element.set(key, script)
     return element
 
 
@@ -119,14 +159,19 @@ def _yaml_node(walk: _Walk, behaviour: Behaviour) -> dict[str, Any]:
             node["params"] = dict(info.params)
         if info.ports:
             node["ports"] = {port: "{" + key + "}" for port, key in info.ports.items()}
+        node.update(info.conditions)
         return node
-    node = {info.kind: info.name, **info.params}
+    node = {info.kind: info.name}
+    key_args = {arg for arg, spec in _arg_specs(info.kind).items() if spec.key}
+    for arg, value in info.params.items():
+        node[arg] = "{" + value + "}" if arg in key_args else value
+    node.update(info.conditions)
     children = [_yaml_node(walk, child) for child in behaviour.children]
     if info.kind in COMPOSITES:
         node["children"] = children
     elif info.kind == "guard":
         node["condition"], node["child"] = children
-    else:
+    elif children:
         node["child"] = children[0]
     return node
 
@@ -196,21 +241,28 @@ def tree_nodes_model(registry: Registry) -> list[ElementTree.Element]:
             if name not in spec.reads:
                 element.append(_port("output_port", name, "any", "{" + port.key + "}", port.doc))
         elements.append(element)
-    btcpp_kinds = {kind for kind, _ in _BTCPP_ELEMENTS}
-    for kind, composite in COMPOSITES.items():
-        if kind in btcpp_kinds:
-            continue
-        element = ElementTree.Element("Control", {"ID": kind})
-        element.extend(_arg_ports(dict(composite.args)))
-        elements.append(element)
-    for kind, decorator in DECORATORS.items():
-        if kind in btcpp_kinds:
-            continue
-        element = ElementTree.Element("Decorator", {"ID": kind})
-        element.extend(_arg_ports(dict(decorator.args)))
+    native = [
+        *(("Control", kind, composite.args) for kind, composite in COMPOSITES.items()),
+        *(("Decorator", kind, decorator.args) for kind, decorator in DECORATORS.items()),
+        *(("Action", kind, action.args) for kind, action in ACTIONS.items()),
+    ]
+    for category, kind, args in native:
+        element = ElementTree.Element(category, {"ID": kind})
+        element.extend(_arg_ports(dict(args)))
         elements.append(element)
     elements.append(ElementTree.Element("Control", {"ID": "guard"}))
+    for tag in NAV2_CONTROLS:  # not built into Groot2, unlike BT.CPP's own names
+        control = CONTROL_NAMES[tag]
+        category = "Decorator" if control.kind in DECORATORS else "Control"
+        specs = _arg_specs(control.kind)
+        element = ElementTree.Element(category, {"ID": tag})
+        element.extend(_arg_ports({attr: specs[arg] for attr, arg in control.ports.items() if arg in specs}))
+        elements.append(element)
     return elements
+
+
+NAV2_CONTROLS = ("PipelineSequence", "RecoveryNode", "RoundRobin", "RateController")
+"""Nav2's control nodes, which Groot2 knows only from a palette."""
 
 
 def groot_model_xml(registry: Registry) -> str:

@@ -27,9 +27,9 @@ import defusedxml
 import defusedxml.sax
 import yaml
 
-from m4bt.tree.btcpp import CONTROL_NAMES, NAV2_LEAVES
+from m4bt.tree.btcpp import CONTROL_NAMES, NAV2_LEAVES, SWITCH_NAMES
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
-from m4bt.tree.grammar import COMPOSITES, DECORATORS, ArgSpec
+from m4bt.tree.grammar import ACTIONS, COMPOSITES, CONDITION_KEYS, DECORATORS, ArgSpec
 from m4bt.tree.registry import Registry
 from m4bt.tree.yaml_source import YamlList, YamlMap, display_path
 
@@ -358,23 +358,38 @@ class XmlTreeReader:
     # ------------------------------------------------------------------ nodes
 
     def node(self, element: XmlElement) -> YamlMap | None:
+        """The node of ``element``, with its pre- and post-conditions (``_skipIf``, ...)."""
+        conditions = {attr: text for attr, text in element.attrs.items() if attr in CONDITION_KEYS}
         for attr in element.attrs:
-            if attr.startswith("_") and attr != "_autoremap":
+            if attr.startswith("_") and attr != "_autoremap" and attr not in CONDITION_KEYS:
                 self.error(
                     element.loc,
                     f"attribute '{attr}' of <{element.tag}> is not supported",
-                    expected="no pre- or post-condition attributes (m4bt has none yet)",
+                    expected="one of the pre- and post-conditions " + ", ".join(CONDITION_KEYS),
                 )
                 return None
+        if conditions:
+            attrs = {attr: text for attr, text in element.attrs.items() if attr not in conditions}
+            element = XmlElement(element.tag, attrs, element.loc, element.children, element.text)
+        built = self.node_of_kind(element)
+        if built is not None:
+            for attr, text in conditions.items():
+                built[attr] = text
+                built.key_locs[attr] = built.value_locs[attr] = element.loc
+        return built
+
+    def node_of_kind(self, element: XmlElement) -> YamlMap | None:
         if element.tag == "SubTree":
             return self.subtree_instance(element)
         if element.tag in ("Action", "Condition"):
             return self.leaf(element, element.attrs.get("ID", ""), skip=("ID",))
         if element.tag == "Parallel":
             return self.parallel(element)
+        if element.tag in SWITCH_NAMES:
+            return self.switch(element, SWITCH_NAMES[element.tag])
         if element.tag in CONTROL_NAMES:
             return self.control(element)
-        if element.tag in COMPOSITES or element.tag in DECORATORS or element.tag == "guard":
+        if element.tag in (*COMPOSITES, *DECORATORS, *ACTIONS, "guard"):
             return self.native(element)
         name = element.tag
         if name not in self.registry and name in NAV2_LEAVES:
@@ -393,6 +408,10 @@ class XmlTreeReader:
             return None
         if kind in COMPOSITES:
             entries["children"] = _list(element.loc, children)
+        elif kind in ACTIONS:
+            if children:
+                self.error(element.loc, f"<{element.tag}> takes no child elements", expected="a leaf")
+                return None
         elif kind == "guard":
             if len(children) != 2:
                 self.error(
@@ -413,39 +432,82 @@ class XmlTreeReader:
             return None
         return _map(element.loc, entries)
 
+    @staticmethod
+    def arg_specs(kind: str) -> dict[str, ArgSpec]:
+        for table in (COMPOSITES, DECORATORS, ACTIONS):
+            if kind in table:
+                return dict(table[kind].args)
+        return {}
+
     def args(
-        self, element: XmlElement, specs: dict[str, ArgSpec], kind: str, renamed: dict[str, str]
+        self, element: XmlElement, kind: str, renamed: dict[str, str], milliseconds: tuple[str, ...] = ()
     ) -> dict[str, Any]:
+        """The element's attributes as the kind's arguments, typed as it declares them."""
+        specs = self.arg_specs(kind)
         entries: dict[str, Any] = {}
         for attr, text in element.attrs.items():
             if attr == "name":
                 continue
             arg = renamed.get(attr, attr)
             spec = specs.get(arg)
-            value: Any = _typed(text, spec.type) if spec is not None else text
-            if attr == "msec" and kind == "timeout":
-                value = value / 1000.0 if isinstance(value, int | float) else value
+            value: Any = text
+            if spec is not None and spec.key:
+                value = text.strip() if text.strip().startswith("{") else "{" + text.strip() + "}"
+            elif spec is not None and spec.type is object:
+                value = text.strip() if text.strip().startswith("{") else _yaml_scalar(text)
+            elif spec is not None:
+                value = _typed(text, spec.type)
+            if arg in milliseconds and isinstance(value, int | float) and not isinstance(value, bool):
+                value = value / 1000.0
             entries[arg] = value
         return entries
 
     def control(self, element: XmlElement) -> YamlMap | None:
         control = CONTROL_NAMES[element.tag]
         kind = control.kind
-        specs = dict(COMPOSITES[kind].args if kind in COMPOSITES else DECORATORS[kind].args)
         entries: dict[str, Any] = {kind: element.attrs.get("name"), **control.args}
-        entries.update(self.args(element, specs, kind, dict(control.ports)))
+        entries.update(self.args(element, kind, dict(control.ports), control.milliseconds))
         return self.with_children(element, kind, entries)
 
     def native(self, element: XmlElement) -> YamlMap | None:
         kind = element.tag
-        specs: dict[str, ArgSpec] = {}
-        if kind in COMPOSITES:
-            specs = dict(COMPOSITES[kind].args)
-        elif kind in DECORATORS:
-            specs = dict(DECORATORS[kind].args)
         entries: dict[str, Any] = {kind: element.attrs.get("name")}
-        entries.update(self.args(element, specs, kind, {}))
+        entries.update(self.args(element, kind, {}))
         return self.with_children(element, kind, entries)
+
+    def switch(self, element: XmlElement, count: int) -> YamlMap | None:
+        """``<SwitchN variable="{key}" case_1=".." ...>``: m4bt's switch over the key's value."""
+        variable = element.attrs.get("variable", "").strip()
+        if not (variable.startswith("{") and variable.endswith("}")):
+            self.error(
+                element.loc,
+                f'<{element.tag}> needs variable="{{key}}"',
+                expected="the blackboard key whose value picks the child",
+                found=repr(variable),
+            )
+            return None
+        key = variable[1:-1].strip()
+        expression = "@" + key[1:].replace("/", ".") if key.startswith("/") else key.replace("/", ".")
+        cases = []
+        for index in range(1, count + 1):
+            case = element.attrs.get(f"case_{index}")
+            if case is None:
+                self.error(
+                    element.loc, f"<{element.tag}> has no case_{index}", expected=f"case_1 .. case_{count}"
+                )
+                return None
+            cases.append(_yaml_scalar(case) if case.strip() else case)
+        unknown = set(element.attrs) - {"name", "variable", *(f"case_{i}" for i in range(1, count + 1))}
+        for attr in sorted(unknown):
+            self.error(element.loc, f"unknown attribute '{attr}' of <{element.tag}>")
+        if unknown:
+            return None
+        entries: dict[str, Any] = {
+            "switch": element.attrs.get("name"),
+            "value": expression,
+            "cases": _list(element.loc, cases),
+        }
+        return self.with_children(element, "switch", entries)
 
     def parallel(self, element: XmlElement) -> YamlMap | None:
         """BT.CPP's Parallel: success_count -1 (all) or 1, failure_count 1 (py_trees' rule)."""

@@ -137,7 +137,8 @@ def test_script_nodes_in_a_tree(tmp_path: Path) -> None:
     assert tick(tree) == [Status.SUCCESS]
     assert storage["/count"] == 1 and storage["/copy"] == 1 and storage["/label"] == "done"
     assert {"/count", "/mode", "/copy", "/label"} <= tree.blackboard_keys
-    assert tree.nodes["/S/Step"].params == {"code": "count += 1"}
+    assert tree.nodes["/S/Step"].params == {"code": "@count += 1"}, "recorded with absolute keys"
+    assert tree.nodes["/S/Copy"].params == {"key": "/copy", "value": "{/count}"}
 
 
 def test_a_script_error_names_file_line_and_column(tmp_path: Path) -> None:
@@ -182,9 +183,9 @@ def test_pre_and_post_conditions(tmp_path: Path) -> None:
     assert leaf(tree, "/S/Fire").ticks == 1 and storage["/runs"] == 1 and storage["/done"] == 1
     assert leaf(tree, "/S/Fail").ticks == 1, "ticked on the first tick only: _failureIf held on the second"
     assert tree.nodes["/S/Fire"].conditions == {
-        "_skipIf": "!armed",
-        "_onSuccess": "runs += 1",
-        "_post": "done += 1",
+        "_skipIf": "!@armed",
+        "_onSuccess": "@runs += 1",
+        "_post": "@done += 1",
     }
 
 

@@ -168,9 +168,9 @@ def test_xml_that_is_not_well_formed(tmp_path: Path) -> None:
         ),
         ("<tree/>", 1, "the top element is <tree>"),
         (
-            '<root>\n<BehaviorTree ID="A">\n  <Scripted _skipIf="x"/>\n</BehaviorTree></root>',
+            '<root>\n<BehaviorTree ID="A">\n  <Scripted _skipWhen="x"/>\n</BehaviorTree></root>',
             3,
-            "attribute '_skipIf' of <Scripted> is not supported",
+            "attribute '_skipWhen' of <Scripted> is not supported",
         ),
         (
             '<root>\n<BehaviorTree ID="A">\n  <SubTree ID="A" x="3"/>\n</BehaviorTree></root>',
@@ -270,3 +270,132 @@ def test_schema_format_groot_lists_every_behaviour(tmp_path: Path) -> None:
         and path.get("default") == "{" + DEFAULT_REGISTRY.get("FollowPath").reads["path"].key + "}"
     )
     assert by_id["rate_limiter"].tag == "Decorator"
+
+
+EVERY_KIND = """
+inputs: {mode: the mode, ready: a flag}
+subtrees:
+  Inner:
+    root:
+      sequence: Inner
+      memory: true
+      children:
+        - {script: Count, code: "n := 1; n += 1"}
+        - {script_condition: Positive, code: "n > 0"}
+root:
+  sequence: All
+  memory: true
+  children:
+    - {set_blackboard: Zero, key: "{n}", value: 0}
+    - {set_blackboard: Copy, key: "{m}", value: "{n}"}
+    - {wait: Pause, seconds: 0.25}
+    - delay: Later
+      seconds: 0.5
+      child: {behaviour: StopRobot, _skipIf: "!ready", _onSuccess: "stopped := true"}
+    - precondition: IfReady
+      if: ready
+      else: SUCCESS
+      child:
+        keep_running_until_failure: Loop
+        child: {behaviour: StopRobot, name: Again}
+    - switch: ByMode
+      value: "@mode"
+      cases: [GROUND, AERIAL]
+      children:
+        - {behaviour: StopRobot, name: A}
+        - {behaviour: StopRobot, name: B}
+        - {behaviour: StopRobot, name: C}
+    - switch: Computed
+      value: "n + 1"
+      cases: [1]
+      children: [{behaviour: StopRobot, name: One}, {behaviour: StopRobot, name: Other}]
+    - if_then_else: If
+      children: [{script_condition: C1, code: "ready"}, {behaviour: StopRobot, name: T}]
+    - while_do_else: While
+      children:
+        - {script_condition: C2, code: "ready"}
+        - {behaviour: StopRobot, name: T}
+        - {behaviour: StopRobot, name: E}
+    - try_catch: Try
+      children: [{behaviour: StopRobot, name: T}, {behaviour: StopRobot, name: Catch}]
+    - pipeline_sequence: Pipe
+      children: [{behaviour: StopRobot, name: P1}, {behaviour: StopRobot, name: P2}]
+    - recovery: Recover
+      retries: 2
+      children: [{behaviour: StopRobot, name: Main}, {behaviour: StopRobot, name: Fix}]
+    - round_robin: RR
+      children: [{behaviour: StopRobot, name: R1}, {behaviour: StopRobot, name: R2}]
+    - rate_limiter: Nav2Rate
+      hz: 2.0
+      between: running
+      child: {behaviour: StopRobot}
+    - subtree: Inner
+      name: InnerOne
+"""
+
+
+def full_shape(tree: LoadedTree) -> list[tuple[Any, ...]]:
+    return [(*entry, tree.nodes[entry[0]].conditions) for entry in shape(tree)]
+
+
+def test_every_kind_and_condition_round_trips(tmp_path: Path) -> None:
+    original = load(write(tmp_path, "every.yaml", EVERY_KIND))
+    text = tree_to_xml(original)
+    for name in (
+        "<Script ",
+        "<ScriptCondition ",
+        "<SetBlackboard ",
+        "<Sleep ",
+        "<Delay ",
+        "<Precondition ",
+        "<KeepRunningUntilFailure ",
+        "<Switch2 ",
+        "<switch ",
+        "<IfThenElse ",
+        "<WhileDoElse ",
+        "<TryCatch ",
+        "<PipelineSequence ",
+        "<RecoveryNode ",
+        "<RoundRobin ",
+        "<RateController ",
+        '_skipIf="!@ready"',
+    ):
+        assert name in text, name
+    from_xml = load(write(tmp_path, "every.xml", text))
+    assert full_shape(from_xml) == full_shape(original)
+    back = load(write(tmp_path, "back.yaml", tree_to_yaml(from_xml)))
+    assert full_shape(back) == full_shape(original)
+
+
+def test_btcpp_names_of_scripts_waits_and_switches(tmp_path: Path) -> None:
+    path = write(
+        tmp_path,
+        "t.xml",
+        """
+        <root BTCPP_format="4">
+          <BehaviorTree ID="M">
+            <Sequence>
+              <Script code="count := 0; mode := 'ground'"/>
+              <SetBlackboard output_key="answer" value="42"/>
+              <Sleep msec="200"/>
+              <Wait wait_duration="1.5"/>
+              <Switch2 variable="{mode}" case_1="ground" case_2="aerial">
+                <StopRobot name="Drive"/><StopRobot name="Fly"/><StopRobot name="Other"/>
+              </Switch2>
+              <RecoveryNode number_of_retries="4">
+                <StopRobot name="Go"/><StopRobot name="Clear"/>
+              </RecoveryNode>
+              <ScriptCondition code="count == 0 &amp;&amp; answer == 42" _onFailure="count += 1"/>
+            </Sequence>
+          </BehaviorTree>
+        </root>
+        """,
+    )
+    nodes = load(path).nodes
+    assert nodes["/M/SetBlackboard"].params == {"key": "/answer", "value": 42}
+    assert nodes["/M/Wait"].params == {"seconds": 0.2} and nodes["/M/Wait_2"].params == {"seconds": 1.5}
+    assert nodes["/M/Switch"].params == {"value": "@mode", "cases": ["ground", "aerial"]}
+    assert nodes["/M/Recovery"].params == {"retries": 4}
+    assert nodes["/M/ScriptCondition"].conditions == {"_onFailure": "@count += 1"}
+    [error] = errors_of('<root><BehaviorTree ID="A"><Script code="x := "/></BehaviorTree></root>', tmp_path)
+    assert "expected a value, found the end of the script" in error.message and error.line == 1
