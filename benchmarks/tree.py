@@ -4,19 +4,25 @@
 blackboard-change recording) of ``trees/default.yaml`` with every leaf replaced by a
 scripted leaf that drives along (no detector fires), so the figure is the tree's own
 overhead, not the services'. ``tick_bare_us`` is the same tree ticked without recording.
+``tick_conditions_us`` is ``tick_us`` with a ``_skipIf`` condition script on every node.
 ``load_ms`` is the median time to load, check and build the default tree with its real
-leaves (after one warm-up load; imports excluded). ``tick_p99_us`` shows scheduling noise.
+leaves (after one warm-up load; imports excluded); ``load_xml_ms`` the same for the tree
+converted to BehaviorTree.CPP XML. ``script_eval_us`` is the median time of one evaluation of
+a condition with three comparisons, ``&&`` and ``||`` (per condition, in microseconds).
+``tick_p99_us`` shows scheduling noise.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import py_trees
+import yaml
 
 from benchmarks.common import median_ms
 from m4bt.behaviours.services import LeafContext
@@ -24,6 +30,10 @@ from m4bt.clock import ManualClock
 from m4bt.executive import GOALS_KEY, EventLog, TreeRunner
 from m4bt.testing import FAILURE, RUNNING, SUCCESS, Script, script, substitution
 from m4bt.tree import load_tree, placeholder_leaf
+from m4bt.tree.grammar import NODE_KINDS
+from m4bt.tree.script import compile_script
+from m4bt.tree.xml_export import tree_to_xml, tree_to_yaml
+from m4bt.types import Mode
 
 TREE = Path(__file__).parents[1] / "trees" / "default.yaml"
 GOALS = ((4.0, 0.0), (4.0, 3.0))
@@ -53,14 +63,45 @@ def driving_scripts() -> dict[str, Script]:
     }
 
 
-def _tick_samples_us(ticks: int, record: bool) -> list[float]:
+SKIP_KEY = "/bench_skip"
+"""The key that the ``_skipIf`` of every node reads in the conditioned tree (always false)."""
+
+
+def _with_conditions(node: Any) -> None:
+    """Add ``_skipIf`` to every node of an exported tree (a plain YAML structure), in place."""
+    if isinstance(node, dict):
+        if any(kind in node for kind in NODE_KINDS):
+            node["_skipIf"] = "@bench_skip"
+        for value in node.values():
+            _with_conditions(value)
+    elif isinstance(node, list):
+        for item in node:
+            _with_conditions(item)
+
+
+def conditioned_tree(folder: Path) -> Path:
+    """The default tree with a condition on every node, written to ``folder``."""
+    data = yaml.safe_load(tree_to_yaml(load_tree(TREE, leaf_override=placeholder_leaf, check_reads=False)))
+    _with_conditions(data["root"])
+    data["inputs"][SKIP_KEY.lstrip("/")] = "always false: the condition every node checks"
+    path = folder / "default_conditioned.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def _tick_samples_us(ticks: int, record: bool, tree_file: Path = TREE) -> list[float]:
     py_trees.blackboard.Blackboard.clear()
     clock = ManualClock()
     override, _ = substitution(driving_scripts())
     tree = load_tree(
-        TREE, context=LeafContext(clock=clock), clock=clock, leaf_override=override, supplied_keys=[GOALS_KEY]
+        tree_file,
+        context=LeafContext(clock=clock),
+        clock=clock,
+        leaf_override=override,
+        supplied_keys=[GOALS_KEY],
     )
-    runner = TreeRunner(tree.root, EventLog(clock), tree.blackboard_keys, {GOALS_KEY: GOALS})
+    initial: dict[str, Any] = {GOALS_KEY: GOALS, SKIP_KEY: False}
+    runner = TreeRunner(tree.root, EventLog(clock), tree.blackboard_keys, initial)
     runner.start()
     step_s = 0.1
     samples = []
@@ -75,19 +116,40 @@ def _tick_samples_us(ticks: int, record: bool) -> list[float]:
     return samples
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
-    def load() -> None:
-        clock = ManualClock()
-        load_tree(TREE, context=LeafContext(clock=clock), clock=clock, supplied_keys=[GOALS_KEY])
+def script_eval_samples_us(evaluations: int) -> list[float]:
+    """Per-evaluation times of a typical condition, in batches of 100 (timer resolution)."""
+    condition = compile_script("battery > 0.2 && mode == GROUND || retries < 3", allow_assignment=False)
+    storage = {"/battery": 0.5, "/mode": Mode.AERIAL, "/retries": 1}
+    samples = []
+    for _ in range(max(1, evaluations // 100)):
+        start = time.perf_counter()
+        for _ in range(100):
+            condition.truth(storage)
+        samples.append((time.perf_counter() - start) * 1e6 / 100)
+    return samples
 
-    load_ms = median_ms(load, repeats=args.loads)
-    recorded = _tick_samples_us(args.ticks, record=True)
-    bare = _tick_samples_us(args.ticks, record=False)
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    def load(tree_file: Path) -> None:
+        clock = ManualClock()
+        load_tree(tree_file, context=LeafContext(clock=clock), clock=clock, supplied_keys=[GOALS_KEY])
+
+    with tempfile.TemporaryDirectory() as folder:
+        xml_file = Path(folder) / "default.xml"
+        xml_file.write_text(tree_to_xml(load_tree(TREE, leaf_override=placeholder_leaf)), encoding="utf-8")
+        load_ms = median_ms(lambda: load(TREE), repeats=args.loads)
+        load_xml_ms = median_ms(lambda: load(xml_file), repeats=args.loads)
+        recorded = _tick_samples_us(args.ticks, record=True)
+        bare = _tick_samples_us(args.ticks, record=False)
+        conditioned = _tick_samples_us(args.ticks, record=True, tree_file=conditioned_tree(Path(folder)))
     return {
         "tick_us": round(statistics.median(recorded), 1),
         "tick_p99_us": round(statistics.quantiles(recorded, n=100)[98], 1),
         "tick_bare_us": round(statistics.median(bare), 1),
+        "tick_conditions_us": round(statistics.median(conditioned), 1),
         "load_ms": round(load_ms, 2),
+        "load_xml_ms": round(load_xml_ms, 2),
+        "script_eval_us": round(statistics.median(script_eval_samples_us(args.ticks * 10)), 2),
         "ticks": args.ticks,
         "tree_nodes": len(load_tree(TREE, leaf_override=placeholder_leaf, supplied_keys=[GOALS_KEY]).nodes),
     }

@@ -19,6 +19,7 @@ def test_tree_suite_prints_one_json_object() -> None:
     figures = json.loads(result.stdout)
     assert figures["tick_us"] > 0
     assert figures["load_ms"] > 0
+    assert figures["load_xml_ms"] > 0 and figures["tick_conditions_us"] > 0 and figures["script_eval_us"] > 0
 
 
 @pytest.mark.parametrize("args", [("nope",), ()])
