@@ -178,6 +178,15 @@ class _KeyUse:
     port: str
     node_path: str
     loc: Location
+    type: type | None = None
+    """The value's type as the node declares it (None: not declared)."""
+
+
+def _types_agree(first: type, second: type) -> bool:
+    numbers = (int, float)
+    if first in numbers and second in numbers:
+        return True
+    return issubclass(first, second) or issubclass(second, first)
 
 
 class Builder:
@@ -264,6 +273,7 @@ class Builder:
             root = self.build_node(root_node, root_loc, "", scope, name=subtree)
         if supplied_keys is not None:
             self.check_keys_are_written([*supplied_keys, *source.inputs])
+        self.check_key_types()
         if root is None or self.errors:
             return None
         reads: dict[str, list[str]] = {}
@@ -647,6 +657,13 @@ class Builder:
                 args["copy_from"] = scope.resolve_key(reference)
                 args["value"] = "{" + args["copy_from"] + "}"
                 self.reads.append(_KeyUse(args["copy_from"], "value", path, node.value_loc("value")))
+            else:  # the literal's type is the key's
+                index = next(
+                    i for i, use in enumerate(self.writes) if use.node_path == path and use.port == "key"
+                )
+                self.writes[index] = _KeyUse(
+                    args["key"], "key", path, node.value_loc("key"), type(_plain(value))
+                )
         behaviour = spec.build(path.rsplit("/", 1)[1], args, self.clock)
         self.record(path, kind, kind, loc, behaviour, self.recorded_args(args))
         return behaviour
@@ -1182,7 +1199,8 @@ class Builder:
             )
             return None
         for port, key in ports.items():
-            use = _KeyUse(key, port, path, self.port_loc(node, port))
+            declared = spec.reads.get(port) or spec.writes[port]
+            use = _KeyUse(key, port, path, self.port_loc(node, port), declared.type)
             if port in spec.reads:
                 self.reads.append(use)
             if port in spec.writes:
@@ -1287,6 +1305,16 @@ class Builder:
                 ok = False
                 continue
             references[port] = reference
+        for port, port_spec in declared.items():
+            if port_spec.required and port not in references:
+                ok = False
+                self.error(
+                    node.loc,
+                    f"behaviour '{spec.name}' needs port '{port}' mapped",
+                    path,
+                    expected=f'ports: {{{port}: "{{key}}"}}'
+                    + (f" - {port_spec.doc}" if port_spec.doc else ""),
+                )
         if not ok:
             return None
         return {port: scope.resolve_key(references.get(port, declared[port].key)) for port in declared}
@@ -1492,6 +1520,23 @@ class Builder:
             ordered[info.path] = info
             pending.extend(reversed(behaviour.children))
         return ordered
+
+    def check_key_types(self) -> None:
+        """A key whose writers and readers declare types that do not agree is an error."""
+        first_typed: dict[str, tuple[type, _KeyUse]] = {}
+        for use in [*self.writes, *self.reads]:
+            if use.type is None:
+                continue
+            first_type, first = first_typed.setdefault(use.key, (use.type, use))
+            if not _types_agree(first_type, use.type):
+                self.error(
+                    use.loc,
+                    f"blackboard key '{use.key}' is {_a(use.type.__name__)} for port '{use.port}' here, "
+                    f"but {_a(first_type.__name__)} for {first.node_path} (port '{first.port}')",
+                    use.node_path,
+                    expected=f"one type per key: {first_type.__name__}",
+                    found=use.type.__name__,
+                )
 
     def check_keys_are_written(self, supplied_keys: Iterable[str]) -> None:
         if self.keys_incomplete:

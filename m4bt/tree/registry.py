@@ -47,10 +47,17 @@ class ParamSpec:
 
 @dataclass(frozen=True)
 class PortSpec:
-    """A blackboard key that a leaf reads or writes; ``key`` is its default name."""
+    """A blackboard key that a leaf reads or writes; ``key`` is its default name.
+
+    ``type`` (optional) is the Python type of the value: a reader and a writer of one key that
+    declare types that do not agree (neither a subclass of the other; int and float agree) is a
+    load error. A ``required`` port has no default: the tree must map it.
+    """
 
     key: str
     doc: str = ""
+    type: type | None = None
+    required: bool = False
 
 
 @dataclass(frozen=True)

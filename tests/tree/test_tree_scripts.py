@@ -9,7 +9,7 @@ import pytest
 from py_trees.common import Status
 
 from m4bt.clock import ManualClock
-from m4bt.tree import LoadedTree, TreeError, load_tree, validate_file
+from m4bt.tree import LoadedTree, PortSpec, Registry, TreeError, load_tree, register_behaviour, validate_file
 from m4bt.tree.script import ScriptError, ScriptRuntimeError, compile_script
 from m4bt.types import Mode
 from tests.tree.tree_testing import REGISTRY, RecordingLeaf, write
@@ -382,3 +382,48 @@ def test_precondition_and_keep_running_until_failure(tmp_path: Path) -> None:
     assert leaf(tree, "/P/K/Loop").ticks == 0
     storage["/ready"] = True
     assert tick(tree, 3) == [Status.RUNNING, Status.RUNNING, Status.FAILURE]
+
+
+# --------------------------------------------------------------------------- typed and required ports
+
+
+def typed_registry() -> Registry:
+    registry = Registry()
+
+    @register_behaviour("WriteCount", writes={"out": PortSpec("/count", type=int)}, registry=registry)
+    class WriteCount(RecordingLeaf):
+        """Writes a number."""
+
+    @register_behaviour("ReadName", reads={"name": PortSpec("/count", type=str)}, registry=registry)
+    class ReadName(RecordingLeaf):
+        """Reads a string."""
+
+    @register_behaviour(
+        "NeedsTarget", reads={"target": PortSpec("target", "where to go", required=True)}, registry=registry
+    )
+    class NeedsTarget(RecordingLeaf):
+        """Its port has no default."""
+
+    return registry
+
+
+def test_a_writer_and_a_reader_that_disagree_on_a_key_type(tmp_path: Path) -> None:
+    registry = typed_registry()
+    head = "root:\n  sequence: S\n  memory: true\n  children:\n"
+    text = head + "    - behaviour: WriteCount\n    - behaviour: ReadName\n"
+    [error] = validate_file(write(tmp_path, "t.yaml", text), registry=registry)
+    assert error.line == 6 and error.node_path == "/S/ReadName"
+    assert (
+        "blackboard key '/count' is a str for port 'name' here, but an int for /S/WriteCount" in error.message
+    )
+    literal = head + "    - {set_blackboard: Set, key: '{/count}', value: 'x'}\n    - behaviour: WriteCount\n"
+    [clash] = validate_file(write(tmp_path, "u.yaml", literal), registry=registry)
+    assert "is an int for port 'out' here, but a str for /S/Set" in clash.message
+
+
+def test_a_required_port_must_be_mapped(tmp_path: Path) -> None:
+    registry = typed_registry()
+    [error] = validate_file(write(tmp_path, "t.yaml", "root:\n  behaviour: NeedsTarget\n"), registry=registry)
+    assert error.message == "behaviour 'NeedsTarget' needs port 'target' mapped"
+    ok = "inputs: {goal: g}\nroot:\n  behaviour: NeedsTarget\n  ports: {target: '{goal}'}\n"
+    assert validate_file(write(tmp_path, "u.yaml", ok), registry=registry) == []
