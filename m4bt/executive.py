@@ -53,6 +53,7 @@ from m4bt.tree import (
     load_yaml_file,
     validate_file,
 )
+from m4bt.tree.yaml_source import display_path
 from m4bt.types import ZERO_TWIST, ReasonCode
 
 # --------------------------------------------------------------------------- results
@@ -757,8 +758,11 @@ def run_mission(
     show_tree: Callable[[str], None] | None = None,
     on_tick: Callable[[Behaviour], None] | None = None,
     install_sigint: bool = False,
+    leaf_override: LeafOverride | None = None,
 ) -> MissionResult:
     """Build the mission's tree on ``backend`` and run it to the end.
+
+    ``leaf_override`` replaces leaves (``m4bt run --substitute``: scripted leaves).
 
     A backend with an ``executor`` attribute runs the leaves' long jobs there (the simulator
     runs them inline, so that simulated time waits for them); otherwise the shared thread pool does.
@@ -771,7 +775,7 @@ def run_mission(
         events=events.leaf_sink,
         executor=getattr(backend, "executor", None),
     )
-    tree = build_tree(mission, context)
+    tree = build_tree(mission, context, leaf_override=leaf_override)
     executive = Executive(
         TreeRunner(tree.root, events, tree.blackboard_keys, mission.initial_values()),
         clock=backend.clock,
@@ -798,6 +802,30 @@ def run_mission(
 # --------------------------------------------------------------------------- CLI
 
 EXIT_SUCCEEDED, EXIT_MISSION_DID_NOT_SUCCEED, EXIT_BAD_MISSION, EXIT_NO_BACKEND = 0, 1, 2, 3
+
+
+def _substitution_override(rules_file: Path, mission: Mission) -> tuple[LeafOverride | None, list[TreeError]]:
+    """The leaf override of a rules file, or the file's errors (a pattern that matches no leaf
+    of the mission's tree is one: it is usually a typo)."""
+    from m4bt.tree.substitution import load_substitution_rules, substitution
+
+    try:
+        rules = load_substitution_rules(rules_file)
+    except TreeLoadError as error:
+        return None, error.errors
+    override, used = substitution(rules)
+    validate_file(
+        mission.tree_file,
+        parameters=mission.parameters,
+        supplied_keys=[GOALS_KEY],
+        trees_root=mission.trees_root,
+        leaf_override=override,
+    )
+    unused = sorted(set(rules) - used)
+    where = Location(display_path(rules_file))
+    return override, [
+        TreeError.at(where, f"substitution pattern {pattern!r} matches no leaf") for pattern in unused
+    ]
 
 
 def cli_main(argv: Sequence[str]) -> int:
@@ -839,6 +867,12 @@ def cli_main(argv: Sequence[str]) -> int:
         help="folder that the tree's includes may not leave (default: the mission's trees_root, "
         "else the tree file's folder)",
     )
+    parser.add_argument(
+        "--substitute",
+        type=Path,
+        metavar="FILE",
+        help="replace leaves by scripted ones, as a YAML or JSON rules file says (docs/testing.md)",
+    )
     args = parser.parse_args(list(argv))
     try:
         mission = load_mission(args.mission, trees_root=args.trees_root)
@@ -847,6 +881,9 @@ def cli_main(argv: Sequence[str]) -> int:
             print(problem, file=sys.stderr)
         return EXIT_BAD_MISSION
     problems = validate_tree(mission)
+    leaf_override: LeafOverride | None = None
+    if args.substitute is not None and not problems:
+        leaf_override, problems = _substitution_override(args.substitute, mission)
     if problems:
         for problem in problems:
             print(problem, file=sys.stderr)
@@ -879,6 +916,7 @@ def cli_main(argv: Sequence[str]) -> int:
             show_tree=print if args.show_tree else None,
             on_tick=progress.update if progress is not None else None,
             install_sigint=True,
+            leaf_override=leaf_override,
         )
     finally:
         events.close()

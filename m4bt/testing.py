@@ -31,164 +31,57 @@ import json
 import re
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Executor, Future
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import py_trees
 from py_trees.behaviour import Behaviour
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from m4bt.behaviours.services import LeafContext, Services
 from m4bt.clock import ManualClock
 from m4bt.config import M4Config
 from m4bt.executive import Event, EventLog, Executive, NodeStats, TreeRunner
-from m4bt.tree import DEFAULT_REGISTRY, LeafOverride, LeafRequest, LoadedTree, Registry, load_tree
-from m4bt.types import ReasonCode
+from m4bt.tree import DEFAULT_REGISTRY, LeafOverride, LoadedTree, Registry, load_tree
+from m4bt.tree.substitution import (
+    FAILURE,
+    INVALID,
+    RUNNING,
+    SUCCESS,
+    Script,
+    ScriptedLeaf,
+    StatusLike,
+    Step,
+    as_status,
+    load_substitution_rules,
+    script,
+    step,
+    substitution,
+)
 
-SUCCESS = Status.SUCCESS
-FAILURE = Status.FAILURE
-RUNNING = Status.RUNNING
-INVALID = Status.INVALID
-
-StatusLike = Status | str
-
-
-def as_status(value: StatusLike) -> Status:
-    """``Status`` from a Status or its name ("success", "FAILURE", ...)."""
-    if isinstance(value, Status):
-        return value
-    try:
-        return Status[str(value).upper()]
-    except KeyError:
-        raise ValueError(f"not a status: {value!r} (expected SUCCESS, FAILURE or RUNNING)") from None
-
-
-# --------------------------------------------------------------------------- scripted leaves
-
-
-@dataclass(frozen=True)
-class Step:
-    """One scripted tick (or ``times`` ticks): a status, blackboard writes and a reason code.
-
-    ``writes`` maps a port name of the replaced leaf, or an absolute key ("/goal"), to the value
-    written on that tick.
-    """
-
-    status: Status
-    writes: Mapping[str, Any] = field(default_factory=dict)
-    reason: ReasonCode = ReasonCode.NONE
-    times: int = 1
-
-
-def step(
-    status: StatusLike,
-    *,
-    writes: Mapping[str, Any] | None = None,
-    reason: ReasonCode = ReasonCode.NONE,
-    times: int = 1,
-) -> Step:
-    """A :class:`Step`; ``times`` repeats it on that many ticks."""
-    if times < 1:
-        raise ValueError(f"step times must be >= 1, got {times}")
-    return Step(as_status(status), dict(writes or {}), reason, times)
+__all__ = [
+    "FAILURE",
+    "INVALID",
+    "RUNNING",
+    "SUCCESS",
+    "InlineExecutor",
+    "ManualClock",
+    "Script",
+    "ScriptedLeaf",
+    "Step",
+    "TreeHarness",
+    "as_status",
+    "event_matches",
+    "load",
+    "load_substitution_rules",
+    "node_matches",
+    "script",
+    "step",
+    "substitution",
+]
 
 
-class Script:
-    """A scripted status sequence; calling it with a LeafRequest builds a fresh :class:`ScriptedLeaf`.
-
-    The leaf plays one step per tick of its own. After the last step it repeats ``then``
-    (a status or step) forever, or the last step if ``then`` is None.
-    """
-
-    def __init__(self, *steps: StatusLike | Step, then: StatusLike | Step | None = None) -> None:
-        if not steps:
-            raise ValueError("a script needs at least one step")
-        self.steps: list[Step] = []
-        for item in steps:
-            one = item if isinstance(item, Step) else step(item)
-            self.steps.extend([one] * one.times)
-        if then is None:
-            self.then = self.steps[-1]
-        else:
-            self.then = then if isinstance(then, Step) else step(then)
-
-    def at(self, index: int) -> Step:
-        """The step played on the leaf's ``index``-th tick (0-based)."""
-        return self.steps[index] if index < len(self.steps) else self.then
-
-    def leaf(self, name: str, ports: Mapping[str, str] | None = None) -> ScriptedLeaf:
-        """A leaf playing this script, for trees built by hand."""
-        return ScriptedLeaf(name, self, dict(ports or {}))
-
-    def __call__(self, request: LeafRequest) -> ScriptedLeaf:
-        return self.leaf(request.node_name, request.ports)
-
-
-def script(*steps: StatusLike | Step, then: StatusLike | Step | None = None) -> Script:
-    """A :class:`Script`: ``script(RUNNING, SUCCESS)``, ``script(step(FAILURE, times=3), then=SUCCESS)``."""
-    return Script(*steps, then=then)
-
-
-class ScriptedLeaf(Behaviour):
-    """A leaf that plays a :class:`Script` and records how it was driven.
-
-    ``ticks`` counts its ticks, ``initialised`` its starts, and ``terminated`` lists the
-    status of every ``terminate()`` call (INVALID when it was halted).
-    """
-
-    def __init__(self, name: str, plan: Script, ports: dict[str, str]) -> None:
-        super().__init__(name)
-        self.script = plan
-        self.ports = ports
-        self.reason = ReasonCode.NONE
-        self.ticks = 0
-        self.initialised = 0
-        self.terminated: list[Status] = []
-        self._blackboard = self.attach_blackboard_client(name=name)
-        for written in [*plan.steps, plan.then]:
-            for target in written.writes:
-                self._blackboard.register_key(key=self._key(target), access=Access.WRITE)
-
-    def _key(self, target: str) -> str:
-        if target.startswith("/"):
-            return target
-        if target not in self.ports:
-            raise KeyError(
-                f"scripted leaf '{self.name}' writes '{target}', which is neither one of its ports "
-                f"({', '.join(self.ports) or 'none'}) nor an absolute key"
-            )
-        return self.ports[target]
-
-    def initialise(self) -> None:
-        self.initialised += 1
-        self.reason = ReasonCode.NONE
-
-    def update(self) -> Status:
-        current = self.script.at(self.ticks)
-        self.ticks += 1
-        for target, value in current.writes.items():
-            self._blackboard.set(self._key(target), value)
-        self.reason = current.reason
-        return current.status
-
-    def terminate(self, new_status: Status) -> None:
-        self.terminated.append(new_status)
-
-
-def substitution(patterns: Mapping[str, LeafOverride]) -> tuple[LeafOverride, set[str]]:
-    """A ``leaf_override`` for the loader that applies ``patterns``, and the set of patterns used."""
-    used: set[str] = set()
-
-    def override(request: LeafRequest) -> Behaviour | None:
-        for pattern, make in patterns.items():
-            names = (request.node_name, request.node_path, request.spec.name)
-            if any(fnmatch.fnmatchcase(name, pattern) for name in names):
-                used.add(pattern)
-                return make(request)
-        return None
-
-    return override, used
+# --------------------------------------------------------------------------- workers
 
 
 class InlineExecutor(Executor):
@@ -456,7 +349,7 @@ class TreeHarness:
 def load(
     path: str | Path,
     *,
-    substitute: Mapping[str, LeafOverride] | None = None,
+    substitute: Mapping[str, LeafOverride] | str | Path | None = None,
     inputs: Mapping[str, Any] | None = None,
     parameters: Mapping[str, Any] | None = None,
     config: M4Config | None = None,
@@ -474,7 +367,8 @@ def load(
     Leaves that are not substituted are built for real with a :class:`LeafContext` of the
     manual clock, ``config``, ``services`` (may be None when no remaining leaf calls one)
     and ``executor`` (default :class:`InlineExecutor`: worker jobs finish at once). A
-    substitution pattern that matches no leaf is an error (it is usually a typo).
+    substitution pattern that matches no leaf is an error (it is usually a typo). ``substitute``
+    may be a rules file (YAML or JSON, :func:`load_substitution_rules`).
     """
     clock = clock if clock is not None else ManualClock()
     config = config if config is not None else M4Config()
@@ -486,6 +380,8 @@ def load(
         events=events.leaf_sink,
         executor=executor if executor is not None else InlineExecutor(),
     )
+    if isinstance(substitute, str | Path):
+        substitute = load_substitution_rules(substitute)
     override, used = substitution(substitute or {})
     loaded = load_tree(
         path,

@@ -1181,7 +1181,11 @@ class Builder:
             return None
         name = path.rsplit("/", 1)[1]
         request = LeafRequest(node_path=path, node_name=name, spec=spec, params=params, ports=ports)
-        leaf = self.leaf_override(request) if self.leaf_override is not None else None
+        try:
+            leaf = self.leaf_override(request) if self.leaf_override is not None else None
+        except (KeyError, ValueError) as error:  # a substitution that does not fit this leaf
+            self.error(loc, f"could not substitute behaviour '{spec.name}': {error}", path)
+            return None
         if leaf is None:
             try:
                 leaf = spec.cls(name=name, params=params, ports=ports, context=self.context)
