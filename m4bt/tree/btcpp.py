@@ -76,6 +76,7 @@ CONTROL_NAMES: dict[str, ControlName] = {
     "RecoveryNode": ControlName("recovery", ports={"number_of_retries": "retries"}),
     "RoundRobin": ControlName("round_robin"),
     "RateController": ControlName("rate_limiter", {"between": "running"}, ports={"hz": "hz"}),
+    "DistanceController": ControlName("distance_controller", ports={"distance": "distance_m"}),
 }
 SWITCH_NAMES = {f"Switch{count}": count for count in range(2, 7)}
 """BT.CPP's ``SwitchN`` (``variable``, ``case_1`` .. ``case_N``, N + 1 children): m4bt's ``switch``."""

@@ -825,6 +825,13 @@ class Builder:
                         path,
                         expected=f"'{arg}:' with {_type_name(spec.type)} - {spec.doc}",
                     )
+                elif spec.key:  # a default key is resolved where the node is, as a written one
+                    reference = self.parse_key_reference(
+                        spec.default, f"'{arg}' of {_a(kind)}", node.loc, path
+                    )
+                    values[arg] = scope.resolve_key(reference) if reference is not None else spec.default
+                    uses = self.writes if spec.key == "writes" else self.reads
+                    uses.append(_KeyUse(values[arg], arg, path, node.loc))
                 else:
                     values[arg] = spec.default
                 continue
@@ -850,7 +857,8 @@ class Builder:
                     ok = False
                 else:
                     checked = scope.resolve_key(reference)
-                    self.writes.append(_KeyUse(checked, arg, path, loc))
+                    uses = self.writes if spec.key == "writes" else self.reads
+                    uses.append(_KeyUse(checked, arg, path, loc))
             values[arg] = checked
         return values if ok else None
 

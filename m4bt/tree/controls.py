@@ -7,6 +7,7 @@ here is non-blocking: waiting is RUNNING until the clock says the time has come.
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -122,6 +123,57 @@ class Delay(py_trees.decorators.Decorator):
         if self.clock.now() < self.until_s - PERIOD_TOLERANCE_S:
             return Status.RUNNING
         return self.decorated.status
+
+
+def _position(value: Any) -> tuple[float, float] | None:
+    """(x, y) in metres of an Odometry (``.pose``), a Pose2D (``.x``, ``.y``) or an (x, y) pair."""
+    pose = getattr(value, "pose", value)
+    if hasattr(pose, "x") and hasattr(pose, "y"):
+        return float(pose.x), float(pose.y)
+    if isinstance(value, tuple | list) and len(value) >= 2:
+        return float(value[0]), float(value[1])
+    return None
+
+
+class DistanceController(py_trees.decorators.Decorator):
+    """Nav2's DistanceController: tick the child on a fresh start, every tick while it is RUNNING,
+    and again once the robot is ``distance_m`` from where the child last succeeded; between
+    those ticks return the child's last status. No pose on the blackboard: FAILURE."""
+
+    def __init__(self, name: str, child: Behaviour, distance_m: float, pose_key: str) -> None:
+        super().__init__(name=name, child=child)
+        self.distance_m = distance_m
+        self.pose_key = pose_key
+        self.anchor: tuple[float, float] | None = None
+        self.ticked = False
+
+    def tick(self) -> Iterator[Behaviour]:
+        here = _position(storage().get(self.pose_key))
+        if here is None:
+            self.feedback_message = f"no pose at '{self.pose_key}'"
+            self.ticked = False
+            yield from Behaviour.tick(self)
+            return
+        fresh = self.anchor is None
+        anchor = self.anchor if self.anchor is not None else here
+        self.anchor = anchor
+        moved = math.hypot(here[0] - anchor[0], here[1] - anchor[1]) >= self.distance_m - PERIOD_TOLERANCE_S
+        self.ticked = fresh or moved or self.decorated.status == Status.RUNNING
+        if self.ticked:
+            yield from super().tick()
+            if self.decorated.status == Status.SUCCESS:
+                self.anchor = here
+        else:
+            yield from Behaviour.tick(self)
+
+    def update(self) -> Status:
+        if not self.ticked and self.feedback_message.startswith("no pose"):
+            return Status.FAILURE
+        return self.decorated.status
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status == Status.INVALID:  # halted: the next tick is a fresh start
+            self.anchor = None
 
 
 class Precondition(py_trees.decorators.Decorator):

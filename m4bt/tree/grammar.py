@@ -32,8 +32,8 @@ class ArgSpec:
     script: str = ""
     """``condition`` or ``expression``: a script that may not assign; ``statements``: one that
     may. The builder compiles it with the node's keys (:mod:`m4bt.tree.script`)."""
-    key: bool = False
-    """A blackboard reference (``"{key}"``) that the node writes."""
+    key: str = ""
+    """``reads`` or ``writes``: a blackboard reference (``"{key}"``) that the node reads or writes."""
 
     @property
     def required(self) -> bool:
@@ -192,7 +192,7 @@ ACTIONS: dict[str, ActionKind] = {
         "Write 'value' (a literal, or \"{key}\" to copy that key) to the key 'key'; SUCCESS.",
         lambda name, args, clock: controls.SetBlackboard(name, args["key"], args["value"], args["copy_from"]),
         {
-            "key": ArgSpec(str, 'the key to write, as "{key}"', key=True),
+            "key": ArgSpec(str, 'the key to write, as "{key}"', key="writes"),
             "value": ArgSpec(object, 'the value: a literal, or "{key}" to copy that key'),
         },
     ),
@@ -274,6 +274,25 @@ DECORATORS: dict[str, DecoratorKind] = {
         "RUNNING for 'seconds' of clock time after it starts, then tick the child.",
         lambda name, child, args, clock: controls.Delay(name, child, args["seconds"], clock),
         {"seconds": ArgSpec(float, "the delay in seconds (s)", minimum=0.0)},
+    ),
+    "distance_controller": DecoratorKind(
+        "distance_controller",
+        "Nav2's DistanceController: tick the child again once the robot has moved 'distance_m' since "
+        "it last succeeded (every tick while it is RUNNING); between, return its last status.",
+        lambda name, child, args, clock: controls.DistanceController(
+            name, child, args["distance_m"], args["pose"]
+        ),
+        {
+            "distance_m": ArgSpec(
+                float, "distance travelled between child runs, in metres (m)", exclusive_minimum=0.0
+            ),
+            "pose": ArgSpec(
+                str,
+                'the robot\'s pose: an Odometry, Pose2D or (x, y) key, as "{key}"',
+                "{/odometry}",
+                key="reads",
+            ),
+        },
     ),
     "precondition": DecoratorKind(
         "precondition",

@@ -200,6 +200,13 @@ _GROOT_TYPES = {
 }
 
 
+def _port_type(declared: type | None) -> str:
+    """The Groot2 type name of a port's declared type (``any`` when it declares none)."""
+    if declared is None:
+        return "any"
+    return _GROOT_TYPES.get(declared, declared.__name__)
+
+
 def _port(direction: str, name: str, type_name: str, default: Any, description: str) -> ElementTree.Element:
     attributes = {"name": name, "type": type_name}
     if default is not None:
@@ -236,10 +243,12 @@ def tree_nodes_model(registry: Registry) -> list[ElementTree.Element]:
             element.append(_port("input_port", name, type_name, default, f"{param.doc}{unit}{choices}"))
         for name, port in spec.reads.items():
             direction = "inout_port" if name in spec.writes else "input_port"
-            element.append(_port(direction, name, "any", "{" + port.key + "}", port.doc))
+            element.append(_port(direction, name, _port_type(port.type), "{" + port.key + "}", port.doc))
         for name, port in spec.writes.items():
             if name not in spec.reads:
-                element.append(_port("output_port", name, "any", "{" + port.key + "}", port.doc))
+                element.append(
+                    _port("output_port", name, _port_type(port.type), "{" + port.key + "}", port.doc)
+                )
         elements.append(element)
     native = [
         *(("Control", kind, composite.args) for kind, composite in COMPOSITES.items()),
@@ -261,7 +270,7 @@ def tree_nodes_model(registry: Registry) -> list[ElementTree.Element]:
     return elements
 
 
-NAV2_CONTROLS = ("PipelineSequence", "RecoveryNode", "RoundRobin", "RateController")
+NAV2_CONTROLS = ("PipelineSequence", "RecoveryNode", "RoundRobin", "RateController", "DistanceController")
 """Nav2's control nodes, which Groot2 knows only from a palette."""
 
 

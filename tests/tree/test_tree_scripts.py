@@ -427,3 +427,24 @@ def test_a_required_port_must_be_mapped(tmp_path: Path) -> None:
     assert error.message == "behaviour 'NeedsTarget' needs port 'target' mapped"
     ok = "inputs: {goal: g}\nroot:\n  behaviour: NeedsTarget\n  ports: {target: '{goal}'}\n"
     assert validate_file(write(tmp_path, "u.yaml", ok), registry=registry) == []
+
+
+def test_distance_controller_ticks_the_child_after_the_robot_moved(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        inputs: {odometry: the pose}
+        root:
+          distance_controller: Replan
+          distance_m: 1.0
+          child: {behaviour: Scripted, name: Plan}
+        """,
+    )
+    assert tree.nodes["/Replan"].params["pose"] == "/odometry"
+    plan = leaf(tree, "/Replan/Plan")
+    for x in (0.0, 0.5, 0.9, 1.0, 1.5, 2.0):
+        storage["/odometry"] = (x, 0.0)
+        assert tick(tree) == [Status.SUCCESS]
+    assert plan.ticks == 3, "at 0 m, then at 1.0 m and 2.0 m"
+    storage.pop("/odometry")
+    assert tick(tree) == [Status.FAILURE] and tree.root.feedback_message == "no pose at '/odometry'"
