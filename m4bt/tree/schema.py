@@ -11,10 +11,12 @@ from __future__ import annotations
 from typing import Any
 
 from m4bt.tree.grammar import (
+    ACTIONS,
     AUTOREMAP_DOC,
     BEHAVIOUR_DOC,
     COMMON_KEYS,
     COMPOSITES,
+    CONDITION_KEYS,
     DECORATORS,
     GUARD_DOC,
     NODE_KINDS,
@@ -35,7 +37,7 @@ _SUBSTITUTION = {"$ref": "#/$defs/substitution"}
 def _value_schema(
     value_type: type, description: str, default: Any, choices: tuple[Any, ...]
 ) -> dict[str, Any]:
-    typed: dict[str, Any] = {"type": _JSON_TYPES[value_type]}
+    typed: dict[str, Any] = {"type": _JSON_TYPES[value_type]} if value_type in _JSON_TYPES else {}
     if choices:
         typed["enum"] = list(choices)
     schema: dict[str, Any] = {"description": description, "anyOf": [typed, _SUBSTITUTION]}
@@ -74,7 +76,9 @@ def _object(properties: dict[str, Any], required: list[str], description: str = 
 
 
 def _common_properties() -> dict[str, Any]:
-    return {key: {"type": "string", "description": doc} for key, doc in COMMON_KEYS.items()}
+    return {
+        key: {"type": "string", "description": doc} for key, doc in {**COMMON_KEYS, **CONDITION_KEYS}.items()
+    }
 
 
 def _control_name(description: str) -> dict[str, Any]:
@@ -153,6 +157,16 @@ def tree_schema(registry: Registry) -> dict[str, Any]:
         properties.pop("name")
         required = [kind, *(arg for arg, spec in decorator.args.items() if spec.required), "child"]
         definitions[kind] = _object(properties, required, decorator.doc)
+        alternatives.append(({"required": [kind]}, {"$ref": f"#/$defs/{kind}"}))
+    for kind, action in ACTIONS.items():
+        properties = {
+            kind: _control_name(action.doc),
+            **_common_properties(),
+            **{arg: _arg_schema(spec) for arg, spec in action.args.items()},
+        }
+        properties.pop("name")
+        required = [kind, *(arg for arg, spec in action.args.items() if spec.required)]
+        definitions[kind] = _object(properties, required, action.doc)
         alternatives.append(({"required": [kind]}, {"$ref": f"#/$defs/{kind}"}))
     guard_properties = {"guard": _control_name(GUARD_DOC), **_common_properties()}
     guard_properties.pop("name")

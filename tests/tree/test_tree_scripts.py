@@ -448,3 +448,35 @@ def test_distance_controller_ticks_the_child_after_the_robot_moved(tmp_path: Pat
     assert plan.ticks == 3, "at 0 m, then at 1.0 m and 2.0 m"
     storage.pop("/odometry")
     assert tick(tree) == [Status.FAILURE] and tree.root.feedback_message == "no pose at '/odometry'"
+
+
+def test_the_json_schema_knows_the_new_nodes_and_conditions() -> None:
+    import jsonschema
+    import yaml
+
+    from m4bt.tree.schema import tree_schema
+
+    validator = jsonschema.Draft202012Validator(tree_schema(REGISTRY))
+    good = yaml.safe_load(EVERY_KIND_FOR_SCHEMA)
+    assert list(validator.iter_errors(good)) == []
+    bad = {"root": {"script": "S"}}
+    assert list(validator.iter_errors(bad)), "a script needs code"
+
+
+EVERY_KIND_FOR_SCHEMA = """
+root:
+  sequence: S
+  memory: true
+  children:
+    - {script: A, code: "x := 1", _onSuccess: "y := 2"}
+    - {script_condition: B, code: "x > 0"}
+    - {set_blackboard: C, key: "{z}", value: [1, 2]}
+    - {wait: D, seconds: 1}
+    - switch: E
+      value: x
+      cases: [1]
+      children: [{behaviour: Scripted, _skipIf: "!y"}, {behaviour: Scripted, name: Other}]
+    - distance_controller: F
+      distance_m: 0.5
+      child: {behaviour: Scripted}
+"""
