@@ -20,6 +20,7 @@ from m4bt.tree.registry import DEFAULT_REGISTRY
 from m4bt.tree.render import GRAPH_FORMATS, TEXT_FORMATS, RenderError, dot_tree, graphviz, text_tree
 from m4bt.tree.schema import tree_schema
 from m4bt.tree.xml_export import groot_model_xml, tree_to_xml, tree_to_yaml
+from m4bt.tree.xml_source import is_xml
 from m4bt.tree.yaml_source import display_path, load_yaml_file
 
 EXIT_OK = 0
@@ -30,6 +31,8 @@ EXIT_INTERNAL = 3
 
 def _is_mission(path: Path) -> bool:
     """True when ``path`` is a mission file: a mapping with a top-level ``tree:`` key."""
+    if is_xml(path):
+        return False  # missions are YAML; an XML file is a tree
     try:
         return "tree" in load_yaml_file(path)
     except TreeLoadError:
