@@ -100,7 +100,7 @@ def _tick_samples_us(ticks: int, record: bool, tree_file: Path = TREE) -> list[f
         leaf_override=override,
         supplied_keys=[GOALS_KEY],
     )
-    initial: dict[str, Any] = {GOALS_KEY: GOALS, SKIP_KEY: False}
+    initial = tree.initial_values({GOALS_KEY: GOALS, SKIP_KEY: False})
     runner = TreeRunner(tree.root, EventLog(clock), tree.blackboard_keys, initial)
     runner.start()
     step_s = 0.1

@@ -777,7 +777,7 @@ def run_mission(
     )
     tree = build_tree(mission, context, leaf_override=leaf_override)
     executive = Executive(
-        TreeRunner(tree.root, events, tree.blackboard_keys, mission.initial_values()),
+        TreeRunner(tree.root, events, tree.blackboard_keys, tree.initial_values(mission.initial_values())),
         clock=backend.clock,
         config=mission.config,
         services=backend.services,

@@ -402,7 +402,7 @@ def load(
         clock=clock,
         config=config,
         watched_keys=loaded.blackboard_keys,
-        inputs=inputs,
+        inputs=loaded.initial_values(dict(inputs or {})),
         period_s=period_s,
         loaded=loaded,
         events=events,

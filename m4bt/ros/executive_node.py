@@ -112,7 +112,7 @@ class ExecutiveNode:
             clock=backend.clock, config=mission.config, services=backend.services, events=events.leaf_sink
         )
         tree = build_tree(mission, context)
-        runner = TreeRunner(tree.root, events, tree.blackboard_keys, {GOALS_KEY: goals})
+        runner = TreeRunner(tree.root, events, tree.blackboard_keys, tree.initial_values({GOALS_KEY: goals}))
         executive = Executive(
             runner,
             clock=backend.clock,

@@ -219,6 +219,8 @@ class Builder:
         """Plugin modules that failed to import (an unknown behaviour may be theirs)."""
         self.reported_includes: set[Location] = set()
         """Include lines already reported as outside the trees folder (one error per line)."""
+        self.literals: dict[str, Any] = {}
+        """Key -> value of the literals written on input ports."""
         self.read_only_keys: set[str] = set()
         """Keys that scripts may not assign: the loaded file's ``inputs``."""
         self.unremapped_inputs: dict[str, tuple[Location, str, str, str]] = {}
@@ -292,6 +294,7 @@ class Builder:
             writes=writes,
             plugins=self.plugins,
             inputs=dict(source.inputs),
+            literals=dict(self.literals),
         )
 
     def source_file(self, path: Path) -> _SourceFile | None:
@@ -1310,6 +1313,13 @@ class Builder:
                 continue
             loc = written.value_loc(port)
             value = self.substitute(value, scope, loc, path)
+            if value is not _INVALID and not self.is_reference_like(value):
+                literal_key = self.literal_port(value, spec, port, loc, path)
+                if literal_key is None:
+                    ok = False
+                else:
+                    references[port] = literal_key
+                continue
             reference = (
                 None if value is _INVALID else self.parse_key_reference(value, f"port '{port}'", loc, path)
             )
@@ -1330,6 +1340,32 @@ class Builder:
         if not ok:
             return None
         return {port: scope.resolve_key(references.get(port, declared[port].key)) for port in declared}
+
+    @staticmethod
+    def is_reference_like(value: Any) -> bool:
+        """A blackboard reference, or what was meant as one (``{goal}`` unquoted: a YAML mapping)."""
+        if isinstance(value, str):
+            return value.startswith("{")
+        return isinstance(value, dict) and len(value) == 1 and next(iter(value.values())) is None
+
+    def literal_port(
+        self, value: Any, spec: BehaviourSpec, port: str, loc: Location, path: str
+    ) -> str | None:
+        """The key that holds a literal written on an input port (the runner writes it before the
+        first tick); None after an error (a port that the behaviour writes needs a key)."""
+        if port in spec.writes:
+            self.error(
+                loc,
+                f"port '{port}' of behaviour '{spec.name}' is written by it, so it needs a key, not the "
+                f"literal {_shown(value)}",
+                path,
+                expected='a blackboard reference: "{key}"',
+            )
+            return None
+        key = f"/_literals{path}/{port}"
+        self.literals[key] = _plain(value)
+        self.writes.append(_KeyUse(key, port, path, loc, type(_plain(value))))
+        return key
 
     def build_instance(self, node: YamlMap, loc: Location, path: str, scope: _Scope) -> Behaviour | None:
         ok = self.check_keys(node, {"subtree": "", **INSTANCE_KEYS}, "subtree instance", path)

@@ -75,6 +75,13 @@ class LoadedTree:
     """Plugin modules that the files named (and that were imported)."""
     inputs: dict[str, str] = field(default_factory=dict)
     """Absolute key -> description of the keys that the loaded file declares as ``inputs``."""
+    literals: dict[str, Any] = field(default_factory=dict)
+    """Key -> value of the literals written on input ports (``ports: {tolerance_m: 0.3}``); the
+    runner writes them before the first tick (``TreeRunner(initial_values=...)``)."""
+
+    def initial_values(self, supplied: dict[str, Any] | None = None) -> dict[str, Any]:
+        """What to write to the blackboard before the first tick: the literals and ``supplied``."""
+        return {**self.literals, **(supplied or {})}
 
     _paths: dict[int, str] = field(init=False, repr=False, compare=False)
 

@@ -39,6 +39,9 @@ def attribute_text(value: Any) -> str:
     return str(value)
 
 
+_NO_LITERAL = object()
+
+
 class _Walk:
     """The built tree from its root, each node with its :class:`NodeInfo`."""
 
@@ -121,7 +124,8 @@ def _element(walk: _Walk, behaviour: Behaviour) -> ElementTree.Element:
             if value is not None:
                 element.set(param, attribute_text(value))
         for port, key in info.ports.items():
-            element.set(port, "{" + key + "}")
+            literal = walk.tree.literals.get(key, _NO_LITERAL)
+            element.set(port, "{" + key + "}" if literal is _NO_LITERAL else attribute_text(literal))
     else:
         element = _control_element(info)
         for child in behaviour.children:
@@ -158,7 +162,10 @@ def _yaml_node(walk: _Walk, behaviour: Behaviour) -> dict[str, Any]:
         if info.params:
             node["params"] = dict(info.params)
         if info.ports:
-            node["ports"] = {port: "{" + key + "}" for port, key in info.ports.items()}
+            node["ports"] = {
+                port: walk.tree.literals[key] if key in walk.tree.literals else "{" + key + "}"
+                for port, key in info.ports.items()
+            }
         node.update(info.conditions)
         return node
     node = {info.kind: info.name}

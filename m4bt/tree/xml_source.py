@@ -590,8 +590,10 @@ class XmlTreeReader:
                 entries["name"] = text
             elif spec is not None and attr in spec.params:
                 params[attr] = _typed(text, spec.params[attr].type)
-            elif (spec is not None and attr in {**spec.reads, **spec.writes}) or text.strip().startswith("{"):
+            elif text.strip().startswith("{"):
                 ports[attr] = text.strip()
+            elif spec is not None and attr in {**spec.reads, **spec.writes}:
+                ports[attr] = _yaml_scalar(text)  # a literal on an input port
             else:
                 params[attr] = _yaml_scalar(text)
         if params:

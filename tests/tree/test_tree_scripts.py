@@ -480,3 +480,41 @@ root:
       distance_m: 0.5
       child: {behaviour: Scripted}
 """
+
+
+def test_literal_values_on_input_ports(tmp_path: Path) -> None:
+    from m4bt.tree.xml_export import tree_to_xml, tree_to_yaml
+
+    registry = typed_registry()
+
+    @register_behaviour("Tolerance", reads={"tolerance": PortSpec("/tol", type=float)}, registry=registry)
+    class Tolerance(RecordingLeaf):
+        """Reads a float."""
+
+    text = (
+        "root:\n  sequence: S\n  memory: true\n  children:\n"
+        "    - {behaviour: Tolerance, ports: {tolerance: 0.3}}\n"
+        "    - {behaviour: NeedsTarget, ports: {target: [1.0, 2.0]}}\n"
+    )
+    tree = load_tree(write(tmp_path, "t.yaml", text), registry=registry, clock=ManualClock())
+    key = tree.nodes["/S/Tolerance"].ports["tolerance"]
+    assert tree.literals[key] == 0.3 and tree.initial_values({"/g": 1}) == {**tree.literals, "/g": 1}
+    for exported, name in ((tree_to_xml(tree), "t.xml"), (tree_to_yaml(tree), "t2.yaml")):
+        again = load_tree(write(tmp_path, name, exported), registry=registry, clock=ManualClock())
+        assert again.literals == tree.literals
+    wrong = text.replace("tolerance: 0.3", "tolerance: fast")
+    [error] = validate_file(write(tmp_path, "u.yaml", wrong), registry=registry)
+    assert "is a float for port 'tolerance' here, but a str for /S/Tolerance" in error.message
+    written = "root:\n  behaviour: WriteCount\n  ports: {out: 3}\n"
+    [error] = validate_file(write(tmp_path, "v.yaml", written), registry=registry)
+    assert "port 'out' of behaviour 'WriteCount' is written by it, so it needs a key" in error.message
+
+
+def test_the_harness_writes_literal_ports_before_the_first_tick(tmp_path: Path) -> None:
+    from m4bt import testing
+
+    path = write(tmp_path, "t.yaml", "root:\n  behaviour: FlyTo\n  ports: {target: [3.0, 4.0]}\n")
+    tree = testing.load(path, substitute={"FlyTo": testing.script(testing.SUCCESS)})
+    tree.tick()
+    key = tree.loaded.nodes["/FlyTo"].ports["target"] if tree.loaded else ""
+    assert tree.blackboard(key) == [3.0, 4.0]
