@@ -1356,10 +1356,10 @@ class Builder:
         if port in spec.writes:
             self.error(
                 loc,
-                f"port '{port}' of behaviour '{spec.name}' is written by it, so it needs a key, not the "
-                f"literal {_shown(value)}",
+                f"port '{port}' must be a blackboard reference, found {_shown(value)}",
                 path,
-                expected='a blackboard reference: "{key}"',
+                expected='"{key}": the behaviour writes this port, so it takes a key, not a literal',
+                found=_shown(value),
             )
             return None
         key = f"/_literals{path}/{port}"

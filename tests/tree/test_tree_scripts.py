@@ -507,7 +507,8 @@ def test_literal_values_on_input_ports(tmp_path: Path) -> None:
     assert "is a float for port 'tolerance' here, but a str for /S/Tolerance" in error.message
     written = "root:\n  behaviour: WriteCount\n  ports: {out: 3}\n"
     [error] = validate_file(write(tmp_path, "v.yaml", written), registry=registry)
-    assert "port 'out' of behaviour 'WriteCount' is written by it, so it needs a key" in error.message
+    assert error.message == "port 'out' must be a blackboard reference, found 3"
+    assert "the behaviour writes this port" in error.expected
 
 
 def test_the_harness_writes_literal_ports_before_the_first_tick(tmp_path: Path) -> None:
