@@ -1523,6 +1523,8 @@ class Builder:
                 )
                 continue
             value = self.substitute(value, outer, loc, path)
+            if isinstance(value, str) and value.replace(" ", "") == "{=}":
+                value = "{" + inner + "}"  # BT.CPP's {=}: the key of the same name where the instance is
             reference = (
                 None if value is _INVALID else self.parse_key_reference(value, f"key '{inner}'", loc, path)
             )

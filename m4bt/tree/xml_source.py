@@ -556,8 +556,6 @@ class XmlTreeReader:
                 entries["name"] = text
             elif attr == "_autoremap":
                 entries["autoremap"] = _typed(text, bool)
-            elif text.strip() == "{=}":
-                ports[attr] = "{" + attr + "}"
             elif text.strip().startswith("{"):
                 ports[attr] = text.strip()
             else:

@@ -147,3 +147,22 @@ def test_a_mission_trees_root_that_is_no_folder(tmp_path: Path) -> None:
     errors = validate_mission(two_folder_mission(tmp_path, trees_root="nowhere"))
     assert [error.line for error in errors] == [2]
     assert "trees_root 'nowhere' is not a folder" in errors[0].message
+
+
+def test_a_yaml_instance_port_of_the_same_name(tmp_path: Path) -> None:
+    write(tmp_path, "sub.yaml", "inputs: {inp: 'what to read'}\nroot:\n  behaviour: Consume\n")
+    path = write(
+        tmp_path,
+        "t.yaml",
+        """
+        inputs: {inp: outer}
+        subtrees:
+          Sub: {file: sub.yaml}
+        root:
+          subtree: Sub
+          ports: {inp: "{=}"}
+        """,
+    )
+    from m4bt.tree import load_tree
+
+    assert load_tree(path, registry=REGISTRY).nodes["/Sub"].ports == {"inp": "/inp"}
