@@ -473,58 +473,58 @@ def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> No
     Before the node starts (when it is not RUNNING) ``_failureIf``, ``_successIf`` and
     ``_skipIf`` are checked in that order: the first that holds sets the node's status without
     ticking it (a skipped node counts as SUCCESS, py_trees having no SKIPPED). ``_while`` is
-    checked every tick: when false, a RUNNING node is halted and the node is skipped. After a
-    tick that ends in SUCCESS, ``_onSuccess`` then ``_post`` run; after FAILURE, ``_onFailure``
+    checked every tick: when false, a RUNNING node is halted and the node is skipped. When the
+    node finishes with SUCCESS, ``_onSuccess`` then ``_post`` run; with FAILURE, ``_onFailure``
     then ``_post``; a halt while RUNNING runs ``_onHalted``. A condition that cannot be
     evaluated fails the node, with the fault as its feedback message.
+
+    The pre-conditions wrap ``tick`` without a generator of their own, and the post-conditions
+    run from ``stop`` (py_trees stops a node when it finishes), so that a tree with a condition
+    on every node ticks nearly as fast as one without.
     """
     original_tick = node.tick
     original_stop = node.stop
+    while_script = scripts.get("_while")
+    before_start = [(scripts[key], status) for key, status in _BEFORE_START if key in scripts]
+    after = {
+        Status.SUCCESS: [scripts[key] for key in ("_onSuccess", "_post") if key in scripts],
+        Status.FAILURE: [scripts[key] for key in ("_onFailure", "_post") if key in scripts],
+    }
+    on_halted = scripts.get("_onHalted")
 
-    def holds(key: str) -> bool:
-        return scripts[key].truth(storage())
-
-    def run(key: str) -> None:
-        if key in scripts:
-            scripts[key].evaluate(storage())
-
-    def settle(status: Status, message: str = "") -> Iterator[Behaviour]:
+    def settle(status: Status, message: str) -> Iterator[Behaviour]:
         node.status = status
         node.feedback_message = message
-        yield node
+        return iter((node,))
 
     def tick() -> Iterator[Behaviour]:
+        values = storage()
         try:
-            if "_while" in scripts and not holds("_while"):
+            if while_script is not None and not while_script.truth(values):
                 if node.status == Status.RUNNING:
                     node.stop(Status.INVALID)
-                yield from settle(Status.SUCCESS, "skipped: _while is false")
-                return
+                return settle(Status.SUCCESS, "skipped: _while is false")
             if node.status != Status.RUNNING:
-                for key, status in _BEFORE_START:
-                    if key in scripts and holds(key):
-                        yield from settle(status, f"{key} holds")
-                        return
-            yield from original_tick()
-            if node.status == Status.SUCCESS:
-                run("_onSuccess")
-                run("_post")
-            elif node.status == Status.FAILURE:
-                run("_onFailure")
-                run("_post")
+                for condition, status in before_start:
+                    if condition.truth(values):
+                        return settle(status, f"{condition.source!r} holds")
         except ScriptRuntimeError as error:
             if node.status == Status.RUNNING:
-                original_stop(Status.INVALID)
-            yield from settle(Status.FAILURE, str(error))
+                node.stop(Status.INVALID)
+            return settle(Status.FAILURE, str(error))
+        return original_tick()
 
     def stop(new_status: Status = Status.INVALID) -> None:
         was_running = node.status == Status.RUNNING
         original_stop(new_status)
-        if was_running and new_status == Status.INVALID and "_onHalted" in scripts:
-            try:
-                run("_onHalted")
-            except ScriptRuntimeError as error:
-                node.feedback_message = str(error)
+        post = after.get(new_status, [])
+        if new_status == Status.INVALID and was_running and on_halted is not None:
+            post = [on_halted]
+        try:
+            for script in post:
+                script.evaluate(storage())
+        except ScriptRuntimeError as error:
+            node.feedback_message = str(error)
 
     setattr(node, "tick", tick)  # noqa: B010  (an instance attribute shadows the method)
     setattr(node, "stop", stop)  # noqa: B010
