@@ -519,3 +519,14 @@ def test_the_harness_writes_literal_ports_before_the_first_tick(tmp_path: Path) 
     tree.tick()
     key = tree.loaded.nodes["/FlyTo"].ports["target"] if tree.loaded else ""
     assert tree.blackboard(key) == [3.0, 4.0]
+
+
+def test_scripts_are_capped_in_length_and_nesting() -> None:
+    from m4bt.tree.script import MAX_SCRIPT_CHARS, MAX_SCRIPT_DEPTH
+
+    with pytest.raises(ScriptError, match="longer than"):
+        compile_script("x" * (MAX_SCRIPT_CHARS + 1))
+    with pytest.raises(ScriptError, match="nested deeper than"):
+        compile_script("(" * (MAX_SCRIPT_DEPTH + 1) + "1" + ")" * (MAX_SCRIPT_DEPTH + 1))
+    with pytest.raises(ScriptError, match="nested deeper than"):
+        compile_script("!" * (MAX_SCRIPT_DEPTH + 1) + "true")

@@ -399,3 +399,12 @@ def test_btcpp_names_of_scripts_waits_and_switches(tmp_path: Path) -> None:
     assert nodes["/M/ScriptCondition"].conditions == {"_onFailure": "@count += 1"}
     [error] = errors_of('<root><BehaviorTree ID="A"><Script code="x := "/></BehaviorTree></root>', tmp_path)
     assert "expected a value, found the end of the script" in error.message and error.line == 1
+
+
+def test_a_large_xml_file_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from m4bt.tree import xml_source
+
+    monkeypatch.setattr(xml_source, "MAX_XML_BYTES", 64)
+    text = '<root><BehaviorTree ID="A"><Scripted name="' + "x" * 100 + '"/></BehaviorTree></root>'
+    error = only_error(text, tmp_path)
+    assert error.message == "XML tree file larger than 64 bytes"
