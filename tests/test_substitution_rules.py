@@ -91,9 +91,7 @@ def test_m4bt_run_substitute(
     mission = tmp_path / "m.yaml"
     mission.write_text("tree: tree.yaml\ngoals: [[1, 2]]\n", encoding="utf-8")
     rules = tmp_path / "rules.yaml"
-    rules.write_text(
-        "substitutions:\n  StopRobot: {steps: [{status: FAILURE, reason: SPIN}]}\n"
-    )
+    rules.write_text("substitutions:\n  StopRobot: {steps: [{status: FAILURE, reason: SPIN}]}\n")
     assert (
         cli_main([str(mission), "--out", str(tmp_path / "out"), "--quiet", "--substitute", str(rules)]) == 1
     )
