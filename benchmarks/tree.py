@@ -30,7 +30,6 @@ from m4bt.clock import ManualClock
 from m4bt.executive import GOALS_KEY, EventLog, TreeRunner
 from m4bt.testing import FAILURE, RUNNING, SUCCESS, Script, script, substitution
 from m4bt.tree import load_tree, placeholder_leaf
-from m4bt.tree.grammar import NODE_KINDS
 from m4bt.tree.script import compile_script
 from m4bt.tree.xml_export import tree_to_xml, tree_to_yaml
 from m4bt.types import Mode
@@ -67,16 +66,12 @@ SKIP_KEY = "/bench_skip"
 """The key that the ``_skipIf`` of every node reads in the conditioned tree (always false)."""
 
 
-def _with_conditions(node: Any) -> None:
+def _with_conditions(node: dict[str, Any]) -> None:
     """Add ``_skipIf`` to every node of an exported tree (a plain YAML structure), in place."""
-    if isinstance(node, dict):
-        if any(kind in node for kind in NODE_KINDS):
-            node["_skipIf"] = "@bench_skip"
-        for value in node.values():
-            _with_conditions(value)
-    elif isinstance(node, list):
-        for item in node:
-            _with_conditions(item)
+    node["_skipIf"] = "@bench_skip"
+    for child in [*node.get("children", []), node.get("child"), node.get("condition")]:
+        if isinstance(child, dict):
+            _with_conditions(child)
 
 
 def conditioned_tree(folder: Path) -> Path:
