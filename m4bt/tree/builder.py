@@ -624,7 +624,7 @@ class Builder:
                 allow_assignment=mode == "statements",
             )
         except ScriptError as error:
-            where = Location(loc.file, loc.line, loc.column + error.offset)
+            where = self.script_location(loc, error.offset)
             self.error(
                 where,
                 f"{what}: {error.message} (at character {error.offset + 1} of the script)",
@@ -640,6 +640,19 @@ class Builder:
         for key in compiled.writes:
             self.writes.append(_KeyUse(key, what, path, loc))
         return compiled
+
+    @staticmethod
+    def script_location(loc: Location, offset: int) -> Location:
+        """Where character ``offset`` of a script written at ``loc`` is: past the opening quote of
+        a quoted YAML value. In XML only the element is known (expat gives no attribute places)."""
+        if is_xml(Path(loc.file)):
+            return loc
+        try:
+            line = Path(loc.file).read_text(encoding="utf-8").splitlines()[loc.line - 1]
+        except (OSError, IndexError, UnicodeDecodeError):
+            line = ""
+        quoted = line[loc.column - 1 : loc.column] in ("'", '"')
+        return Location(loc.file, loc.line, loc.column + offset + int(quoted))
 
     def build_action(
         self, node: YamlMap, kind: str, loc: Location, path: str, scope: _Scope

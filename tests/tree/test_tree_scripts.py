@@ -143,7 +143,7 @@ def test_script_nodes_in_a_tree(tmp_path: Path) -> None:
 
 def test_a_script_error_names_file_line_and_column(tmp_path: Path) -> None:
     [error] = errors(tmp_path, 'root:\n  script_condition: C\n  code: "ready = true"\n')
-    assert (error.line, error.column) == (3, 15)
+    assert (error.line, error.column) == (3, 16), "the column of the = in the script"
     assert "a condition cannot assign ('=')" in error.message
     [unknown] = errors(tmp_path, 'root:\n  script_condition: C\n  code: "ready == true"\n')
     assert "blackboard key '/ready'" in unknown.message and unknown.line == 3, (
