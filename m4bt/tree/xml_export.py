@@ -17,6 +17,7 @@ import enum
 import json
 import re
 import xml.etree.ElementTree as ElementTree
+from collections.abc import Mapping
 from typing import Any
 
 import yaml
@@ -45,8 +46,9 @@ _NO_LITERAL = object()
 class _Walk:
     """The built tree from its root, each node with its :class:`NodeInfo`."""
 
-    def __init__(self, tree: LoadedTree) -> None:
+    def __init__(self, tree: LoadedTree, uids: Mapping[str, int] | None = None) -> None:
         self.tree = tree
+        self.uids = uids
         self.info = {id(info.behaviour): info for info in tree.nodes.values()}
 
     def of(self, behaviour: Behaviour) -> NodeInfo:
@@ -132,12 +134,20 @@ def _element(walk: _Walk, behaviour: Behaviour) -> ElementTree.Element:
             element.append(_element(walk, child))
     for key, script in info.conditions.items():
         element.set(key, script)
+    if walk.uids is not None and info.path in walk.uids:
+        element.set("_uid", str(walk.uids[info.path]))
     return element
 
 
-def tree_to_xml(tree: LoadedTree, registry: Registry | None = None) -> str:
-    """``tree`` as a BT.CPP v4 XML document; with ``registry``, its ``<TreeNodesModel>`` too."""
-    walk = _Walk(tree)
+def tree_to_xml(
+    tree: LoadedTree, registry: Registry | None = None, uids: Mapping[str, int] | None = None
+) -> str:
+    """``tree`` as a BT.CPP v4 XML document; with ``registry``, its ``<TreeNodesModel>`` too.
+
+    ``uids`` (node path -> number) adds a ``_uid`` attribute to each node, as BT.CPP does for
+    Groot2's monitor, which names nodes by it; the importer ignores ``_uid``.
+    """
+    walk = _Walk(tree, uids)
     main = tree.root.name
     document = ElementTree.Element("root", {"BTCPP_format": "4", "main_tree_to_execute": main})
     behaviour_tree = ElementTree.SubElement(document, "BehaviorTree", {"ID": main})

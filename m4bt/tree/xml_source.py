@@ -360,6 +360,9 @@ class XmlTreeReader:
     def node(self, element: XmlElement) -> YamlMap | None:
         """The node of ``element``, with its pre- and post-conditions (``_skipIf``, ...)."""
         conditions = {attr: text for attr, text in element.attrs.items() if attr in CONDITION_KEYS}
+        if "_uid" in element.attrs:  # written by BT.CPP (and tree_to_xml) for Groot2: not a node setting
+            attrs = {attr: text for attr, text in element.attrs.items() if attr != "_uid"}
+            element = XmlElement(element.tag, attrs, element.loc, element.children, element.text)
         for attr in element.attrs:
             if attr.startswith("_") and attr != "_autoremap" and attr not in CONDITION_KEYS:
                 self.error(

@@ -408,3 +408,13 @@ def test_a_large_xml_file_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyP
     text = '<root><BehaviorTree ID="A"><Scripted name="' + "x" * 100 + '"/></BehaviorTree></root>'
     error = only_error(text, tmp_path)
     assert error.message == "XML tree file larger than 64 bytes"
+
+
+def test_uids_for_groot2_are_written_and_ignored_on_import(tmp_path: Path) -> None:
+    original = load(DEFAULT_TREE)
+    uids = {path: number for number, path in enumerate(original.nodes, start=1)}
+    text = tree_to_xml(original, uids=uids)
+    root = ElementTree.fromstring(text).find("BehaviorTree/*")
+    assert root is not None and root.get("_uid") == "1"
+    assert text.count("_uid=") == len(original.nodes)
+    assert shape(load(write(tmp_path, "uids.xml", text))) == shape(original)
