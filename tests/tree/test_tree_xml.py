@@ -418,3 +418,19 @@ def test_uids_for_groot2_are_written_and_ignored_on_import(tmp_path: Path) -> No
     assert root is not None and root.get("_uid") == "1"
     assert text.count("_uid=") == len(original.nodes)
     assert shape(load(write(tmp_path, "uids.xml", text))) == shape(original)
+
+
+def test_m4bt_run_runs_an_xml_tree(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from m4bt.executive import BACKENDS, cli_main
+
+    monkeypatch.setitem(BACKENDS, "sim", "tests.behaviours.fakes:create_backend")
+    write(
+        tmp_path,
+        "tree.xml",
+        '<root BTCPP_format="4"><BehaviorTree ID="Mission">'
+        '<Sequence name="Mission"><NextGoal/><StopRobot/></Sequence></BehaviorTree>'
+        '<TreeNodesModel><SubTree ID="Mission"><input_port name="goals"/></SubTree></TreeNodesModel></root>',
+    )
+    mission = write(tmp_path, "m.yaml", "tree: tree.xml\ngoals: [[1, 2]]\n")
+    assert cli_main([str(mission), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    assert (tmp_path / "out" / "events.jsonl").is_file()
