@@ -39,7 +39,7 @@ from m4bt.tree.grammar import (
 from m4bt.tree.model import LeafOverride, LeafRequest, LoadedTree, NodeInfo
 from m4bt.tree.plugins import import_plugins
 from m4bt.tree.registry import BehaviourSpec, Registry, UnknownBehaviourError
-from m4bt.tree.script import CompiledScript, ScriptError, compile_script
+from m4bt.tree.script import BOOL, UNKNOWN, CompiledScript, ScriptError, compile_script
 from m4bt.tree.xml_source import is_xml, load_xml_tree_file
 from m4bt.tree.yaml_source import YamlList, YamlMap, display_path, load_yaml_file
 
@@ -632,6 +632,15 @@ class Builder:
                 expected="a condition script that gives true or false, without assignments"
                 if mode == "condition"
                 else "a script (docs/trees.md, Scripts)",
+                found=repr(code),
+            )
+            return None
+        if mode == "condition" and compiled.result_type not in (BOOL, UNKNOWN):
+            self.error(
+                loc,
+                f"{what}: the condition gives {_a(compiled.result_type)}, not true or false",
+                path,
+                expected="a comparison or a logical expression, e.g. count > 0",
                 found=repr(code),
             )
             return None

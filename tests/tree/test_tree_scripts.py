@@ -151,6 +151,8 @@ def test_a_script_error_names_file_line_and_column(tmp_path: Path) -> None:
     )
     [read_only] = errors(tmp_path, 'inputs: {goal: g}\nroot:\n  script: C\n  code: "goal := 1"\n')
     assert "read-only input" in read_only.message
+    [not_boolean] = errors(tmp_path, 'root:\n  script_condition: C\n  code: "1 + 2"\n')
+    assert "the condition gives a number, not true or false" in not_boolean.message
 
 
 def test_pre_and_post_conditions(tmp_path: Path) -> None:
