@@ -50,10 +50,24 @@ def describe(info: NodeInfo) -> str:
         text = f"rate_limiter {args['hz']:g} Hz"
     elif info.kind == "oneshot":
         text = f"oneshot {args['policy']}"
+    elif info.kind in ("wait", "delay"):
+        text = f"{info.kind} {args['seconds']:g} s"
+    elif info.kind in ("script", "script_condition"):
+        text = f"{info.kind}: {args['code']}"
+    elif info.kind == "precondition":
+        text = f"precondition: {args['if']} (else {args['else']})"
+    elif info.kind == "switch":
+        text = f"switch {args['value']}: " + ", ".join(map(str, args["cases"]))
+    elif info.kind == "recovery":
+        text = f"recovery {args['retries']}x"
+    elif info.kind == "distance_controller":
+        text = f"distance_controller {args['distance_m']:g} m"
     else:
         text = info.kind
     if info.subtree is not None:
         text = f"subtree {info.subtree}: {text}"
+    if info.conditions:
+        text += " " + " ".join(f"{key}({script})" for key, script in info.conditions.items())
     return text
 
 

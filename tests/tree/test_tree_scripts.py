@@ -532,3 +532,22 @@ def test_scripts_are_capped_in_length_and_nesting() -> None:
         compile_script("(" * (MAX_SCRIPT_DEPTH + 1) + "1" + ")" * (MAX_SCRIPT_DEPTH + 1))
     with pytest.raises(ScriptError, match="nested deeper than"):
         compile_script("!" * (MAX_SCRIPT_DEPTH + 1) + "true")
+
+
+def test_show_describes_the_new_nodes(tmp_path: Path) -> None:
+    from m4bt.tree.render import text_tree
+
+    tree = build(
+        tmp_path,
+        """
+        root:
+          sequence: S
+          memory: true
+          children:
+            - {wait: W, seconds: 0.5}
+            - {script: Set, code: "x := 1", _post: "y := 2"}
+        """,
+    )
+    drawn = text_tree(tree, style="ascii")
+    assert "W  [wait 0.5 s]" in drawn
+    assert "Set  [script: @x := 1 _post(@y := 2)]" in drawn
