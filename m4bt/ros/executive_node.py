@@ -112,7 +112,7 @@ class ExecutiveNode:
             clock=backend.clock, config=mission.config, services=backend.services, events=events.leaf_sink
         )
         tree = build_tree(mission, context)
-        runner = TreeRunner(tree.root, events, tree.blackboard_keys, {GOALS_KEY: goals})
+        runner = TreeRunner(tree.root, events, tree.blackboard_keys, tree.initial_values({GOALS_KEY: goals}))
         executive = Executive(
             runner,
             clock=backend.clock,
@@ -229,7 +229,12 @@ def main(argv: list[str]) -> int:
         parser.error("--mission is required: the tree and parameters come from a mission file")
     try:
         mission = load_mission(args.mission)
-        problems = validate_file(mission.tree_file, parameters=mission.parameters, supplied_keys=[GOALS_KEY])
+        problems = validate_file(
+            mission.tree_file,
+            parameters=mission.parameters,
+            supplied_keys=[GOALS_KEY],
+            trees_root=mission.trees_root,
+        )
         if problems:
             raise TreeLoadError(problems)
     except TreeLoadError as error:
