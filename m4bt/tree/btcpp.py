@@ -101,6 +101,7 @@ NAV2_LEAVES: dict[str, str] = {
     "FollowPath": "FollowPath",
     "GoalReached": "GoalReached",
     "ClearEntireCostmap": "ClearEntireCostmap",
+    "ClearCostmapAroundRobot": "ClearCostmapAroundRobot",
     "Spin": "Spin",
     "BackUp": "BackUp",
 }
