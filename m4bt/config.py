@@ -94,6 +94,12 @@ class ModeConfig:
     """Back to ground only when C_ground < gamma * C_aerial."""
     impassable_cost: int = 80
     """Impassable: the maximum costmap value along the path exceeds this (0..100)."""
+    unknown_ground_cost: int = -1
+    """Cost (0..100) of unseen cells in the ground energy that the decision compares with flight;
+    -1: the planner's ``unknown_cost``, the plan's own energy (the thesis's rule). The simulated
+    missions use 0: unseen ground is judged as free floor, the least it can cost, so the robot
+    flies only when even that loses to flying; the planner still prefers seen ground, and what
+    the unseen ground turns out to be reaches the detectors (NO_PATH, STUCK)."""
 
 
 @dataclass(frozen=True)

@@ -130,9 +130,10 @@ class ResetDetectors(Leaf):
 class AerialCheaper(Leaf):
     """SUCCESS when the mode selector prefers flying over the latest ground plan (AERIAL_CHEAPER).
 
-    Compares the energy of the newest found plan to the current goal with the energy of
-    flying from that plan's start to the goal, under the selector's gamma-hysteresis rule
-    for the robot's current mode. FAILURE when there is no such plan since the last reset.
+    Compares the ground energy of the newest found plan to the current goal (as the selector
+    judges it, ``modes.unknown_ground_cost``) with the energy of flying from that plan's start to
+    the goal, under the selector's gamma-hysteresis rule for the robot's current mode. FAILURE
+    when there is no such plan since the last reset.
     """
 
     def update(self) -> Status:
@@ -147,9 +148,10 @@ class AerialCheaper(Leaf):
             or plan.stamp_s <= reset_s
         ):
             return Status.FAILURE
-        services = self.services
-        aerial_j = services.mode_selector.aerial_energy_j(plan.start_xy, plan.goal_xy)
-        if services.mode_selector.prefer_aerial(services.robot.mode(), plan.result.energy_j, aerial_j):
+        selector = self.services.mode_selector
+        aerial_j = selector.aerial_energy_j(plan.start_xy, plan.goal_xy)
+        ground_j = selector.ground_energy_j(plan.result, plan.grid)
+        if selector.prefer_aerial(self.services.robot.mode(), ground_j, aerial_j):
             self.reason = ReasonCode.AERIAL_CHEAPER
             self.write("switch_reason", ReasonCode.AERIAL_CHEAPER)
             return Status.SUCCESS

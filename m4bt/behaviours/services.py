@@ -82,6 +82,11 @@ class ModeSelectorService(Protocol):
         """The gamma-hysteresis rule: whether to be in aerial mode, given the current ``mode``."""
         ...
 
+    def ground_energy_j(self, plan: PlanResult, grid: CostGrid | None = None) -> float:
+        """The ground energy (J) of ``plan`` that the decision compares with flight (``grid``: the
+        costmap it was planned on, when known)."""
+        ...
+
     def impassable(self, plan: PlanResult, grid: CostGrid | None = None, skip_m: float = 0.0) -> bool:
         """True when the path's highest cost exceeds the impassable threshold (read on ``grid``
         past the first ``skip_m`` metres when given)."""

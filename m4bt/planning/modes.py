@@ -6,7 +6,9 @@ d * P_f / v_f + 2 * C_t. With hysteresis gamma: in ground mode, go aerial when a
 ground; in aerial mode, go back to ground only when ground < gamma * aerial. The impassable
 check fires when the highest cost along the path exceeds ``ModeConfig.impassable_cost``
 (optionally read on the costmap past the path's first metres, see :meth:`ModeSelector.impassable`).
-The tree's AerialCheaper and Impassable conditions call this service.
+The tree's AerialCheaper and Impassable conditions call this service. With
+``ModeConfig.unknown_ground_cost`` >= 0 the ground side counts unseen cells at that cost
+(:meth:`ModeSelector.ground_energy_j`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from m4bt.config import EnergyConfig, ModeConfig
+from m4bt.config import EnergyConfig, ModeConfig, PlannerConfig
 from m4bt.planning import energy as energy_model
 from m4bt.planning import geometry
 from m4bt.types import CostGrid, Mode, PlanResult
@@ -46,6 +48,18 @@ class ModeSelector:
         if mode is Mode.GROUND:
             return aerial_energy_j < ground_energy_j
         return not ground_energy_j < self._modes.hysteresis_gamma * aerial_energy_j
+
+    def ground_energy_j(self, plan: PlanResult, grid: CostGrid | None = None) -> float:
+        """The ground energy (J) that the decision compares with flight: the plan's own, or with
+        ``modes.unknown_ground_cost`` >= 0 and the costmap it was planned on, its path measured
+        again with unseen cells at that cost. +inf for a plan without a path."""
+        if not plan.found:
+            return math.inf
+        unknown_cost = self._modes.unknown_ground_cost
+        if grid is None or unknown_cost < 0 or len(plan.waypoints) < 2:
+            return plan.energy_j
+        judge = PlannerConfig(lethal_cost=100, unknown_cost=unknown_cost)
+        return energy_model.path_metrics(grid, plan.waypoints, self._energy, judge).energy_j
 
     def impassable(self, plan: PlanResult, grid: CostGrid | None = None, skip_m: float = 0.0) -> bool:
         """True when ``plan`` found a path whose highest cell cost exceeds ``impassable_cost``.

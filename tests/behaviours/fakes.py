@@ -154,6 +154,9 @@ class FakeModeSelector:
 
     skips_m: list[float] = field(default_factory=list)
 
+    def ground_energy_j(self, plan: PlanResult, grid: CostGrid | None = None) -> float:
+        return plan.energy_j
+
     def impassable(self, plan: PlanResult, grid: CostGrid | None = None, skip_m: float = 0.0) -> bool:
         self.skips_m.append(skip_m)
         return plan.max_cost > self.impassable_above

@@ -73,3 +73,19 @@ def test_impassable_ahead_leaves_out_the_ground_under_the_robot() -> None:
     data[5, 30] = 85
     assert SELECTOR.impassable(path, grid, skip_m=0.66)
     assert not SELECTOR.impassable(PlanResult(ReasonCode.NO_PATH, np.zeros((0, 2))), grid, 0.66)
+
+
+def test_the_decision_can_judge_unseen_ground_as_free_floor() -> None:
+    """With modes.unknown_ground_cost 0 the ground side of the decision counts unseen cells as
+    free floor (150 J/m), the least they can cost; -1 keeps the plan's own energy (the thesis)."""
+    data = np.full((10, 60), -1, dtype=np.int8)
+    data[:, :10] = 20  # 1 m of seen ground at cost 20, then 5 m unseen
+    grid = CostGrid(data, 0.1, 0.0, 0.0)
+    plan = PlanResult(ReasonCode.NONE, np.array([[0.05, 0.5], [5.95, 0.5]]), energy_j=1234.0)
+    assert SELECTOR.ground_energy_j(plan, grid) == 1234.0
+    optimistic = ModeSelector(dataclasses.replace(ModeConfig(), unknown_ground_cost=0), EnergyConfig())
+    per_m = 150.0
+    expected = per_m * 0.95 * (1 + 20 * 0.2) + per_m * (5.9 - 0.95)
+    assert optimistic.ground_energy_j(plan, grid) == pytest.approx(expected, rel=0.03)
+    assert optimistic.ground_energy_j(plan) == 1234.0  # without its costmap: the plan's own
+    assert math.isinf(optimistic.ground_energy_j(PlanResult(ReasonCode.NO_PATH, np.zeros((0, 2))), grid))

@@ -147,6 +147,37 @@ def test_patrol_visits_every_goal_in_order() -> None:
         assert np.hypot(line.x_m - gx, line.y_m - gy).min() < 0.3
 
 
+def test_goal_behind_turns_on_the_spot_and_drives() -> None:
+    """The goal lies behind a robot at rest: it turns round where it stands (a commanded turn, so
+    no SPIN), the ring of unseen ground round it is not IMPASSABLE, and it drives there."""
+    run = mission_run("goal_behind")
+    assert_clean_ground_run(run)
+    assert run.summary["detectors_fired"] == []
+    line = run.record.timeline
+    facing_goal = np.flatnonzero(np.cos(line.yaw_rad) < -0.7)
+    assert facing_goal.size > 0
+    turned_at = int(facing_goal[0])
+    assert np.hypot(line.x_m[turned_at] - 5.5, line.y_m[turned_at] - 2.0) < 0.3  # turned on the spot
+
+
+def test_box_beside_the_route_is_passed_on_the_ground() -> None:
+    run = mission_run("box_beside_route")
+    assert_clean_ground_run(run)
+    line = run.record.timeline
+    beside = (line.x_m > 1.85) & (line.x_m < 2.55)  # the box spans x 1.85 .. 2.55, y 2.05 .. 2.75
+    assert beside.any() and np.all(line.y_m[beside] < 2.05 - 0.265)  # its right, the body clear of it
+
+
+def test_a_detour_round_rubble_is_not_called_stuck() -> None:
+    run = mission_run("detour_round_rubble")
+    assert_clean_ground_run(run)
+    assert not run.fired("*/Stuck:SUCCESS")
+    assert ground_samples_on_loose_ground(run) == 0
+    line = run.record.timeline
+    at_bank = (line.x_m > 4.0) & (line.x_m < 5.0)
+    assert at_bank.any() and np.all(line.y_m[at_bank] < 2.0)  # round the bank's southern end
+
+
 def test_missions_run_at_full_fidelity() -> None:
     run = mission_run("highbay_cloth")
     summary = run.summary
