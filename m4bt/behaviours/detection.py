@@ -18,7 +18,7 @@ from py_trees.common import Status
 
 from m4bt.behaviours.aerial import RESET_STAMP, SWITCH_REASON
 from m4bt.behaviours.base import Leaf, behaviour
-from m4bt.behaviours.detectors import NoPathMonitor, RetryLoopMonitor, SpinMonitor, StuckMonitor
+from m4bt.behaviours.detectors import NoPathMonitor, PathProgress, RetryLoopMonitor, SpinMonitor, StuckMonitor
 from m4bt.behaviours.navigation import ABORT, COMMAND, GOAL, ODOMETRY, PATH, PLAN
 from m4bt.behaviours.recovery import RECOVERY
 from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D, StampedPlan, VelocityCommand
@@ -115,8 +115,9 @@ class SpinDetector(DetectorLeaf):
     is_condition=True,
 )
 class StuckDetector(DetectorLeaf):
-    """STUCK: within the window, neither the path length left (on the path being followed) shrank
-    nor the straight distance to the goal changed by the limit. A ground recovery that runs
+    """STUCK: within the window, neither the path length left (on the path being followed) shrank,
+    nor the robot moved along its path (:class:`~m4bt.behaviours.detectors.PathProgress`), nor
+    the straight distance to the goal changed, by the limit. A ground recovery that runs
     (a newer ``/recovery``) starts the window afresh: a recovery is no stall."""
 
     REASON = ReasonCode.STUCK
@@ -125,12 +126,17 @@ class StuckDetector(DetectorLeaf):
     def monitor(self) -> StuckMonitor:
         return StuckMonitor.from_config(self.config.detectors)
 
+    @functools.cached_property
+    def along_path(self) -> PathProgress:
+        return PathProgress()
+
     def reset_monitor(self) -> None:
         self.monitor.reset()
+        self.along_path.reset()
 
     def observe(self) -> bool:
         if self.fresh("recovery") is not None:
-            self.monitor.reset()
+            self.reset_monitor()
             return False
         goal: Point2D | None = self.read("goal", None)
         odometry: Odometry | None = self.fresh("odometry")
@@ -139,10 +145,14 @@ class StuckDetector(DetectorLeaf):
         pose = odometry.pose
         distance_m = pose.distance_to(goal[0], goal[1])
         path = self.read("path", None)
+        path_xy = np.asarray(path, dtype=np.float64) if path is not None and len(path) > 0 else None
         path_left_m = math.nan
-        if path is not None and len(path) > 0:
-            path_left_m = length_left_m(np.asarray(path, dtype=np.float64), np.array([pose.x, pose.y]))
-        return self.monitor.observe(odometry.stamp_s, goal, distance_m, path_left_m)
+        moved_m = self.along_path.advance((pose.x, pose.y), path_xy)
+        if path_xy is not None:
+            path_left_m = length_left_m(path_xy, np.array([pose.x, pose.y]))
+        else:
+            moved_m = math.nan
+        return self.monitor.observe(odometry.stamp_s, goal, distance_m, path_left_m, moved_m)
 
 
 @behaviour(

@@ -12,8 +12,12 @@ from __future__ import annotations
 import math
 from collections import deque
 
+import numpy as np
+import numpy.typing as npt
+
 from m4bt.behaviours.signals import CLOCK_SLACK_S, Point2D
 from m4bt.config import DetectorConfig
+from m4bt.planning import geometry
 
 
 class _Monitor:
@@ -108,10 +112,12 @@ class StuckMonitor(_Monitor):
     Progress is measured between the latest sample and the newest sample at least ``window_s``
     older, so the monitor needs ``window_s`` of history before it can fire. A sample carries the
     straight distance to the goal and, when a path is being followed, the path length left from
-    the robot's nearest point on it to its end. The robot progresses when the path left shrank
-    by ``progress_m`` (a detour that leads round an obstacle, away from the goal, is progress),
-    or when the straight distance changed by ``progress_m``. Moving back and forth without
-    either counts as stuck. A new goal starts the history afresh.
+    the robot's nearest point on it to its end and the distance moved along the path being
+    followed so far (:class:`PathProgress`). The robot progresses when the path left shrank by
+    ``progress_m``, or it moved that far along its path (a detour that leads round an obstacle,
+    away from the goal, or back from a dead end on a new path, is progress), or the straight
+    distance changed by ``progress_m``. Moving back and forth on one path counts as stuck. A new
+    goal starts the history afresh.
     """
 
     def __init__(self, progress_m: float, window_s: float) -> None:
@@ -119,7 +125,7 @@ class StuckMonitor(_Monitor):
         self.progress_m = progress_m
         self.window_s = window_s
         self._goal: Point2D | None = None
-        self._history: deque[tuple[float, float, float]] = deque()
+        self._history: deque[tuple[float, float, float, float]] = deque()
 
     @classmethod
     def from_config(cls, config: DetectorConfig) -> StuckMonitor:
@@ -131,25 +137,70 @@ class StuckMonitor(_Monitor):
         self._history.clear()
 
     def observe(
-        self, stamp_s: float, goal_xy: Point2D, distance_m: float, path_left_m: float = math.nan
+        self,
+        stamp_s: float,
+        goal_xy: Point2D,
+        distance_m: float,
+        path_left_m: float = math.nan,
+        moved_along_m: float = math.nan,
     ) -> bool:
-        """Feed the straight distance to ``goal_xy`` and the path length left (NaN: no path) at
-        ``stamp_s``; True once no progress was made for the window."""
-        if self.fired or not self._accept(stamp_s, distance_m) or math.isinf(path_left_m):
+        """Feed the straight distance to ``goal_xy``, the path length left and the distance moved
+        along the path so far (NaN: no path) at ``stamp_s``; True once no progress was made for
+        the window."""
+        if (
+            self.fired
+            or not self._accept(stamp_s, distance_m)
+            or math.isinf(path_left_m)
+            or math.isinf(moved_along_m)
+        ):
             return self.fired
         if goal_xy != self._goal:
             self._goal = goal_xy
             self._history.clear()
-        self._history.append((stamp_s, distance_m, path_left_m))
+        self._history.append((stamp_s, distance_m, path_left_m, moved_along_m))
         # Keep one sample at or before the window start (the anchor) and everything after it.
         while len(self._history) >= 2 and self._history[1][0] <= stamp_s - self.window_s + CLOCK_SLACK_S:
             self._history.popleft()
-        anchor_s, anchor_distance_m, anchor_path_left_m = self._history[0]
+        anchor_s, anchor_distance_m, anchor_path_left_m, anchor_moved_m = self._history[0]
         if stamp_s - anchor_s >= self.window_s - CLOCK_SLACK_S:
             towards_goal = abs(anchor_distance_m - distance_m) >= self.progress_m
-            along_path = anchor_path_left_m - path_left_m >= self.progress_m  # False with a NaN
-            self.fired = not (towards_goal or along_path)
+            # Comparisons with a NaN are False: without a path only the straight distance counts.
+            shorter_path = anchor_path_left_m - path_left_m >= self.progress_m
+            along_path = moved_along_m - anchor_moved_m >= self.progress_m
+            self.fired = not (towards_goal or shorter_path or along_path)
         return self.fired
+
+
+class PathProgress:
+    """Distance (m) moved along the path being followed, summed sample by sample.
+
+    Each step is measured on the newest path: the arc length of the robot's nearest point on
+    it now, less that of its previous position's. A robot that follows a new path (a detour,
+    the way back from a dead end) progresses along it at once; moving back and forth on one path
+    adds up to nothing. A step without a path adds nothing.
+    """
+
+    def __init__(self) -> None:
+        self.moved_m = 0.0
+        self._last_xy: npt.NDArray[np.float64] | None = None
+
+    def reset(self) -> None:
+        self.moved_m = 0.0
+        self._last_xy = None
+
+    def advance(self, xy: Point2D, path: npt.NDArray[np.float64] | None) -> float:
+        """The total after the robot moved to ``xy`` (metres, map frame) with ``path`` (K, 2) current."""
+        here = np.array(xy, dtype=np.float64)
+        if self._last_xy is not None and path is not None and len(path) >= 2:
+            self.moved_m += _arc_position(path, here) - _arc_position(path, self._last_xy)
+        self._last_xy = here
+        return self.moved_m
+
+
+def _arc_position(path: npt.NDArray[np.float64], xy: npt.NDArray[np.float64]) -> float:
+    """Arc length (m) along ``path`` of the point nearest to ``xy``."""
+    segment, closest, _ = geometry.closest_point(path, xy)
+    return float(geometry.arc_lengths(path)[segment] + np.hypot(*(closest - path[segment])))
 
 
 class RetryLoopMonitor(_Monitor):

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
-from m4bt.behaviours.detectors import NoPathMonitor, RetryLoopMonitor, SpinMonitor, StuckMonitor
+from m4bt.behaviours.detectors import NoPathMonitor, PathProgress, RetryLoopMonitor, SpinMonitor, StuckMonitor
 from m4bt.config import DetectorConfig
 
 CONFIG = DetectorConfig()
@@ -208,4 +209,36 @@ def test_a_path_that_grows_longer_is_no_progress() -> None:
     fired = False
     for i in range(120):
         fired = monitor.observe(i * 0.1, (5.0, 0.0), 4.0, 6.0 + 0.01 * i)
+    assert fired
+
+
+def test_progress_along_a_new_path_back_from_a_dead_end() -> None:
+    """The robot drives 1 m east into a dead end, then a new path leads it back west and round:
+    each step counts on the path followed then, so the way back is progress as well."""
+    progress = PathProgress()
+    east = np.array([[0.0, 0.0], [5.0, 0.0]])
+    back = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 3.0], [5.0, 3.0]])
+    for x in np.linspace(0.0, 1.0, 11):
+        progress.advance((x, 0.0), east)
+    assert progress.moved_m == pytest.approx(1.0)
+    for x in np.linspace(1.0, 0.4, 7):
+        progress.advance((x, 0.0), back)
+    assert progress.moved_m == pytest.approx(1.6)
+    monitor = StuckMonitor.from_config(CONFIG)
+    moved = 0.0
+    for i in range(150):  # the straight distance and the path left stay; the robot moves along
+        moved += 0.02
+        assert not monitor.observe(i * 0.1, (5.0, 0.0), 5.0, 6.0, moved)
+
+
+def test_back_and_forth_on_one_path_adds_up_to_nothing() -> None:
+    progress = PathProgress()
+    path = np.array([[0.0, 0.0], [5.0, 0.0]])
+    monitor = StuckMonitor.from_config(CONFIG)
+    fired = False
+    for i in range(150):
+        x = 1.0 + 0.3 * math.sin(i / 5)
+        moved = progress.advance((x, 0.0), path)
+        fired = monitor.observe(i * 0.1, (5.0, 0.0), 5.0 - x, 5.0 - x, moved)
+    assert progress.moved_m == pytest.approx(0.3 * math.sin(149 / 5))  # only the net displacement
     assert fired
