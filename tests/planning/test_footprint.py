@@ -1,0 +1,105 @@
+"""The footprint module: the obstacle estimate of a lethal band, the search that keeps the robot's
+rectangle clear of it, and the rectangle checks themselves."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from m4bt.config import EnergyConfig, M4Config, PlannerConfig
+from m4bt.planning.astar import GroundPlanner
+from m4bt.planning.footprint import (
+    Footprint,
+    FootprintSearch,
+    footprint_clearance_m,
+    footprint_hits,
+    label_radius_m,
+    obstacle_mask,
+)
+from m4bt.types import CostGrid, ReasonCode
+
+CONFIG = M4Config()
+RES = 0.1
+PLANNER = PlannerConfig(lethal_cost=81, unknown_cost=5)
+
+
+def test_the_footprint_and_the_labels_radius_come_from_the_robots_geometry() -> None:
+    footprint = Footprint.from_config(CONFIG)
+    assert footprint.length_m == pytest.approx(0.36 + 2 * 0.076)
+    assert footprint.width_m == pytest.approx(0.47 + 0.06)
+    assert footprint.half_width_m == pytest.approx(0.265 + CONFIG.controller.footprint_padding_m)
+    assert footprint.circumscribed_radius_m > footprint.inscribed_radius_m
+    assert label_radius_m(CONFIG) == pytest.approx(0.285)
+
+
+def test_the_obstacle_estimate_of_a_band_is_its_core_and_thin_lines_stay() -> None:
+    lethal = np.zeros((30, 30), dtype=bool)
+    lethal[5:12, 5:25] = True  # a band 0.7 m thick round something
+    lethal[20, 5:25] = True  # a one-cell line (no core explains it)
+    estimate = obstacle_mask(lethal, RES, label_radius_m(CONFIG))
+    assert estimate[6:11, 6:24].all() and not estimate[5, 10] and not estimate[11, 10]  # one cell in
+    assert estimate[20, 5:25].all()  # kept
+    assert not (estimate & ~lethal).any()  # never more than the lethal cells
+
+
+def wall_with_gap(gap_m: float) -> CostGrid:
+    """A lethal band across x in [2.0, 2.6) (a C-space band round a thin wall), with a gap in it."""
+    data = np.zeros((40, 60), dtype=np.int8)
+    data[:, 20:26] = 100
+    half = round(gap_m / RES / 2)
+    data[20 - half : 20 + half, 20:26] = 0
+    return CostGrid(data, RES, 0.0, 0.0)
+
+
+@pytest.mark.parametrize(("gap_m", "found"), [(0.2, False), (1.2, True)])
+def test_the_search_keeps_the_rectangle_off_the_obstacle_estimate(gap_m: float, found: bool) -> None:
+    """A gap in the band that the point planner takes but the rectangle's sides cannot clear of the
+    obstacle estimate: the footprint search finds no path (the robot must fly, not scrape); a
+    wide one it keeps the rectangle's half-width from the estimate."""
+    grid = wall_with_gap(gap_m)
+    planner = GroundPlanner(PLANNER, EnergyConfig())
+    search = FootprintSearch.from_config(CONFIG)
+    assert planner.plan(grid, (0.5, 2.0), (5.5, 2.0)).found  # the point planner goes through both
+    result = planner.plan(search.apply(grid, (0.5, 2.0)), (0.5, 2.0), (5.5, 2.0))
+    assert result.found is found
+    if found:
+        obstacles = np.argwhere(obstacle_mask(grid.data >= 81, RES, label_radius_m(CONFIG)))
+        centres = (obstacles[:, ::-1] + 0.5) * RES
+        cells = (result.cells[:, ::-1] + 0.5) * RES
+        gaps = np.hypot(*(cells[:, None, :] - centres[None, :, :]).transpose(2, 0, 1)).min(axis=1)
+        assert gaps.min() >= search.footprint.half_width_m - 1e-9
+
+
+def test_the_robot_standing_close_to_an_obstacle_can_still_leave() -> None:
+    data = np.zeros((40, 40), dtype=np.int8)
+    data[:, 20:26] = 100
+    grid = CostGrid(data, RES, 0.0, 0.0)
+    start = (1.75, 2.0)  # 0.25 m from the band's core: within the half-width
+    searched = FootprintSearch.from_config(CONFIG).apply(grid, start)
+    result = GroundPlanner(PLANNER, EnergyConfig()).plan(searched, start, (0.5, 2.0))
+    assert result.found
+
+
+def test_a_goal_the_footprint_cannot_occupy_is_refused() -> None:
+    """A goal 0.2 m from a thin lethal line: free for the point planner, but the rectangle centred
+    there would hold the line, so the search refuses it (the tree then flies, NO_PATH)."""
+    data = np.zeros((40, 60), dtype=np.int8)
+    data[:, 30] = 100  # x in [3.0, 3.1)
+    grid = CostGrid(data, RES, 0.0, 0.0)
+    planner = GroundPlanner(PLANNER, EnergyConfig())
+    assert planner.plan(grid, (0.5, 2.0), (2.85, 2.0)).found
+    searched = FootprintSearch.from_config(CONFIG).apply(grid, (0.5, 2.0))
+    assert planner.plan(searched, (0.5, 2.0), (2.85, 2.0)).reason is ReasonCode.GOAL_LETHAL
+
+
+def test_hits_and_clearance_of_the_rectangle() -> None:
+    footprint = Footprint(length_m=0.5, width_m=0.3)
+    obstacle = np.array([[0.4, 0.0]])
+    assert footprint_hits(footprint, 0.0, 0.0, 0.0, obstacle) == 0
+    assert footprint_hits(footprint, 0.2, 0.0, 0.0, obstacle) == 1
+    assert footprint_hits(footprint, 0.3, 0.0, math.pi / 2, obstacle) == 1  # turned: 0.15 wide
+    assert footprint_hits(footprint, 0.0, 0.0, math.pi / 2, obstacle) == 0
+    assert footprint_clearance_m(footprint, 0.0, 0.0, 0.0, obstacle) == pytest.approx(0.15)
+    assert footprint_clearance_m(footprint, 0.0, 0.0, 0.0, np.zeros((0, 2))) == math.inf
