@@ -377,6 +377,10 @@ class PerceptionConfig:
     """Torch intra-op threads, set for the whole process when the pipeline starts; 0 leaves
     torch's default (one per core). On a small, busy CPU 1 can be much faster: small ops
     split over threads wait for descheduled ones."""
+    incremental_traversability: bool = True
+    """Run the traversability model only where the map changed since its last run (the cells
+    whose inputs reach a changed cell) and keep its earlier values elsewhere: the same result
+    as a full run, see ``docs/perception.md``. False runs it on the whole map every time."""
 
 
 @dataclass(frozen=True)

@@ -163,6 +163,8 @@ class ElevationMap:
         self._layers = torch.full((3, n, n), math.nan, dtype=torch.float32, device=self.device)
         # Scan stamps need float64 (epoch seconds lose whole minutes in float32).
         self._last_update = torch.full((n, n), math.nan, dtype=torch.float64, device=self.device)
+        # Cells whose elevation or known state changed since the last take_changed().
+        self._changed = torch.ones((n, n), dtype=torch.bool, device=self.device)
         # World index of the lower-left cell: cell (r, c) is world cell (row0 + r, col0 + c).
         self._col0 = -(n // 2)
         self._row0 = -(n // 2)
@@ -236,6 +238,18 @@ class ElevationMap:
                 f"not {tuple(traversability.shape)}"
             )
         self._layers[2].copy_(traversability)
+
+    def take_changed(self) -> torch.Tensor:
+        """Cells (H, W) bool whose elevation or known state changed since the last call (all at
+        first), in the current cell frame, and start a new record.
+
+        A shift of the map marks the cells next to the side that left the map (their
+        neighbourhood lost cells); the cells that come into view are unknown as before (outside
+        the map counts as unknown), so they are not marked.
+        """
+        changed = self._changed.clone()
+        self._changed.zero_()
+        return changed
 
     def snapshot(self) -> ElevationLayers:
         """Copies of all layers as numpy arrays with the map's geometry."""
@@ -337,6 +351,7 @@ class ElevationMap:
         window[0][under_t] = 0.0
         window[1][under_t] = self.config.robot_ground_variance_m2
         self._last_update[r0:r1, c0:c1][under_t] = stamp_s
+        self._changed[r0:r1, c0:c1][under_t] = True
 
     def _count(self, stats: ScanStats) -> ScanStats:
         self.totals = self.totals + stats
@@ -355,6 +370,7 @@ class ElevationMap:
         if abs(shift_cols) >= n or abs(shift_rows) >= n:
             self._layers.fill_(math.nan)
             self._last_update.fill_(math.nan)
+            self._changed.fill_(True)
             return 1
         for layers in (self._layers, self._last_update):
             if layers.device.type == "cpu":
@@ -368,6 +384,7 @@ class ElevationMap:
                 rolled = torch.roll(layers, shifts=(-shift_rows, -shift_cols), dims=(-2, -1))
                 _clear_entering_cells(rolled, shift_rows, shift_cols)
                 layers.copy_(rolled)
+        self._changed.copy_(_shifted_changes(self._changed, shift_rows, shift_cols))
         return 1
 
     def _inflate_variance(self, stamp_s: float) -> int:
@@ -423,6 +440,7 @@ class ElevationMap:
             scratch.outlier_count,
             scratch.touched,
         )
+        self._changed.view(-1).numpy()[scratch.touched[: int(counts[6])]] = True
         return tuple(int(c) for c in counts)
 
     def _fuse_torch(
@@ -483,6 +501,7 @@ class ElevationMap:
         elevation.copy_(new_h.float())
         variance.copy_(new_var.float())
         self._last_update.view(-1).masked_fill_(touched, stamp_s)
+        self._changed.view(-1).logical_or_(fused)
         counts = torch.stack(
             [
                 (~finite).sum(),
@@ -509,6 +528,25 @@ def _clear_entering_cells(
         layers[..., -shift_rows:, :] = math.nan
     elif shift_rows < 0:
         layers[..., :-shift_rows, :] = math.nan
+
+
+def _shifted_changes(changed: torch.Tensor, shift_rows: int, shift_cols: int) -> torch.Tensor:
+    """The change record after a roll by (-shift_rows, -shift_cols) (|shifts| < side): entering
+    cells unmarked, and the cells along the side that left the map marked."""
+    rolled = torch.roll(changed, shifts=(-shift_rows, -shift_cols), dims=(-2, -1))
+    if shift_cols > 0:
+        rolled[:, -shift_cols:] = False
+        rolled[:, :shift_cols] = True
+    elif shift_cols < 0:
+        rolled[:, :-shift_cols] = False
+        rolled[:, shift_cols:] = True
+    if shift_rows > 0:
+        rolled[-shift_rows:, :] = False
+        rolled[:shift_rows, :] = True
+    elif shift_rows < 0:
+        rolled[:-shift_rows, :] = False
+        rolled[shift_rows:, :] = True
+    return rolled
 
 
 def _voxel_filter(

@@ -26,8 +26,19 @@ from m4bt.types import CostGrid
 class TraversabilityModel(Protocol):
     """What the pipeline needs from a traversability estimator."""
 
-    def infer(self, elevation: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """T in [0, 1] (H, W) for an elevation layer (H, W, NaN unknown) and its known mask; NaN unknown."""
+    def infer(
+        self,
+        elevation: torch.Tensor,
+        valid: torch.Tensor,
+        changed: torch.Tensor | None = None,
+        previous: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """T in [0, 1] (H, W) for an elevation layer (H, W, NaN unknown) and its known mask; NaN unknown.
+
+        ``changed`` (H, W) bool, when given, marks the cells whose elevation or known state
+        changed since the map that gave ``previous`` (the model's last result, same cell frame).
+        A model may use them to recompute only what those cells reach, or ignore them.
+        """
         ...
 
 
@@ -80,7 +91,16 @@ class PerceptionPipeline:
         if accepted and frame.stamp_s - self._last_refresh_s >= period_s:
             self._last_refresh_s = frame.stamp_s
             elevation_map = self.elevation_map
-            traversability = self.model.infer(elevation_map.elevation, elevation_map.valid)
+            changed = elevation_map.take_changed()
+            if self.config.perception.incremental_traversability:
+                traversability = self.model.infer(
+                    elevation_map.elevation,
+                    elevation_map.valid,
+                    changed=changed,
+                    previous=elevation_map.traversability,
+                )
+            else:
+                traversability = self.model.infer(elevation_map.elevation, elevation_map.valid)
             elevation_map.set_traversability(traversability)
             self._synchronise()
             inferred_s = self._timer.now()

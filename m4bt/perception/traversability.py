@@ -319,6 +319,8 @@ class TraversabilityEstimator:
         if self.device.type == "cpu":
             self.net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.geometry = self.net.geometry
+        self.last_evaluated_cells = 0
+        """Cells the network evaluated in the last :meth:`infer` (the box around the cells to compute)."""
         self.nonfinite_known_total = 0
         """Cells marked known whose elevation was NaN or inf, over all calls (treated as unknown)."""
 
@@ -328,29 +330,80 @@ class TraversabilityEstimator:
         return prepared
 
     @torch.no_grad()
-    def infer(self, elevation: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def infer(
+        self,
+        elevation: torch.Tensor,
+        valid: torch.Tensor,
+        changed: torch.Tensor | None = None,
+        previous: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """T (H, W) float32 of the map, all cells at once (dense, a trous); NaN where unusable.
 
         ``elevation`` (H, W) is in metres, NaN where unknown; ``valid`` (H, W) bool marks known
         cells. The result is on the estimator's device.
+
+        Incremental use: ``changed`` (H, W) bool marks the cells whose elevation or known state
+        differs from the map that gave ``previous`` (this estimator's result on it, in the same
+        cell frame). Then only the cells whose inputs can have changed (:meth:`reach_cells` around
+        a changed cell) go through the network and the others keep ``previous``: the same result
+        as a full inference up to float rounding. Give both or neither.
         """
+        if (changed is None) != (previous is None):
+            raise ValueError("changed and previous go together: give both or neither")
         prepared = self._prepare(elevation, valid)
         usable = prepared.usable
-        result = torch.full(usable.shape, math.nan, dtype=torch.float32, device=self.device)
-        used_rows, used_cols = usable.any(dim=1).nonzero(), usable.any(dim=0).nonzero()
+        if changed is not None and previous is not None:
+            if changed.shape != usable.shape or previous.shape != usable.shape:
+                raise ValueError(
+                    f"changed and previous must have the map's shape {tuple(usable.shape)}, found "
+                    f"{tuple(changed.shape)} and {tuple(previous.shape)}"
+                )
+            affected = self._affected(changed.to(self.device, torch.bool))
+            result = torch.where(usable & ~affected, previous.to(self.device, torch.float32), math.nan)
+            evaluate = usable & affected
+        else:
+            result = torch.full(usable.shape, math.nan, dtype=torch.float32, device=self.device)
+            evaluate = usable
+        self.last_evaluated_cells = 0
+        used_rows, used_cols = evaluate.any(dim=1).nonzero(), evaluate.any(dim=0).nonzero()
         if used_rows.numel() == 0:
             return result
-        # Only the bounding box of the usable cells goes through the network (a partly seen map
-        # costs less); output cell (i, j) of a canvas cut at (r0, c0) is map cell (r0 + i, c0 + j).
+        # Only the bounding box of the cells to evaluate goes through the network (a partly seen
+        # or partly changed map costs less); output cell (i, j) of a canvas cut at (r0, c0) is map
+        # cell (r0 + i, c0 + j).
         r0, r1 = int(used_rows[0]), int(used_rows[-1]) + 1
         c0, c1 = int(used_cols[0]), int(used_cols[-1]) + 1
+        self.last_evaluated_cells = (r1 - r0) * (c1 - c0)
         span = self.geometry.read - 1
         canvas = prepared.canvas[:, r0 : r1 + span, c0 : c1 + span][None]
         if self.device.type == "cpu":
             canvas = canvas.contiguous(memory_format=torch.channels_last)
         traversability = torch.sigmoid(self.net.dense(canvas)[0])
-        result[r0:r1, c0:c1] = torch.where(usable[r0:r1, c0:c1], traversability, result[r0:r1, c0:c1])
+        box = result[r0:r1, c0:c1]
+        result[r0:r1, c0:c1] = torch.where(evaluate[r0:r1, c0:c1], traversability, box)
         return result
+
+    def reach_cells(self) -> tuple[int, int]:
+        """How far a cell's inputs reach: (before, after) in cells, the same along rows and columns.
+
+        T of cell i depends on cells i - before .. i + after only: the 46 cells the network
+        reads, each of which, when unknown, is filled from the largest fill window around it;
+        and the 48 x 48 patch whose known count decides whether the cell is usable. The map's
+        mean height, which every height is taken relative to, does not count: a constant
+        offset never reaches the network (see the module docstring).
+        """
+        geometry = self.geometry
+        fill = max(self.config.fill_windows_cells, default=1)
+        before = geometry.centre + fill // 2
+        read_after = geometry.read - 1 - geometry.centre + fill - 1 - fill // 2
+        after = max(read_after, geometry.patch - 1 - geometry.centre)
+        return before, after
+
+    def _affected(self, changed: torch.Tensor) -> torch.Tensor:
+        """Cells (H, W) whose result can differ because a cell in ``changed`` (H, W) changed."""
+        before, after = self.reach_cells()
+        # Cell i is affected when a changed cell lies in i - before .. i + after.
+        return _window_sum(changed.to(torch.float32), before + after + 1, before) > 0.5
 
     @torch.no_grad()
     def infer_patches(

@@ -211,6 +211,34 @@ def test_recentring_shifts_by_whole_cells_and_new_cells_are_unknown() -> None:
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+def test_change_record_holds_every_cell_whose_elevation_changed(backend: str) -> None:
+    """take_changed: all cells at first; then the cells a scan changed, and after a shift the
+    cells along the side that left the map."""
+    rng = np.random.default_rng(4)
+    elevation_map = make_map(backend, robot_ground_radius_m=0.2)
+    assert bool(elevation_map.take_changed().all())
+    assert not bool(elevation_map.take_changed().any())
+    pose = Pose2D(0.0, 0.0, 0.0)
+    before = elevation_map.elevation.clone()
+    elevation_map.update(synthetic_scan(rng, pose, box_terrain, points=3_000), SENSOR, pose, 0.0)
+    after = elevation_map.elevation
+    differs = ~((before == after) | (torch.isnan(before) & torch.isnan(after)))
+    changed = elevation_map.take_changed()
+    assert int(differs.sum()) > 500 and torch.equal(changed, differs)
+    shifted = Pose2D(3 * 0.04 + 0.01, -2 * 0.04 + 0.01, 0.0)  # three cells in +x, two in -y
+    elevation_map.update(np.empty((0, 3), np.float32), SENSOR, shifted, 0.1)
+    changed = elevation_map.take_changed()
+    expected = torch.zeros_like(changed)
+    expected[:, :3] = True  # the columns that left were on the -x side
+    expected[:2, :] = False  # rows that came into view
+    expected[-2:, :] = True  # the rows that left were on the +y side
+    row, col = elevation_map.world_to_cell(shifted.x, shifted.y)
+    expected[row - 6 : row + 7, col - 6 : col + 7] |= changed[row - 6 : row + 7, col - 6 : col + 7]
+    assert torch.equal(changed, expected)
+    assert bool(changed[row, col])  # the robot's ground
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_robot_ground_marks_the_cells_under_the_robot(backend: str) -> None:
     elevation_map = make_map(backend, robot_ground_radius_m=0.3, robot_ground_variance_m2=1e-4)
     pose = Pose2D(1.01, 2.02, 0.5)

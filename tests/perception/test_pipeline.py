@@ -33,7 +33,14 @@ class HeightRangeStandIn:
     def __init__(self) -> None:
         self.calls = 0
 
-    def infer(self, elevation: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def infer(
+        self,
+        elevation: torch.Tensor,
+        valid: torch.Tensor,
+        changed: torch.Tensor | None = None,
+        previous: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Ignores ``changed`` and ``previous``: recomputes the whole map."""
         self.calls += 1
         height = torch.where(valid, elevation.abs(), 0.0)[None, None]
         highest = torch.nn.functional.max_pool2d(height, 3, 1, 1)[0, 0]
@@ -128,7 +135,7 @@ def test_timings_come_from_the_injected_timer() -> None:
 
 def test_a_model_with_the_wrong_output_shape_is_a_clear_error() -> None:
     class WrongShape:
-        def infer(self, elevation: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        def infer(self, elevation: torch.Tensor, valid: torch.Tensor, **_: object) -> torch.Tensor:
             return torch.zeros(3, 3)
 
     pipeline = PerceptionPipeline(M4Config(), device="cpu", model=WrongShape())

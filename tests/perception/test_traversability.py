@@ -107,6 +107,69 @@ def test_a_partly_seen_map_gives_the_same_values_as_patch_by_patch(
     assert float((dense - patches)[judged].abs().max()) <= 1e-5
 
 
+def incremental_against_full(
+    estimator: TraversabilityEstimator, elevation_map: ElevationMap
+) -> tuple[float, int]:
+    """One incremental refresh as the pipeline runs it, checked against a full inference of the
+    same map: (largest difference, cells the network evaluated)."""
+    changed = elevation_map.take_changed()
+    incremental = estimator.infer(
+        elevation_map.elevation, elevation_map.valid, changed=changed, previous=elevation_map.traversability
+    )
+    evaluated = estimator.last_evaluated_cells
+    full = estimator.infer(elevation_map.elevation, elevation_map.valid)
+    assert torch.equal(torch.isnan(incremental), torch.isnan(full))
+    elevation_map.set_traversability(incremental)
+    judged = ~torch.isnan(full)
+    error = float((incremental - full)[judged].abs().max()) if bool(judged.any()) else 0.0
+    return error, evaluated
+
+
+def test_incremental_inference_equals_full_inference_while_driving(
+    estimator: TraversabilityEstimator,
+) -> None:
+    """Scans of a whole view, scans of a small patch, recentring along both axes: each refresh
+    that reuses the earlier values where nothing reached them equals a full inference."""
+    terrain = Terrain.flat(9.0, 9.0, 0.02).apply(
+        [FloorNoise(0.002, 0.3, 1), Box(1.0, 0.5, 0.5, 0.4, 0.2), Box(-0.8, -0.9, 0.3, 0.6, 0.1)]
+    )
+    elevation_map = ElevationMap(CONFIG.elevation_map, "cpu")
+    lidar = Mid360(CONFIG.sim, seed=3)
+    full_cells = elevation_map.cells**2
+    evaluated_small: list[int] = []
+    for k in range(10):
+        step = min(k, 6)  # drives, then stands still
+        pose = Pose2D(0.12 * step, -0.07 * step, 0.1 * step)
+        frame = lidar.scan(terrain, pose, stamp_s=0.2 * k)
+        points = frame.points
+        if k >= 4:
+            # Only the points of a 0.4 m square ahead: a small part of the map changes.
+            body_x, body_y = points[:, 0], points[:, 1]
+            points = points[(np.abs(body_x - 1.2) < 0.2) & (np.abs(body_y) < 0.2)]
+        stats = elevation_map.update(points, frame.sensor_origin, frame.pose, frame.stamp_s)
+        error, evaluated = incremental_against_full(estimator, elevation_map)
+        assert error <= 1e-5, f"scan {k}: incremental differs from full by {error}"
+        if k >= 4 and stats.recentred == 0:
+            evaluated_small.append(evaluated)
+    assert elevation_map.totals.recentred >= 3
+    # A small change costs a small part of the map (here at most two thirds of it).
+    assert evaluated_small and max(evaluated_small) < 0.7 * full_cells
+    # No change at all: nothing is evaluated, the earlier values stay.
+    error, evaluated = incremental_against_full(estimator, elevation_map)
+    assert evaluated == 0 and error <= 1e-5
+
+
+def test_incremental_inference_needs_both_its_arguments(estimator: TraversabilityEstimator) -> None:
+    elevation = torch.zeros(20, 20)
+    valid = torch.ones(20, 20, dtype=torch.bool)
+    with pytest.raises(ValueError, match="both or neither"):
+        estimator.infer(elevation, valid, changed=torch.zeros(20, 20, dtype=torch.bool))
+    with pytest.raises(ValueError, match="shape"):
+        estimator.infer(
+            elevation, valid, changed=torch.zeros(5, 5, dtype=torch.bool), previous=torch.zeros(20, 20)
+        )
+
+
 def test_heights_count_only_relative_to_the_centre(
     estimator: TraversabilityEstimator, obstacle_map: ElevationMap
 ) -> None:
