@@ -3,11 +3,17 @@
 Inputs are synthetic scans (:func:`benchmarks.perception_reference.synthetic_scan`) of a
 floor with boxes, seen from a robot driving at 0.3 m/s with a scan every 0.1 s, so that the
 map recentres as on the robot. The CNN figures come from ``benchmarks/perception_cnn.py``.
+
+``pipeline_loaded_ms`` repeats ``pipeline_ms`` while a busy process of the bench's own spins on
+the last CPU. The pipeline runs as configured (incremental traversability on);
+``pipeline_full_refresh_ms`` is the same drive with ``incremental_traversability`` off, and
+``pipeline_evaluated_fraction`` the median share of the map the network evaluated per refresh.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import math
 import statistics
@@ -19,13 +25,14 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from benchmarks.common import median_ms, peak_rss_mb
+from benchmarks.common import busy_process, median_ms, peak_rss_mb
 from benchmarks.perception_reference import SequentialKalmanReference, synthetic_scan
 from m4bt.config import M4Config
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception.costmap import Costmap
 from m4bt.perception.elevation_map import ElevationMap, resolve_device
-from m4bt.perception.pipeline import PerceptionPipeline
+from m4bt.perception.pipeline import PerceptionPipeline, perception_threads
+from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.types import Pose2D
 
 SENSOR_ORIGIN = (0.0, 0.0, 0.35)
@@ -68,7 +75,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default=None, help="torch device (default: perception.device)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--torch-threads", type=int, default=None, help="torch intra-op threads (default: torch's own)"
+        "--torch-threads",
+        type=int,
+        default=None,
+        help="intra-op threads (default: perception.torch_threads's choice for this machine)",
     )
     cnn = _cnn_module()
     if cnn is not None and hasattr(cnn, "add_arguments"):
@@ -76,9 +86,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    if args.torch_threads is not None:
-        torch.set_num_threads(args.torch_threads)
     config = M4Config()
+    if args.torch_threads is not None:
+        config = dataclasses.replace(
+            config, perception=dataclasses.replace(config.perception, torch_threads=args.torch_threads)
+        )
+    torch.set_num_threads(perception_threads(config.perception.torch_threads))
     device = resolve_device(args.device if args.device is not None else config.perception.device)
     rng = np.random.default_rng(args.seed)
     figures: dict[str, Any] = {"device": str(device), "torch_threads": torch.get_num_threads()}
@@ -86,6 +99,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     figures.update(_reference_figures(config, rng, args))
     figures.update(_costmap_figures(config, device, rng, args))
     figures.update(_pipeline_figures(config, device, rng, args))
+    with busy_process():
+        loaded = _pipeline_figures(config, device, np.random.default_rng(args.seed), args)
+    figures["pipeline_loaded_ms"] = loaded["pipeline_ms"]
+    figures["pipeline_loaded_p95_ms"] = loaded["pipeline_p95_ms"]
+    full_refresh = dataclasses.replace(
+        config, perception=dataclasses.replace(config.perception, incremental_traversability=False)
+    )
+    full = _pipeline_figures(full_refresh, device, np.random.default_rng(args.seed), args)
+    figures["pipeline_full_refresh_ms"] = full["pipeline_ms"]
     cnn = _cnn_module()
     if cnn is not None:
         figures.update(cnn.cnn_figures(args))
@@ -186,6 +208,7 @@ def _pipeline_figures(
     pipeline = PerceptionPipeline(config, device=device)
     warmup = config.costmap.warmup_updates + 2
     totals: list[float] = []
+    evaluated: list[float] = []
     stages: dict[str, list[float]] = {"fusion_ms": [], "traversability_ms": [], "costmap_ms": []}
     for scan_index in range(warmup + args.pipeline_scans):
         pose, stamp_s = drive(scan_index)
@@ -198,7 +221,12 @@ def _pipeline_figures(
         totals.append((time.perf_counter() - start) * 1e3)
         for stage, samples in stages.items():
             samples.append(pipeline.last_timings[stage])
+        model = pipeline.model
+        if isinstance(model, TraversabilityEstimator):
+            evaluated.append(model.last_evaluated_cells / pipeline.elevation_map.cells**2)
     figures: dict[str, Any] = {"pipeline_ms": round(statistics.median(totals), 2)}
+    if evaluated:
+        figures["pipeline_evaluated_fraction"] = round(statistics.median(evaluated), 3)
     for stage, samples in stages.items():
         figures[f"pipeline_{stage}"] = round(statistics.median(samples), 2)
     figures["pipeline_p95_ms"] = round(float(np.percentile(totals, 95)), 2)

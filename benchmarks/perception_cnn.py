@@ -8,22 +8,40 @@ the reference ``infer_patches`` on every usable cell of the same map, in batches
 once (or, with ``--cnn-patch-sample K``, on K random cells and extrapolated; then
 ``cnn_patch_extrapolated`` is true). The error compares the two on every cell the
 reference evaluated.
+
+``cnn_dense_loaded_ms`` repeats ``cnn_dense_ms`` while a busy process of the bench's own
+spins on the last CPU. ``cnn_network_ms`` (and ``cnn_network_loaded_ms``) time the network
+alone on the map's canvas in every way tried, called in turn: torch with NCHW or channels-last
+tensors and ONNX Runtime, each with 1 and 2 threads; ``..._pinned`` runs with this process
+held to the first CPU. The estimator runs the ones chosen in ``m4bt/config.py``
+(``traversability.runtime``, ``perception.torch_threads``), reported as ``cnn_runtime`` and
+``cnn_threads``.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import os
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
 
-from benchmarks.common import median_ms
+from benchmarks.common import busy_process, interleaved_medians, median_ms
 from m4bt.config import M4Config
 from m4bt.perception.elevation_map import resolve_device
+from m4bt.perception.pipeline import perception_threads
 from m4bt.perception.training import simulate_map
-from m4bt.perception.traversability import TraversabilityEstimator, multiply_adds_per_patch
+from m4bt.perception.traversability import (
+    OnnxDense,
+    TraversabilityEstimator,
+    TraversabilityNet,
+    multiply_adds_per_patch,
+    resolve_runtime,
+)
 from m4bt.sim.terrain import TerrainRecipe
 
 
@@ -37,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--cnn-batch", type=int, default=256, help="patches per batch of the reference")
     parser.add_argument("--cnn-terrain-seed", type=int, default=7, help="seed of the benchmark terrain")
+    parser.add_argument(
+        "--cnn-variant-repeats", type=int, default=8, help="timed calls of each way to run the network"
+    )
 
 
 def cnn_figures(args: argparse.Namespace) -> dict[str, Any]:
@@ -44,6 +65,8 @@ def cnn_figures(args: argparse.Namespace) -> dict[str, Any]:
     config = M4Config()
     device = resolve_device(getattr(args, "device", None) or config.perception.device)
     sample = simulate_map(args.cnn_terrain_seed, TerrainRecipe(), config)
+    threads = getattr(args, "torch_threads", None) or perception_threads(config.perception.torch_threads)
+    torch.set_num_threads(threads)
     estimator = TraversabilityEstimator(config.traversability, device=device)
     elevation, valid = sample.elevation.to(device), sample.valid.to(device)
 
@@ -54,6 +77,13 @@ def cnn_figures(args: argparse.Namespace) -> dict[str, Any]:
         return result
 
     dense_ms = median_ms(dense, repeats=args.cnn_repeats, warmup=3)
+    with busy_process():
+        dense_loaded_ms = median_ms(dense, repeats=args.cnn_repeats, warmup=3)
+    network_ms: dict[str, float] = {}
+    network_loaded_ms: dict[str, float] = {}
+    if device.type == "cpu":
+        network_ms, network_loaded_ms = _network_variants(estimator, elevation, valid, args)
+    torch.set_num_threads(threads)
     traversability = dense()
     usable = ~torch.isnan(traversability)
     usable_cells = usable.nonzero()
@@ -83,10 +113,68 @@ def cnn_figures(args: argparse.Namespace) -> dict[str, Any]:
         "cnn_map_cells": int(traversability.numel()),
         "cnn_usable_cells": int(usable_cells.shape[0]),
         "cnn_multiply_adds_per_patch": multiply_adds_per_patch(config.traversability),
+        "cnn_runtime": estimator.runtime,
+        "cnn_threads": threads,
         "cnn_dense_ms": round(dense_ms, 2),
+        "cnn_dense_loaded_ms": round(dense_loaded_ms, 2),
+        "cnn_network_ms": network_ms,
+        "cnn_network_loaded_ms": network_loaded_ms,
         "cnn_patch_ms": round(patch_ms, 1),
         "cnn_patch_cells_timed": int(cells.shape[0]),
         "cnn_patch_extrapolated": extrapolated,
         "cnn_speedup": round(patch_ms / dense_ms, 1),
         "cnn_dense_vs_patch_max_abs_err": error,
     }
+
+
+def _network_variants(
+    estimator: TraversabilityEstimator, elevation: torch.Tensor, valid: torch.Tensor, args: argparse.Namespace
+) -> tuple[dict[str, float], dict[str, float]]:
+    """Milliseconds of the network alone on the map's usable box, every way tried, quiet and loaded."""
+    net = estimator.net
+    prepared = estimator._prepare(elevation, valid)
+    rows, cols = prepared.usable.any(dim=1).nonzero(), prepared.usable.any(dim=0).nonzero()
+    span = estimator.geometry.read - 1
+    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1 + span, int(cols[0]), int(cols[-1]) + 1 + span
+    nchw = prepared.canvas[:, r0:r1, c0:c1][None].contiguous()
+    channels_last = nchw.contiguous(memory_format=torch.channels_last)
+    net_nchw = TraversabilityNet(estimator.config).eval()
+    net_nchw.load_state_dict(net.state_dict())
+    onnx_available = resolve_runtime("auto", torch.device("cpu")) == "onnxruntime"
+
+    def with_threads(count: int, function: Callable[[], object]) -> Callable[[], object]:
+        def run() -> object:
+            torch.set_num_threads(count)
+            return function()
+
+        return run
+
+    def pinned(function: Callable[[], object]) -> Callable[[], object]:
+        def run() -> object:
+            allowed = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, {min(allowed)})
+            try:
+                return function()
+            finally:
+                os.sched_setaffinity(0, allowed)
+
+        return run
+
+    variants: dict[str, Callable[[], object]] = {}
+    with torch.no_grad():
+        for count in (1, 2):
+            variants[f"torch_nchw_{count}t"] = with_threads(count, lambda: net_nchw.dense(nchw))
+            variants[f"torch_channels_last_{count}t"] = with_threads(count, lambda: net.dense(channels_last))
+            if onnx_available:
+                session = OnnxDense(net, count)
+                variants[f"onnxruntime_{count}t"] = with_threads(count, functools.partial(session, nchw))
+        variants["torch_channels_last_1t_pinned"] = pinned(variants["torch_channels_last_1t"])
+        if onnx_available:
+            variants["onnxruntime_1t_pinned"] = pinned(variants["onnxruntime_1t"])
+        quiet = interleaved_medians(variants, args.cnn_variant_repeats)
+        with busy_process():
+            loaded = interleaved_medians(variants, args.cnn_variant_repeats)
+    return (
+        {name: round(ms, 2) for name, ms in quiet.items()},
+        {name: round(ms, 2) for name, ms in loaded.items()},
+    )

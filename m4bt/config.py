@@ -325,6 +325,10 @@ class TraversabilityConfig:
     weights_path: str = ""
     """Trained weights (``torch.load(..., weights_only=True)``); empty: the file shipped in
     ``m4bt/data``."""
+    runtime: str = "auto"
+    """What runs the dense network: 'torch', 'onnxruntime' (CPU only: the same graph built from
+    the weights, run by ONNX Runtime, about 1.5 x faster here), or 'auto' (onnxruntime on CPU,
+    torch on CUDA). Both give the same result to float rounding."""
     capability: CapabilityConfig = field(default_factory=CapabilityConfig)
     training: TraversabilityTrainingConfig = field(default_factory=TraversabilityTrainingConfig)
 
@@ -374,9 +378,10 @@ class PerceptionConfig:
     """Least time (scan stamps) between two traversability + costmap refreshes; 0 refreshes
     on every accepted scan (the thesis runs the CNN at the map rate). Every scan is fused."""
     torch_threads: int = 0
-    """Torch intra-op threads, set for the whole process when the pipeline starts; 0 leaves
-    torch's default (one per core). On a small, busy CPU 1 can be much faster: small ops
-    split over threads wait for descheduled ones."""
+    """Intra-op threads of the traversability network (torch's, set for the whole process when
+    the pipeline starts, and ONNX Runtime's); 0 picks half the CPUs this process may run on, at
+    least 1 (1 on two cores): perception runs beside other processes, and on a busy core a
+    thread that is descheduled makes every other thread of the operation wait for it."""
     incremental_traversability: bool = True
     """Run the traversability model only where the map changed since its last run (the cells
     whose inputs reach a changed cell) and keep its earlier values elsewhere: the same result

@@ -10,6 +10,7 @@ itself is called from one thread at a time.
 from __future__ import annotations
 
 import math
+import os
 from typing import Protocol
 
 import torch
@@ -21,6 +22,14 @@ from m4bt.perception.costmap import Costmap, CostmapUpdateStats
 from m4bt.perception.elevation_map import ElevationLayers, ElevationMap, ScanStats, resolve_device
 from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.types import CostGrid
+
+
+def perception_threads(requested: int) -> int:
+    """Intra-op threads for perception: ``requested`` when > 0, else half the CPUs this process
+    may run on (its affinity), at least 1 (see ``PerceptionConfig.torch_threads``)."""
+    if requested > 0:
+        return requested
+    return max(1, len(os.sched_getaffinity(0)) // 2)
 
 
 class TraversabilityModel(Protocol):
@@ -48,8 +57,8 @@ class PerceptionPipeline:
     ``config.perception.traversability_period_s`` > 0 refreshes traversability and the costmap
     at most that often (by scan stamps); every accepted scan is fused. ``device`` overrides
     ``config.perception.device``; ``model`` defaults to the shipped CNN; ``timer`` (default:
-    the wall clock) only measures :attr:`last_timings`. ``config.perception.torch_threads`` > 0
-    sets torch's intra-op threads for the process.
+    the wall clock) only measures :attr:`last_timings`. torch's intra-op threads for the process
+    become :func:`perception_threads` of ``config.perception.torch_threads``.
     """
 
     def __init__(
@@ -60,8 +69,7 @@ class PerceptionPipeline:
         timer: Clock | None = None,
     ) -> None:
         self.config = config
-        if config.perception.torch_threads > 0:
-            torch.set_num_threads(config.perception.torch_threads)
+        torch.set_num_threads(perception_threads(config.perception.torch_threads))
         self.device = resolve_device(device if device is not None else config.perception.device)
         self.elevation_map = ElevationMap(config.elevation_map, self.device)
         self.model = (

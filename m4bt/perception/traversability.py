@@ -49,6 +49,9 @@ from torch import nn
 
 from m4bt.config import TraversabilityConfig
 
+RUNTIMES = ("auto", "torch", "onnxruntime")
+ONNX_OPSET = 17
+
 WEIGHTS_FORMAT = "m4bt-traversability/1"
 SHIPPED_WEIGHTS = "traversability_cnn.pt"
 """File name of the trained weights in ``m4bt/data``."""
@@ -158,6 +161,116 @@ class TraversabilityNet(nn.Module):
         x = F.dropout(F.conv2d(x, fc2, self.fc2.bias).relu_(), self.dropout, self.training)
         logits: torch.Tensor = F.conv2d(x, self.out.weight[:, :, None, None], self.out.bias).squeeze(1)
         return logits
+
+
+class OnnxDense:
+    """:meth:`TraversabilityNet.dense` followed by the sigmoid, as an ONNX Runtime session on CPU.
+
+    The graph is built directly from the network's weights (no export step): the same
+    convolutions, dilations and poolings, with any canvas size. ``threads`` is ONNX Runtime's
+    intra-op thread count.
+    """
+
+    def __init__(self, net: TraversabilityNet, threads: int) -> None:
+        import onnxruntime  # imported here: only this runtime needs it
+
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
+        self.session = onnxruntime.InferenceSession(
+            _dense_graph(net), options, providers=["CPUExecutionProvider"]
+        )
+
+    def __call__(self, canvas: torch.Tensor) -> torch.Tensor:
+        """T (h, w) of a canvas (1, 2, h + read - 1, w + read - 1) on CPU."""
+        inputs = {"canvas": canvas.contiguous().numpy()}
+        (traversability,) = self.session.run(["traversability"], inputs)
+        return torch.from_numpy(traversability[0, 0])
+
+
+def _dense_graph(net: TraversabilityNet) -> bytes:
+    """The serialised ONNX model of ``net``'s dense form with a sigmoid output."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    pool = net.pool
+    side = net.geometry.features
+    weights: dict[str, torch.Tensor | None] = {
+        "w1": net.conv1_weight(),
+        "b1": net.conv1.bias,
+        "w2": net.conv2.weight,
+        "b2": net.conv2.bias,
+        "w3": net.conv3.weight,
+        "b3": net.conv3.bias,
+        "w4": net.fc1.weight.reshape(net.fc1.out_features, -1, side, side),
+        "b4": net.fc1.bias,
+        "w5": net.fc2.weight[:, :, None, None],
+        "b5": net.fc2.bias,
+        "w6": net.out.weight[:, :, None, None],
+        "b6": net.out.bias,
+    }
+    initializers = []
+    for name, tensor in weights.items():
+        if tensor is None:
+            raise ValueError(f"the network has no {name} (every layer has a bias)")
+        array = tensor.detach().to("cpu", torch.float32).contiguous().numpy()
+        initializers.append(numpy_helper.from_array(array, name))
+    nodes = []
+    x = "canvas"
+    for layer in (1, 2, 3):
+        dilation = pool ** (layer - 1)
+        nodes.append(
+            helper.make_node(
+                "Conv", [x, f"w{layer}", f"b{layer}"], [f"conv{layer}"], dilations=[dilation, dilation]
+            )
+        )
+        nodes.append(
+            helper.make_node(
+                "MaxPool",
+                [f"conv{layer}"],
+                [f"pool{layer}"],
+                kernel_shape=[pool, pool],
+                strides=[1, 1],
+                dilations=[dilation, dilation],
+            )
+        )
+        nodes.append(helper.make_node("Relu", [f"pool{layer}"], [f"relu{layer}"]))
+        x = f"relu{layer}"
+    fc_dilation = pool**3
+    nodes.append(helper.make_node("Conv", [x, "w4", "b4"], ["fc1"], dilations=[fc_dilation, fc_dilation]))
+    nodes.append(helper.make_node("Relu", ["fc1"], ["relu4"]))
+    nodes.append(helper.make_node("Conv", ["relu4", "w5", "b5"], ["fc2"]))
+    nodes.append(helper.make_node("Relu", ["fc2"], ["relu5"]))
+    nodes.append(helper.make_node("Conv", ["relu5", "w6", "b6"], ["logit"]))
+    nodes.append(helper.make_node("Sigmoid", ["logit"], ["traversability"]))
+    graph = helper.make_graph(
+        nodes,
+        "traversability_dense",
+        [helper.make_tensor_value_info("canvas", TensorProto.FLOAT, [1, INPUT_CHANNELS, "rows", "cols"])],
+        [helper.make_tensor_value_info("traversability", TensorProto.FLOAT, [1, 1, "out_rows", "out_cols"])],
+        initializer=initializers,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", ONNX_OPSET)])
+    serialised: bytes = model.SerializeToString()
+    return serialised
+
+
+def resolve_runtime(runtime: str, device: torch.device) -> str:
+    """'torch' or 'onnxruntime' for ``runtime`` ('auto': onnxruntime on CPU when installed)."""
+    if runtime not in RUNTIMES:
+        raise ValueError(f"traversability.runtime must be one of {RUNTIMES}, not {runtime!r}")
+    if runtime == "onnxruntime" and device.type != "cpu":
+        raise ValueError(f"traversability.runtime 'onnxruntime' runs on CPU only, not on {device}")
+    if runtime == "auto":
+        if device.type != "cpu":
+            return "torch"
+        try:
+            import onnx  # noqa: F401 - only whether it is there
+            import onnxruntime  # noqa: F401
+        except ImportError:
+            return "torch"
+        return "onnxruntime"
+    return runtime
 
 
 @dataclass(frozen=True)
@@ -300,7 +413,10 @@ class TraversabilityEstimator:
 
     ``weights`` defaults to ``config.weights_path`` or, if that is empty, the shipped file.
     The network runs in eval mode without gradients on ``device`` (default: CUDA when
-    available, else CPU); give it the map's device, so that no layer is copied.
+    available, else CPU); give it the map's device, so that no layer is copied. ``runtime``
+    overrides ``config.runtime`` (what runs the dense network, see :func:`resolve_runtime`); ONNX
+    Runtime takes torch's intra-op thread count at the first inference (the pipeline sets it). The reference
+    :meth:`infer_patches` always runs in torch.
     """
 
     def __init__(
@@ -308,6 +424,7 @@ class TraversabilityEstimator:
         config: TraversabilityConfig,
         device: torch.device | str | None = None,
         weights: str | Path | None = None,
+        runtime: str | None = None,
     ) -> None:
         self.config = config
         self.device = resolve_device(device)
@@ -319,6 +436,10 @@ class TraversabilityEstimator:
         if self.device.type == "cpu":
             self.net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.geometry = self.net.geometry
+        self.runtime = resolve_runtime(config.runtime if runtime is None else runtime, self.device)
+        """What runs the dense network: 'torch' or 'onnxruntime'."""
+        self._onnx: OnnxDense | None = None
+        """Built at the first inference, with torch's intra-op thread count at that time."""
         self.last_evaluated_cells = 0
         """Cells the network evaluated in the last :meth:`infer` (the box around the cells to compute)."""
         self.nonfinite_known_total = 0
@@ -376,9 +497,14 @@ class TraversabilityEstimator:
         self.last_evaluated_cells = (r1 - r0) * (c1 - c0)
         span = self.geometry.read - 1
         canvas = prepared.canvas[:, r0 : r1 + span, c0 : c1 + span][None]
-        if self.device.type == "cpu":
-            canvas = canvas.contiguous(memory_format=torch.channels_last)
-        traversability = torch.sigmoid(self.net.dense(canvas)[0])
+        if self.runtime == "onnxruntime":
+            if self._onnx is None:
+                self._onnx = OnnxDense(self.net, torch.get_num_threads())
+            traversability = self._onnx(canvas)
+        else:
+            if self.device.type == "cpu":
+                canvas = canvas.contiguous(memory_format=torch.channels_last)
+            traversability = torch.sigmoid(self.net.dense(canvas)[0])
         box = result[r0:r1, c0:c1]
         result[r0:r1, c0:c1] = torch.where(evaluate[r0:r1, c0:c1], traversability, box)
         return result

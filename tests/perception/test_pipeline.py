@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from typing import Any
 
 import numpy as np
@@ -158,8 +159,11 @@ def test_torch_threads_setting_applies_to_the_process() -> None:
         assert torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(before)
-    make_pipeline()  # 0 leaves the setting alone
-    assert torch.get_num_threads() == before
+    try:
+        make_pipeline()  # 0: half the CPUs this process may use, at least 1
+        assert torch.get_num_threads() == max(1, len(os.sched_getaffinity(0)) // 2)
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_the_simulated_mid360_and_the_map_agree_on_frames() -> None:

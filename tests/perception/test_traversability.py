@@ -170,6 +170,21 @@ def test_incremental_inference_needs_both_its_arguments(estimator: Traversabilit
         )
 
 
+def test_onnx_runtime_and_torch_give_the_same_map(obstacle_map: ElevationMap) -> None:
+    elevation, valid = obstacle_map.elevation, obstacle_map.valid
+    by_runtime = {
+        runtime: TraversabilityEstimator(CONFIG.traversability, device="cpu", runtime=runtime)
+        for runtime in ("torch", "onnxruntime")
+    }
+    assert TraversabilityEstimator(CONFIG.traversability, device="cpu").runtime == "onnxruntime"
+    results = {runtime: estimator.infer(elevation, valid) for runtime, estimator in by_runtime.items()}
+    judged = ~torch.isnan(results["torch"])
+    assert torch.equal(judged, ~torch.isnan(results["onnxruntime"])) and int(judged.sum()) > 5000
+    assert float((results["torch"] - results["onnxruntime"])[judged].abs().max()) <= 1e-5
+    with pytest.raises(ValueError, match="runtime"):
+        TraversabilityEstimator(CONFIG.traversability, device="cpu", runtime="tensorrt")
+
+
 def test_heights_count_only_relative_to_the_centre(
     estimator: TraversabilityEstimator, obstacle_map: ElevationMap
 ) -> None:
