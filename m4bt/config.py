@@ -111,6 +111,10 @@ class PlannerConfig:
     """Search time budget; beyond it the result is TIMEOUT."""
     replan_rate_hz: float = 5.0
     """Replanning rate of the ComputeGroundPath leaf."""
+    incremental_replanning: bool = True
+    """A planner asked again for the same goal on a grid of the same geometry repairs its last
+    search (D* Lite, ``m4bt/planning/dstar_lite.py``) instead of searching anew: the same cost,
+    exactly. False runs a fresh A* every time."""
     replan_hysteresis: float = 0.05
     """Keep the current path unless a new one is cheaper by more than this fraction."""
     goal_snap_radius_m: float = 0.0

@@ -38,8 +38,8 @@ import numpy.typing as npt
 
 from m4bt.clock import Clock, WallClock
 from m4bt.config import EnergyConfig, PlannerConfig
+from m4bt.planning import dstar_lite, inflation, pruning, raster
 from m4bt.planning import energy as energy_model
-from m4bt.planning import inflation, pruning, raster
 from m4bt.types import CostGrid, PlanResult, ReasonCode
 
 SEARCHING, FOUND, EXHAUSTED, POOL_FULL = 0, 1, 2, 3
@@ -251,6 +251,10 @@ class GroundPlanner:
         self._table = energy_model.cost_table(planner)
         inflation.validate_inflation(planner)
         self._profiles: dict[float, npt.NDArray[np.uint8]] = {}
+        self._last_search: tuple[object, ...] | None = None
+        """Goal and grid geometry of the last plan: a second plan with the same one replans."""
+        self._incremental: dstar_lite.DStarLiteState | None = None
+        self._incremental_key: tuple[object, ...] | None = None
 
     def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
         """Cheapest ground path from ``start_xy`` to ``goal_xy`` (world metres) on ``grid``.
@@ -309,6 +313,13 @@ class GroundPlanner:
         codes = padded.ravel()
         start_index = (start[0] + 1) * padded_cols + start[1] + 1
         goal_index = (goal[0] + 1) * padded_cols + goal[1] + 1
+
+        search = (goal_index, rows, cols, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
+        if self._planner.incremental_replanning and search == self._last_search:
+            return self._replan(
+                grid, codes2d, measured_codes, codes, search, (start_index, goal_index), started_s, invalid
+            )
+        self._last_search = search
         n = codes.shape[0]
         g = np.empty(n, dtype=np.float64)
         parent = np.empty(n, dtype=np.int32)
@@ -359,6 +370,60 @@ class GroundPlanner:
 
         cells = _trace(parent, start_index, goal_index, padded_cols)
         return self._result(grid, codes2d, measured_codes, cells, expansions, started_s, invalid)
+
+    def _replan(
+        self,
+        grid: CostGrid,
+        codes2d: npt.NDArray[np.uint8],
+        measured_codes: npt.NDArray[np.uint8],
+        codes: npt.NDArray[np.uint8],
+        search: tuple[object, ...],
+        start_goal: tuple[int, int],
+        started_s: float,
+        invalid: int,
+    ) -> PlanResult:
+        """The same goal again: repair the kept D* Lite search (start it on the first replan)."""
+        start_index, goal_index = start_goal
+        state = self._incremental
+        if state is None or self._incremental_key != search:
+            step_base_j = energy_model.drive_energy_per_m(self._energy) * grid.resolution_m
+            step_terrain_j = step_base_j * self._energy.terrain_weight / energy_model.COST_MAX
+            state = dstar_lite.DStarLiteState(
+                codes,
+                self._table,
+                codes2d.shape[1] + 2,
+                goal_index,
+                start_index,
+                step_base_j,
+                step_terrain_j,
+            )
+        else:
+            state.move_start(start_index)
+            state.update_codes(codes)
+        # Kept only once the search has finished: a timed-out one starts again next time.
+        self._incremental, self._incremental_key = None, None
+        expansions = 0
+        while True:
+            status, done = state.search(self._planner.expansions_per_clock_check)
+            expansions += done
+            if status != dstar_lite.SEARCHING:
+                break
+            if self._clock.now() - started_s > self._planner.timeout_s:
+                return self._failed(ReasonCode.TIMEOUT, expansions, started_s, invalid)
+        self._incremental, self._incremental_key = state, search
+        if status == dstar_lite.EXHAUSTED:
+            return self._failed(ReasonCode.NO_PATH, expansions, started_s, invalid)
+        cells = state.cells()
+        return self._result(grid, codes2d, measured_codes, cells, expansions, started_s, invalid)
+
+    def _failed(self, reason: ReasonCode, expansions: int, started_s: float, invalid: int) -> PlanResult:
+        return PlanResult(
+            reason=reason,
+            waypoints=EMPTY_WAYPOINTS,
+            expansions=expansions,
+            planning_time_s=self._clock.now() - started_s,
+            invalid_cells=invalid,
+        )
 
     def _profile(self, resolution_m: float) -> npt.NDArray[np.uint8]:
         """The inflation profile for grids of this resolution (computed once)."""
