@@ -12,6 +12,11 @@ Figures (one JSON object with ``--json``):
   path carried in each queue entry, Euclidean heuristic in metres) on the 20 m case.
 - ``optimality_max_rel_err``: the largest relative difference between the planner's cell
   path cost and a scipy Dijkstra on the same graph, over random maps.
+- ``replan_ms``: median replan at ``replan_rate_hz`` while a simulated robot drives the first
+  10 m of the crossing case at ``REPLAN_SPEED_MPS``, with the map updating around it (see
+  :func:`replan_figures`); ``replan_fresh_ms`` the same plans by a fresh A* each time, and
+  ``replan_optimality_max_rel_err`` the largest relative difference between the replanned and
+  the fresh cell-path costs over the drive.
 - ``controller_step_ms``: median LocalController.compute on the bench costmap.
 - ``scenario1`` / ``scenario2``: the thesis's table (occupancy-only vs energy-aware A*).
 - ``first_call_compile_s`` / ``first_call_cached_s``: a fresh interpreter's import and first
@@ -25,6 +30,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import heapq
+import itertools
 import math
 import os
 import statistics
@@ -55,6 +61,12 @@ CROSS_CASE = ((-45.0, -45.0), (45.0, 40.0))
 """Start and goal (m) of the crossing plan: 124 m apart."""
 SHORT_CASE = ((-10.0, -5.0), (6.0, 7.0))
 """Start and goal (m) of the 20 m plan."""
+REPLAN_DRIVE_M = 10.0
+REPLAN_SPEED_MPS = 0.5
+REPLAN_CROP_M = 3.0
+"""Side of the square around the robot that each map update rewrites (the costmap's crop)."""
+REPLAN_OBSTACLES = 12
+"""Boxes on the way that the map only learns when the robot comes near."""
 
 
 def bench_costmap(seed: int) -> CostGrid:
@@ -132,6 +144,99 @@ def textbook_astar(
                     best_g[nxt] = g_next
                     heapq.heappush(queue, (g_next + heuristic(nxt), g_next, nxt, [*path, nxt]))
     return [], math.inf
+
+
+def _advance(waypoints: npt.NDArray[np.float64], distance_m: float) -> tuple[float, float]:
+    """The point ``distance_m`` along the polyline ``waypoints`` (its end when shorter)."""
+    for a, b in itertools.pairwise(waypoints):
+        step = math.dist(a, b)
+        if step >= distance_m:
+            t = distance_m / step
+            return float(a[0] + t * (b[0] - a[0])), float(a[1] + t * (b[1] - a[1]))
+        distance_m -= step
+    return float(waypoints[-1][0]), float(waypoints[-1][1])
+
+
+def load_kernels(planner: GroundPlanner) -> None:
+    """Plan twice on a small grid (A*, then the kept search), so that numba's cache is loaded
+    and no timed plan or time budget pays for it."""
+    warm = CostGrid(np.zeros((20, 20), dtype=np.int8), 0.1, 0.0, 0.0)
+    for _ in range(2):
+        planner.plan(warm, (0.05, 0.05), (1.85, 1.25))
+
+
+def replan_figures(
+    grid: CostGrid, planner: PlannerConfig, energy: EnergyConfig, seed: int
+) -> dict[str, float | int]:
+    """A robot drives 10 m of the crossing case, replanning at ``replan_rate_hz``.
+
+    The world is the bench costmap plus ``REPLAN_OBSTACLES`` boxes near the straight line
+    from the start, 2 to 12 m out, which the robot's map does not hold at first. Before each replan the
+    map takes the world inside the ``REPLAN_CROP_M`` square around the robot, with a new
+    +-3 jitter on every terrain cost there (as the costmap's updates from the CNN); then the
+    robot moves along the new plan by speed / rate. The incremental planner (the default
+    configuration) is timed; a fresh A* (``incremental_replanning`` off) is timed on the same
+    grids, and both are checked without pruning against each other.
+    """
+    rng = np.random.default_rng(seed + 1)
+    world = np.array(grid.data, copy=True)
+    known = world.copy()
+    (start_x, start_y), goal = CROSS_CASE
+    length_m = math.dist((start_x, start_y), goal)
+    for fraction in np.linspace(2.0, 12.0, REPLAN_OBSTACLES) / length_m:
+        x = start_x + fraction * (goal[0] - start_x) + rng.uniform(-1.0, 1.0)
+        y = start_y + fraction * (goal[1] - start_y) + rng.uniform(-1.0, 1.0)
+        row, col = grid.world_to_cell(x, y)
+        world[row - 4 : row + 4, col - 4 : col + 4] = 100
+    goal_row, goal_col = grid.world_to_cell(*goal)
+    world[goal_row - 3 : goal_row + 4, goal_col - 3 : goal_col + 4] = 0
+    fresh_config = dataclasses.replace(planner, incremental_replanning=False)
+    timed = GroundPlanner(planner, energy)
+    load_kernels(timed)
+    fresh = GroundPlanner(fresh_config, energy)
+    checked = GroundPlanner(dataclasses.replace(planner, prune_path=False), energy)
+    reference = GroundPlanner(dataclasses.replace(fresh_config, prune_path=False), energy)
+    half = round(REPLAN_CROP_M / grid.resolution_m) // 2
+    robot = (start_x, start_y)
+    step_m = REPLAN_SPEED_MPS / planner.replan_rate_hz
+    replan_ms: list[float] = []
+    fresh_ms: list[float] = []
+    expansions: list[int] = []
+    worst = 0.0
+    driven_m = 0.0
+    while driven_m < REPLAN_DRIVE_M:
+        row, col = grid.world_to_cell(*robot)
+        window = (slice(max(row - half, 0), row + half), slice(max(col - half, 0), col + half))
+        patch = world[window].astype(np.int16)
+        terrain = (patch > 0) & (patch < 100)
+        jitter = rng.integers(-3, 4, size=patch.shape)
+        known[window] = np.where(terrain, np.clip(patch + jitter, 1, 99), patch).astype(np.int8)
+        current = CostGrid(known.copy(), grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
+        started = time.perf_counter()
+        plan = timed.plan(current, robot, goal)
+        replan_ms.append((time.perf_counter() - started) * 1e3)
+        started = time.perf_counter()
+        fresh.plan(current, robot, goal)
+        fresh_ms.append((time.perf_counter() - started) * 1e3)
+        incremental_cells = checked.plan(current, robot, goal)
+        fresh_cells = reference.plan(current, robot, goal)
+        if not (plan.found and incremental_cells.found and fresh_cells.found):
+            raise RuntimeError(f"replan drive lost its path: {plan.reason}, {fresh_cells.reason}")
+        worst = max(worst, abs(incremental_cells.energy_j - fresh_cells.energy_j) / fresh_cells.energy_j)
+        expansions.append(plan.expansions)
+        robot = _advance(plan.waypoints, step_m)
+        driven_m += step_m
+    # The first plan is a fresh A* and the second starts the kept search: the rest are replans.
+    return {
+        "replan_ms": round(statistics.median(replan_ms[2:]), 3),
+        "replan_p95_ms": round(float(np.percentile(replan_ms[2:], 95)), 3),
+        "replan_first_ms": round(replan_ms[0], 2),
+        "replan_start_search_ms": round(replan_ms[1], 2),
+        "replan_fresh_ms": round(statistics.median(fresh_ms[2:]), 3),
+        "replan_expansions_median": int(statistics.median(expansions[2:])),
+        "replan_plans": len(replan_ms),
+        "replan_optimality_max_rel_err": worst,
+    }
 
 
 def dijkstra_reference(
@@ -308,6 +413,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     compile_cold_s, compile_cached_s = first_call_seconds()
     grid = bench_costmap(args.seed)
     ground = GroundPlanner(planner, energy)
+    load_kernels(ground)
     cross = ground.plan(grid, *CROSS_CASE)
     short = ground.plan(grid, *SHORT_CASE)
     if not (cross.found and short.found):
@@ -342,6 +448,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         "speedup": textbook_ms / astar_20m_ms,
         "textbook_cost_rel_diff": abs(textbook_cost - unpruned.energy_j) / unpruned.energy_j,
         "optimality_max_rel_err": optimality_max_rel_err(args.maps, args.seed),
+        **replan_figures(grid, planner, energy, args.seed),
         "controller_step_ms": controller_step_ms(grid, short.waypoints, repeats=200),
         "first_call_compile_s": compile_cold_s,
         "first_call_cached_s": compile_cached_s,

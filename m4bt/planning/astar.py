@@ -316,10 +316,13 @@ class GroundPlanner:
 
         search = (goal_index, rows, cols, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
         if self._planner.incremental_replanning and search == self._last_search:
-            return self._replan(
+            replanned = self._replan(
                 grid, codes2d, measured_codes, codes, search, (start_index, goal_index), started_s, invalid
             )
+            if replanned is not None:
+                return replanned
         self._last_search = search
+
         n = codes.shape[0]
         g = np.empty(n, dtype=np.float64)
         parent = np.empty(n, dtype=np.int32)
@@ -381,8 +384,12 @@ class GroundPlanner:
         start_goal: tuple[int, int],
         started_s: float,
         invalid: int,
-    ) -> PlanResult:
-        """The same goal again: repair the kept D* Lite search (start it on the first replan)."""
+    ) -> PlanResult | None:
+        """The same goal again: repair the kept D* Lite search, or start it on the first replan.
+
+        The search may use half of ``timeout_s``; one that is not done by then is kept to go on
+        at the next plan, and this one returns None (the caller runs the A* instead).
+        """
         start_index, goal_index = start_goal
         state = self._incremental
         if state is None or self._incremental_key != search:
@@ -397,23 +404,23 @@ class GroundPlanner:
                 step_base_j,
                 step_terrain_j,
             )
+            self._incremental, self._incremental_key = state, search
         else:
             state.move_start(start_index)
             state.update_codes(codes)
-        # Kept only once the search has finished: a timed-out one starts again next time.
-        self._incremental, self._incremental_key = None, None
         expansions = 0
         while True:
             status, done = state.search(self._planner.expansions_per_clock_check)
             expansions += done
             if status != dstar_lite.SEARCHING:
                 break
-            if self._clock.now() - started_s > self._planner.timeout_s:
-                return self._failed(ReasonCode.TIMEOUT, expansions, started_s, invalid)
-        self._incremental, self._incremental_key = state, search
+            if self._clock.now() - started_s > 0.5 * self._planner.timeout_s:
+                return None
         if status == dstar_lite.EXHAUSTED:
             return self._failed(ReasonCode.NO_PATH, expansions, started_s, invalid)
         cells = state.cells()
+        if len(cells) == 0:  # cannot happen after a finished search; the A* answers if it does
+            return None
         return self._result(grid, codes2d, measured_codes, cells, expansions, started_s, invalid)
 
     def _failed(self, reason: ReasonCode, expansions: int, started_s: float, invalid: int) -> PlanResult:

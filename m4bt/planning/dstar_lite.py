@@ -116,7 +116,7 @@ def _octile(a: int, b: int, cols: int) -> float:
     return max(d_row, d_col) + (math.sqrt(2.0) - 1.0) * min(d_row, d_col)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _step(
     codes: npt.NDArray[np.uint8],
     table: npt.NDArray[np.float64],
@@ -127,8 +127,9 @@ def _step(
     step_terrain_j: float,
 ) -> float:
     """Cost of the step from cell ``a`` to its neighbour ``k`` (0..7); inf when not allowed."""
-    row_step = k // 3 - 1 if k < 4 else (k + 1) // 3 - 1
-    col_step = (k % 3) - 1 if k < 4 else ((k + 1) % 3) - 1
+    slot = k if k < 4 else k + 1  # 0..8 without the centre (4)
+    row_step = slot // 3 - 1
+    col_step = slot - (slot // 3) * 3 - 1
     b = a + row_step * cols + col_step
     cost_a = table[codes[a]]
     cost_b = table[codes[b]]
@@ -142,11 +143,11 @@ def _step(
     return step
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _neighbour(cols: int, a: int, k: int) -> int:
-    row_step = k // 3 - 1 if k < 4 else (k + 1) // 3 - 1
-    col_step = (k % 3) - 1 if k < 4 else ((k + 1) % 3) - 1
-    return a + row_step * cols + col_step
+    """Neighbour ``k`` (0..7, row-major around the cell; 7 - k is the opposite one) of cell ``a``."""
+    slot = k if k < 4 else k + 1
+    return a + (slot // 3 - 1) * cols + slot - (slot // 3) * 3 - 1
 
 
 @numba.njit(cache=True, nogil=True)
@@ -218,15 +219,21 @@ def apply_changes(
     key2: npt.NDArray[np.float64],
     position: npt.NDArray[np.int64],
     state: npt.NDArray[np.float64],
+    mark: npt.NDArray[np.int64],
+    tag: int,
 ) -> None:
-    """Take the new codes of the ``changed`` cells (padded indices, never the border) and update
-    every cell whose steps they touch: the cell and its eight neighbours."""
+    """Take the new codes of the ``changed`` cells (padded indices, never the border) and update,
+    once each, every cell whose steps they touch: the cells and their eight neighbours.
+    ``mark`` holds, per cell, the ``tag`` of the last call that updated it."""
     for j in range(changed.shape[0]):
         codes[changed[j]] = new_codes[changed[j]]
     for j in range(changed.shape[0]):
         cell = changed[j]
         for k in range(9):
             node = cell if k == 8 else _neighbour(cols, cell, k)
+            if mark[node] == tag:
+                continue
+            mark[node] = tag
             _update_vertex(
                 codes, table, cols, node, goal, start, step_base_j, step_terrain_j,
                 heuristic_j_per_cell, g, rhs, heap, key1, key2, position, state,
@@ -284,17 +291,19 @@ def compute_shortest_path(
                     if step + g[top] < rhs[node]:
                         rhs[node] = step + g[top]
                         size = int(state[0])
-                        if position[node] >= 0:
-                            size = _heap_remove(heap, key1, key2, position, size, node)
-                        if g[node] != rhs[node]:
-                            low = min(g[node], rhs[node])
-                            key1[node] = low + heuristic_j_per_cell * _octile(start, node, cols) + state[1]
-                            key2[node] = low
+                        if g[node] == rhs[node]:
+                            if position[node] >= 0:
+                                state[0] = _heap_remove(heap, key1, key2, position, size, node)
+                            continue
+                        # rhs fell, so the key can only fall: re-key in place, or queue the cell.
+                        low = min(g[node], rhs[node])
+                        key1[node] = low + heuristic_j_per_cell * _octile(start, node, cols) + state[1]
+                        key2[node] = low
+                        if position[node] < 0:
                             heap[size] = node
                             position[node] = size
-                            _sift_up(heap, key1, key2, position, size)
-                            size += 1
-                        state[0] = size
+                            state[0] = size + 1
+                        _sift_up(heap, key1, key2, position, position[node])
         else:
             g[top] = math.inf
             _update_vertex(
@@ -385,6 +394,9 @@ class DStarLiteState:
         self.key1 = np.empty(n, dtype=np.float64)
         self.key2 = np.empty(n, dtype=np.float64)
         self.position = np.full(n, -1, dtype=np.int64)
+        self.mark = np.zeros(n, dtype=np.int64)
+        self.updates = 0
+        """Calls of :meth:`update_codes` that changed a cell (the tag of ``mark``)."""
         self.state = np.zeros(2, dtype=np.float64)
         """[heap size, km]."""
         self.rhs[goal] = 0.0
@@ -403,15 +415,18 @@ class DStarLiteState:
         """Take the codes of the new grid (same shape); returns how many cells changed."""
         changed = np.flatnonzero(new_codes != self.codes).astype(np.int64)
         if changed.shape[0]:
+            self.updates += 1
             apply_changes(
                 self.codes, new_codes, changed, self.table, self.cols, self.goal, self.start,
                 self.step_base_j, self.step_terrain_j, self.heuristic_j_per_cell,
                 self.g, self.rhs, self.heap, self.key1, self.key2, self.position, self.state,
+                self.mark, self.updates,
             )  # fmt: skip
         return int(changed.shape[0])
 
     def search(self, max_expansions: int) -> tuple[int, int]:
-        """One chunk of the repair: (status, expansions)."""
+        """One chunk of the repair: (status, expansions). Between chunks the state is sound, so a
+        search cut short may go on later, after more changes and moves."""
         status, done = compute_shortest_path(
             self.codes, self.table, self.cols, self.goal, self.start,
             self.step_base_j, self.step_terrain_j, self.heuristic_j_per_cell,
