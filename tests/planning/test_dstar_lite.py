@@ -88,3 +88,43 @@ def test_replanning_expands_less_than_a_fresh_search_and_finds_the_same_cost() -
     assert incremental.plan(CostGrid(closed, RES, 0.0, 0.0), *moved).reason is ReasonCode.NO_PATH
     again = incremental.plan(grid, *moved)
     assert again.found and abs(again.energy_j - full.energy_j) <= 1e-9 * full.energy_j
+
+
+class JumpingClock(ManualClock):
+    """Time that jumps by ``jump_s`` at the reading number ``jump_at`` (counted from arming)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.readings = 0
+        self.jump_at = -1
+        self.jump_s = 0.0
+
+    def arm(self, jump_at: int, jump_s: float) -> None:
+        self.readings, self.jump_at, self.jump_s = 0, jump_at, jump_s
+
+    def now(self) -> float:
+        self.readings += 1
+        if self.readings == self.jump_at:
+            self.advance(self.jump_s)
+        return super().now()
+
+
+def test_a_kept_search_cut_by_the_budget_goes_on_at_the_next_plan_while_the_astar_answers() -> None:
+    data = np.zeros((200, 200), dtype=np.int8)
+    data[20:180, 100] = 100
+    grid = CostGrid(data, RES, 0.0, 0.0)
+    ends = (grid.cell_to_world(100, 5), grid.cell_to_world(100, 195))
+    clock = JumpingClock()
+    planner = dataclasses.replace(UNPRUNED, timeout_s=1.0, expansions_per_clock_check=500)
+    incremental = GroundPlanner(planner, EnergyConfig(), clock=clock)
+    first = incremental.plan(grid, *ends)
+    assert first.found and first.expansions > 1000
+    clock.arm(jump_at=2, jump_s=0.6)  # the first clock check of the kept search is past half the budget
+    cut = incremental.plan(grid, *ends)
+    assert cut.found and cut.expansions == first.expansions  # the A* answered, within the budget
+    assert abs(cut.energy_j - first.energy_j) <= 1e-9 * first.energy_j
+    resumed = incremental.plan(grid, *ends)  # the kept search goes on and finishes
+    assert resumed.found and abs(resumed.energy_j - first.energy_j) <= 1e-9 * first.energy_j
+    unchanged = incremental.plan(grid, *ends)
+    assert unchanged.found and unchanged.expansions == 0
+    assert abs(unchanged.energy_j - first.energy_j) <= 1e-9 * first.energy_j
