@@ -3,7 +3,9 @@
 Figures (one JSON object with ``--json``):
 
 - ``astar_cross_ms``: median time of a >= 100 m plan across the 1000 x 1000 bench costmap
-  (random smooth terrain and box obstacles, see :func:`bench_costmap`), pruning included.
+  (random smooth terrain and box obstacles, see :func:`bench_costmap`), pruning included. The
+  A* figures are first plans (``incremental_replanning`` off: a planner asked again for the
+  same goal would replan).
 - ``astar_cross_cpu_ms``: the same in process CPU time (a check on machine load).
 - ``astar_cross_inflated_ms``: the cross plan with 0.4 m obstacle inflation (the simulated
   missions' setting), the spread over the whole grid included.
@@ -412,8 +414,10 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     energy = EnergyConfig()
     compile_cold_s, compile_cached_s = first_call_seconds()
     grid = bench_costmap(args.seed)
-    ground = GroundPlanner(planner, energy)
-    load_kernels(ground)
+    load_kernels(GroundPlanner(planner, energy))
+    # The A* figures time first plans: a planner asked again for the same goal would replan.
+    first_plans = dataclasses.replace(planner, incremental_replanning=False)
+    ground = GroundPlanner(first_plans, energy)
     cross = ground.plan(grid, *CROSS_CASE)
     short = ground.plan(grid, *SHORT_CASE)
     if not (cross.found and short.found):
@@ -421,7 +425,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     astar_cross_ms = median_ms(lambda: ground.plan(grid, *CROSS_CASE), args.repeats)
     astar_20m_ms = median_ms(lambda: ground.plan(grid, *SHORT_CASE), args.repeats)
     astar_cross_cpu_ms = median_cpu_ms(lambda: ground.plan(grid, *CROSS_CASE), args.repeats)
-    inflated = GroundPlanner(dataclasses.replace(planner, inflation_radius_m=0.4), energy)
+    inflated = GroundPlanner(dataclasses.replace(first_plans, inflation_radius_m=0.4), energy)
     astar_cross_inflated_ms = median_ms(lambda: inflated.plan(grid, *CROSS_CASE), args.repeats)
     textbook_samples, textbook_cost = [], math.inf
     for _ in range(args.textbook_repeats):
