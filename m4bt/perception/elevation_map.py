@@ -372,19 +372,18 @@ class ElevationMap:
             self._last_update.fill_(math.nan)
             self._changed.fill_(True)
             return 1
-        for layers in (self._layers, self._last_update):
+        for layers in (self._layers, self._last_update, self._changed):
             if layers.device.type == "cpu":
                 # numpy on CPU: torch would split this copy over threads, and on a busy machine a
                 # descheduled thread costs a whole time slice (milliseconds instead of microseconds).
                 view = layers.numpy()
                 rolled_np = np.roll(view, (-shift_rows, -shift_cols), axis=(-2, -1))
-                _clear_entering_cells(rolled_np, shift_rows, shift_cols)
+                _after_shift(rolled_np, shift_rows, shift_cols)
                 view[...] = rolled_np
             else:
                 rolled = torch.roll(layers, shifts=(-shift_rows, -shift_cols), dims=(-2, -1))
-                _clear_entering_cells(rolled, shift_rows, shift_cols)
+                _after_shift(rolled, shift_rows, shift_cols)
                 layers.copy_(rolled)
-        self._changed.copy_(_shifted_changes(self._changed, shift_rows, shift_cols))
         return 1
 
     def _inflate_variance(self, stamp_s: float) -> int:
@@ -439,8 +438,8 @@ class ElevationMap:
             scratch.weighted_height_sum,
             scratch.outlier_count,
             scratch.touched,
+            self._changed.view(-1).numpy(),
         )
-        self._changed.view(-1).numpy()[scratch.touched[: int(counts[6])]] = True
         return tuple(int(c) for c in counts)
 
     def _fuse_torch(
@@ -517,7 +516,7 @@ class ElevationMap:
 
 
 def _clear_entering_cells(
-    layers: torch.Tensor | npt.NDArray[np.floating], shift_rows: int, shift_cols: int
+    layers: torch.Tensor | npt.NDArray[np.generic], shift_rows: int, shift_cols: int
 ) -> None:
     """Set to NaN the rows and columns that a roll by (-shift_rows, -shift_cols) wrapped around."""
     if shift_cols > 0:
@@ -530,23 +529,26 @@ def _clear_entering_cells(
         layers[..., :-shift_rows, :] = math.nan
 
 
-def _shifted_changes(changed: torch.Tensor, shift_rows: int, shift_cols: int) -> torch.Tensor:
-    """The change record after a roll by (-shift_rows, -shift_cols) (|shifts| < side): entering
-    cells unmarked, and the cells along the side that left the map marked."""
-    rolled = torch.roll(changed, shifts=(-shift_rows, -shift_cols), dims=(-2, -1))
+def _after_shift(layers: torch.Tensor | npt.NDArray[np.generic], shift_rows: int, shift_cols: int) -> None:
+    """Fix up layers rolled by (-shift_rows, -shift_cols): float layers get NaN in the cells that
+    came into view; the bool change record gets those cells unmarked and the cells along the
+    side that left the map marked (their neighbourhood lost cells)."""
+    is_bool = layers.dtype == torch.bool if isinstance(layers, torch.Tensor) else layers.dtype == np.bool_
+    if not is_bool:
+        _clear_entering_cells(layers, shift_rows, shift_cols)
+        return
     if shift_cols > 0:
-        rolled[:, -shift_cols:] = False
-        rolled[:, :shift_cols] = True
+        layers[:, -shift_cols:] = False
+        layers[:, :shift_cols] = True
     elif shift_cols < 0:
-        rolled[:, :-shift_cols] = False
-        rolled[:, shift_cols:] = True
+        layers[:, :-shift_cols] = False
+        layers[:, shift_cols:] = True
     if shift_rows > 0:
-        rolled[-shift_rows:, :] = False
-        rolled[:shift_rows, :] = True
+        layers[-shift_rows:, :] = False
+        layers[:shift_rows, :] = True
     elif shift_rows < 0:
-        rolled[:-shift_rows, :] = False
-        rolled[shift_rows:, :] = True
-    return rolled
+        layers[:-shift_rows, :] = False
+        layers[shift_rows:, :] = True
 
 
 def _voxel_filter(
@@ -602,8 +604,11 @@ def _fuse_scan_kernel(
     weighted_height_sum: npt.NDArray[np.float64],
     outlier_count: npt.NDArray[np.int64],
     touched: npt.NDArray[np.int64],
+    changed: npt.NDArray[np.bool_],
 ) -> npt.NDArray[np.int64]:
     """One pass over the points (filter, gate against the prior, accumulate), then one over touched cells.
+
+    ``changed`` is set where a cell's elevation was written.
 
     Returns counts: non-finite, too close, out of map, height band, outliers, fused, cells updated.
     """
@@ -662,6 +667,7 @@ def _fuse_scan_kernel(
                 height = (prior_h * prior_precision + weighted_height_sum[cell]) / precision
             elevation[cell] = height
             variance[cell] = 1.0 / precision + outlier_variance * outlier_count[cell]
+            changed[cell] = True
         else:
             variance[cell] = np.float64(variance[cell]) + outlier_variance * outlier_count[cell]
         last_update[cell] = stamp
