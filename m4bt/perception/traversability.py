@@ -43,6 +43,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812 - the usual torch alias
 from torch import nn
@@ -184,7 +185,7 @@ class OnnxDense:
 
     def __call__(self, canvas: torch.Tensor) -> torch.Tensor:
         """T (h, w) of a canvas (1, 2, h + read - 1, w + read - 1) on CPU."""
-        inputs = {"canvas": canvas.contiguous().numpy()}
+        inputs = {"canvas": np.ascontiguousarray(canvas.numpy())}
         (traversability,) = self.session.run(["traversability"], inputs)
         return torch.from_numpy(traversability[0, 0])
 
@@ -326,7 +327,7 @@ def prepare_map(
     # Still unfilled (far from every known cell): the map's mean, i.e. 0 after the reference.
     filled = torch.where(pending, torch.zeros_like(filled), filled)
     canvas = torch.stack([filled / config.height_scale_m, mask])
-    known_in_patch = _window_sum(mask, geometry.patch, 0)[:rows, :cols].round()
+    known_in_patch = _window_sum(mask, geometry.patch, 0)[:rows, :cols].round_()
     usable = known & (known_in_patch >= config.min_known_fraction * geometry.patch**2)
     return PreparedMap(canvas, usable, reference, nonfinite_known)
 
@@ -335,7 +336,21 @@ def _window_sum(x: torch.Tensor, window: int, before: int) -> torch.Tensor:
     """Sum of ``x`` (H, W) over the ``window`` x ``window`` square that starts ``before`` cells above
     and left of each cell (zero outside), in float64 from a summed-area table; shape (H, W)."""
     rows, cols = x.shape
-    padded = F.pad(x.to(torch.float64), (before, window - 1 - before, before, window - 1 - before))
+    after = window - 1 - before
+    if x.device.type == "cpu":
+        # numpy on CPU: the same float64 sums, without torch's per-operation cost on small maps
+        # (on a busy machine torch's pad and cumsum took milliseconds each here).
+        padded_np = np.pad(x.detach().to(torch.float64).numpy(), ((before, after), (before, after)))
+        table_np = np.zeros((padded_np.shape[0] + 1, padded_np.shape[1] + 1))
+        np.cumsum(padded_np, axis=0, out=table_np[1:, 1:])
+        np.cumsum(table_np[1:, 1:], axis=1, out=table_np[1:, 1:])
+        return torch.from_numpy(
+            table_np[window : window + rows, window : window + cols]
+            - table_np[:rows, window : window + cols]
+            - table_np[window : window + rows, :cols]
+            + table_np[:rows, :cols]
+        )
+    padded = F.pad(x.to(torch.float64), (before, after, before, after))
     table = F.pad(padded.cumsum(0).cumsum(1), (1, 0, 1, 0))
     return (
         table[window : window + rows, window : window + cols]
