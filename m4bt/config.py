@@ -330,9 +330,10 @@ class TraversabilityConfig:
     """Trained weights (``torch.load(..., weights_only=True)``); empty: the file shipped in
     ``m4bt/data``."""
     runtime: str = "auto"
-    """What runs the dense network: 'torch', 'onnxruntime' (CPU only: the same graph built from
-    the weights, run by ONNX Runtime, about 1.5 x faster here), or 'auto' (onnxruntime on CPU,
-    torch on CUDA). Both give the same result to float rounding."""
+    """What runs the dense network: 'torch', 'onnxruntime' (CPU only, one thread: the same graph
+    built from the weights, run by ONNX Runtime, faster than torch on one thread here), or
+    'auto' (onnxruntime on CPU when perception runs one intra-op thread, else torch). Both give
+    the same result to float rounding."""
     capability: CapabilityConfig = field(default_factory=CapabilityConfig)
     training: TraversabilityTrainingConfig = field(default_factory=TraversabilityTrainingConfig)
 

@@ -169,10 +169,12 @@ class OnnxDense:
 
     The graph is built directly from the network's weights (no export step): the same
     convolutions, dilations and poolings, with any canvas size. ``threads`` is ONNX Runtime's
-    intra-op thread count.
+    intra-op thread count: keep it at 1. With 2 (onnxruntime 1.32, this CPU) about one session
+    in three gave a wrong value at one cell of the test map (0.002 off), which one thread never
+    did; the bench still times 2 threads.
     """
 
-    def __init__(self, net: TraversabilityNet, threads: int) -> None:
+    def __init__(self, net: TraversabilityNet, threads: int = 1) -> None:
         import onnxruntime  # imported here: only this runtime needs it
 
         options = onnxruntime.SessionOptions()
@@ -429,8 +431,8 @@ class TraversabilityEstimator:
     ``weights`` defaults to ``config.weights_path`` or, if that is empty, the shipped file.
     The network runs in eval mode without gradients on ``device`` (default: CUDA when
     available, else CPU); give it the map's device, so that no layer is copied. ``runtime``
-    overrides ``config.runtime`` (what runs the dense network, see :func:`resolve_runtime`); ONNX
-    Runtime takes torch's intra-op thread count at the first inference (the pipeline sets it). The reference
+    overrides ``config.runtime`` (what runs the dense network, see :func:`resolve_runtime` and
+    :meth:`_dense`). The reference
     :meth:`infer_patches` always runs in torch.
     """
 
@@ -451,10 +453,12 @@ class TraversabilityEstimator:
         if self.device.type == "cpu":
             self.net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.geometry = self.net.geometry
-        self.runtime = resolve_runtime(config.runtime if runtime is None else runtime, self.device)
-        """What runs the dense network: 'torch' or 'onnxruntime'."""
+        requested = config.runtime if runtime is None else runtime
+        self.runtime = resolve_runtime(requested, self.device)
+        """What runs the dense network: 'torch' or 'onnxruntime' (see :meth:`_dense`)."""
+        self._auto_runtime = requested == "auto"
         self._onnx: OnnxDense | None = None
-        """Built at the first inference, with torch's intra-op thread count at that time."""
+        """Built at the first inference."""
         self.last_evaluated_cells = 0
         """Cells the network evaluated in the last :meth:`infer` (the box around the cells to compute)."""
         self.nonfinite_known_total = 0
@@ -512,17 +516,28 @@ class TraversabilityEstimator:
         self.last_evaluated_cells = (r1 - r0) * (c1 - c0)
         span = self.geometry.read - 1
         canvas = prepared.canvas[:, r0 : r1 + span, c0 : c1 + span][None]
-        if self.runtime == "onnxruntime":
-            if self._onnx is None:
-                self._onnx = OnnxDense(self.net, torch.get_num_threads())
-            traversability = self._onnx(canvas)
-        else:
-            if self.device.type == "cpu":
-                canvas = canvas.contiguous(memory_format=torch.channels_last)
-            traversability = torch.sigmoid(self.net.dense(canvas)[0])
+        traversability = self._dense(canvas)
         box = result[r0:r1, c0:c1]
         result[r0:r1, c0:c1] = torch.where(evaluate[r0:r1, c0:c1], traversability, box)
         return result
+
+    def _dense(self, canvas: torch.Tensor) -> torch.Tensor:
+        """T (h, w) of a canvas (1, 2, h + read - 1, w + read - 1) by the chosen runtime.
+
+        ONNX Runtime runs single-threaded (see :class:`OnnxDense`). So with 'auto', the first
+        inference keeps it only when torch has one intra-op thread (what the pipeline sets on two
+        cores); with more, torch's threads run the network instead.
+        """
+        if self.runtime == "onnxruntime" and self._onnx is None:
+            if self._auto_runtime and torch.get_num_threads() > 1:
+                self.runtime = "torch"
+            else:
+                self._onnx = OnnxDense(self.net)
+        if self._onnx is not None:
+            return self._onnx(canvas)
+        if self.device.type == "cpu":
+            canvas = canvas.contiguous(memory_format=torch.channels_last)
+        return torch.sigmoid(self.net.dense(canvas)[0])
 
     def reach_cells(self) -> tuple[int, int]:
         """How far a cell's inputs reach: (before, after) in cells, the same along rows and columns.

@@ -176,13 +176,27 @@ def test_onnx_runtime_and_torch_give_the_same_map(obstacle_map: ElevationMap) ->
         runtime: TraversabilityEstimator(CONFIG.traversability, device="cpu", runtime=runtime)
         for runtime in ("torch", "onnxruntime")
     }
-    assert TraversabilityEstimator(CONFIG.traversability, device="cpu").runtime == "onnxruntime"
     results = {runtime: estimator.infer(elevation, valid) for runtime, estimator in by_runtime.items()}
+    assert by_runtime["onnxruntime"].runtime == "onnxruntime"
     judged = ~torch.isnan(results["torch"])
     assert torch.equal(judged, ~torch.isnan(results["onnxruntime"])) and int(judged.sum()) > 5000
     assert float((results["torch"] - results["onnxruntime"])[judged].abs().max()) <= 1e-5
     with pytest.raises(ValueError, match="runtime"):
         TraversabilityEstimator(CONFIG.traversability, device="cpu", runtime="tensorrt")
+
+
+def test_auto_runtime_is_onnx_runtime_with_one_thread_and_torch_with_more(obstacle_map: ElevationMap) -> None:
+    before = torch.get_num_threads()
+    chosen = {}
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            estimator = TraversabilityEstimator(CONFIG.traversability, device="cpu")
+            estimator.infer(obstacle_map.elevation, obstacle_map.valid)
+            chosen[threads] = estimator.runtime
+    finally:
+        torch.set_num_threads(before)
+    assert chosen == {1: "onnxruntime", 2: "torch"}
 
 
 def test_heights_count_only_relative_to_the_centre(
