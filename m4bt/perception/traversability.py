@@ -169,9 +169,9 @@ class OnnxDense:
 
     The graph is built directly from the network's weights (no export step): the same
     convolutions, dilations and poolings, with any canvas size. ``threads`` is ONNX Runtime's
-    intra-op thread count: keep it at 1. With 2 (onnxruntime 1.32, this CPU) about one session
-    in three gave a wrong value at one cell of the test map (0.002 off), which one thread never
-    did; the bench still times 2 threads.
+    intra-op thread count: keep it at 1. With 2 (onnxruntime 1.32, this CPU, under heavy load)
+    4 of about 25 sessions gave a wrong value at one cell of the test map (0.002 off), which one
+    thread never did; the bench still times 2 threads.
     """
 
     def __init__(self, net: TraversabilityNet, threads: int = 1) -> None:
