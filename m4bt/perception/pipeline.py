@@ -10,6 +10,7 @@ itself is called from one thread at a time.
 from __future__ import annotations
 
 import math
+import os
 from typing import Protocol
 
 import torch
@@ -23,11 +24,30 @@ from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.types import CostGrid
 
 
+def perception_threads(requested: int) -> int:
+    """Intra-op threads for perception: ``requested`` when > 0, else half the CPUs this process
+    may run on (its affinity), at least 1 (see ``PerceptionConfig.torch_threads``)."""
+    if requested > 0:
+        return requested
+    return max(1, len(os.sched_getaffinity(0)) // 2)
+
+
 class TraversabilityModel(Protocol):
     """What the pipeline needs from a traversability estimator."""
 
-    def infer(self, elevation: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """T in [0, 1] (H, W) for an elevation layer (H, W, NaN unknown) and its known mask; NaN unknown."""
+    def infer(
+        self,
+        elevation: torch.Tensor,
+        valid: torch.Tensor,
+        changed: torch.Tensor | None = None,
+        previous: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """T in [0, 1] (H, W) for an elevation layer (H, W, NaN unknown) and its known mask; NaN unknown.
+
+        ``changed`` (H, W) bool, when given, marks the cells whose elevation or known state
+        changed since the map that gave ``previous`` (the model's last result, same cell frame).
+        A model may use them to recompute only what those cells reach, or ignore them.
+        """
         ...
 
 
@@ -37,8 +57,8 @@ class PerceptionPipeline:
     ``config.perception.traversability_period_s`` > 0 refreshes traversability and the costmap
     at most that often (by scan stamps); every accepted scan is fused. ``device`` overrides
     ``config.perception.device``; ``model`` defaults to the shipped CNN; ``timer`` (default:
-    the wall clock) only measures :attr:`last_timings`. ``config.perception.torch_threads`` > 0
-    sets torch's intra-op threads for the process.
+    the wall clock) only measures :attr:`last_timings`. torch's intra-op threads for the process
+    become :func:`perception_threads` of ``config.perception.torch_threads``.
     """
 
     def __init__(
@@ -49,8 +69,7 @@ class PerceptionPipeline:
         timer: Clock | None = None,
     ) -> None:
         self.config = config
-        if config.perception.torch_threads > 0:
-            torch.set_num_threads(config.perception.torch_threads)
+        torch.set_num_threads(perception_threads(config.perception.torch_threads))
         self.device = resolve_device(device if device is not None else config.perception.device)
         self.elevation_map = ElevationMap(config.elevation_map, self.device)
         self.model = (
@@ -80,7 +99,16 @@ class PerceptionPipeline:
         if accepted and frame.stamp_s - self._last_refresh_s >= period_s:
             self._last_refresh_s = frame.stamp_s
             elevation_map = self.elevation_map
-            traversability = self.model.infer(elevation_map.elevation, elevation_map.valid)
+            changed = elevation_map.take_changed()
+            if self.config.perception.incremental_traversability:
+                traversability = self.model.infer(
+                    elevation_map.elevation,
+                    elevation_map.valid,
+                    changed=changed,
+                    previous=elevation_map.traversability,
+                )
+            else:
+                traversability = self.model.infer(elevation_map.elevation, elevation_map.valid)
             elevation_map.set_traversability(traversability)
             self._synchronise()
             inferred_s = self._timer.now()
