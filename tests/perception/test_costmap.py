@@ -208,3 +208,22 @@ def test_a_crop_that_leaves_nothing_is_a_clear_error() -> None:
     costmap = warmed_up(edge_buffer_m=2.5)
     with pytest.raises(ValueError, match="leaves nothing"):
         costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M)
+
+
+def test_clearing_round_a_point_sets_those_cells_back_to_the_initial_cost() -> None:
+    costmap = make_costmap()
+    for _ in range(21):
+        costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M)
+    before = costmap.grid()
+    written = before.data != 50
+    assert written.any()
+    cleared = costmap.clear_within(0.0, 0.0, 0.5)
+    after = costmap.grid()
+    assert after is not before  # a new snapshot: readers see the change
+    xs = after.origin_x_m + (np.arange(after.shape[1]) + 0.5) * after.resolution_m
+    ys = after.origin_y_m + (np.arange(after.shape[0]) + 0.5) * after.resolution_m
+    inside = np.hypot(xs[None, :], ys[:, None]) <= 0.5
+    assert cleared == int(inside.sum()) > 0
+    assert (after.data[inside] == 50).all()
+    assert np.array_equal(after.data[~inside], before.data[~inside])
+    assert costmap.clear_within(400.0, 0.0, 1.0) == 0  # off the grid: nothing

@@ -445,3 +445,19 @@ def test_auto_backend_is_the_compiled_kernel_on_cpu() -> None:
     assert make_map("torch").fusion_backend == "torch"
     with pytest.raises(ValueError, match="only on CPU"):
         ElevationMap(ElevationMapConfig(fusion_backend="numba"), device="meta")
+
+
+def test_clearing_forgets_the_cells_and_marks_them_changed() -> None:
+    elevation_map = make_map()
+    points = np.array([[0.5, 0.0, 0.05], [2.0, 0.0, 0.1]], dtype=np.float32)
+    elevation_map.update(points, SENSOR, Pose2D(0.0, 0.0, 0.0), 1.0)
+    elevation_map.take_changed()
+    cleared = elevation_map.clear_within(0.5, 0.0, 0.3)
+    layers = elevation_map.snapshot()
+    row, col = elevation_map.world_to_cell(0.5, 0.0)
+    far_row, far_col = elevation_map.world_to_cell(2.0, 0.0)
+    assert cleared > 0 and not layers.valid[row, col] and layers.valid[far_row, far_col]
+    changed = elevation_map.take_changed()
+    assert changed[row, col] and not changed[far_row, far_col]
+    elevation_map.update(points, SENSOR, Pose2D(0.0, 0.0, 0.0), 2.0)  # observed afresh
+    assert elevation_map.snapshot().valid[row, col]
