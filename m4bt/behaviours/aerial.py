@@ -31,6 +31,17 @@ def _future_succeeded(future: Future[bool]) -> bool:
     return not future.cancelled() and future.exception() is None and future.result() is True
 
 
+def _failure_reason(future: Future[bool], default: ReasonCode) -> ReasonCode:
+    """The reason code that a failed future's exception carries (its ``reason``), else ``default``.
+
+    A transform refused while the wheels move or a flight failsafe (``m4bt.hardware.flight``)
+    so reaches the mission result under its own code.
+    """
+    error = None if future.cancelled() else future.exception()
+    reason = getattr(error, "reason", None)
+    return reason if isinstance(reason, ReasonCode) and reason is not ReasonCode.CANCELED else default
+
+
 @behaviour(
     "TransformTo",
     params={"mode": ParamSpec(str, doc="target locomotion mode", choices=tuple(m.value for m in Mode))},
@@ -40,7 +51,8 @@ class TransformTo(Leaf):
     """Fold the appendages into ``mode``; SUCCESS when done (at once if already in it).
 
     Fails with TRANSFORM_TIMEOUT when the robot reports failure (the future resolves
-    False or raises) or when ``morphology.transform_timeout_s`` of clock time has passed.
+    False or raises; an exception's own reason code, e.g. TRANSFORM_REFUSED, is kept) or
+    when ``morphology.transform_timeout_s`` of clock time has passed.
     Halting cancels the transform future.
     """
 
@@ -62,7 +74,7 @@ class TransformTo(Leaf):
             self.write("robot_mode", self.target)
             return Status.SUCCESS
         if future.done():
-            return self.fail(ReasonCode.TRANSFORM_TIMEOUT)
+            return self.fail(_failure_reason(future, ReasonCode.TRANSFORM_TIMEOUT))
         if self.elapsed(self._started_s, self.config.morphology.transform_timeout_s):
             future.cancel()
             return self.fail(ReasonCode.TRANSFORM_TIMEOUT)
@@ -100,7 +112,9 @@ class FlyTo(Leaf):
             return self.fail(ReasonCode.FLIGHT_FAILED)
         if not future.done():
             return Status.RUNNING
-        return Status.SUCCESS if _future_succeeded(future) else self.fail(ReasonCode.FLIGHT_FAILED)
+        if _future_succeeded(future):
+            return Status.SUCCESS
+        return self.fail(_failure_reason(future, ReasonCode.FLIGHT_FAILED))
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID and self._future is not None:

@@ -162,6 +162,7 @@ class GroundDrive:
         self._measured = WheelSpeeds(0.0, 0.0)
         self._goal_units: tuple[int, ...] = (0, 0, 0, 0)
         self._listeners: list[Callable[[OdometryEstimate], None]] = []
+        self._cycle_hooks: list[Callable[[], None]] = []
         self._timing = _Timing()
         self._stop_event = threading.Event()
         self._thread: threading.Thread | None = None
@@ -252,6 +253,12 @@ class GroundDrive:
         """Call ``listener`` from the loop thread with every new odometry estimate (50 Hz)."""
         with self._lock:
             self._listeners.append(listener)
+
+    def add_cycle_hook(self, hook: Callable[[], None]) -> None:
+        """Call ``hook`` from the loop thread after every cycle (other servos on the same bus, e.g.
+        :meth:`~m4bt.hardware.morphology.Morphology.poll`); its exceptions are logged, not raised."""
+        with self._lock:
+            self._cycle_hooks.append(hook)
 
     def wheels_moving(self) -> bool:
         """True while a wheel is commanded or measured above the RPM deadband."""
@@ -417,6 +424,11 @@ class GroundDrive:
                     self._failed(
                         "internal", "internal error in the drive cycle (see the log)", self._clock.now()
                     )
+            for hook in self._cycle_hooks:
+                try:
+                    hook()
+                except Exception:
+                    log.exception("drive cycle hook failed")
             next_s += period_s
             if self._wall.now() > next_s + period_s:
                 self._timing.overruns += 1

@@ -18,7 +18,8 @@ stuffing, CRC) runs in tests and bench runs without hardware. It implements:
   written to the watchdog;
 * Shutdown: a hardware error covered by Shutdown(63) turns the torque off, sets the Alert bit
   in every status packet, and only REBOOT clears it;
-* fault injection: no reply, corrupted CRC, delayed reply, a hardware error, a disconnect.
+* fault injection: no reply, corrupted CRC, delayed reply, a hardware error, a disconnect, a
+  stalled joint (position mode holds where it is, still Moving).
 
 It runs in a thread (:meth:`DynamixelEmulator.start`) or as ``m4bt dxl-emulator``.
 """
@@ -282,6 +283,8 @@ class EmulatedServo:
         self._watchdog_tripped = False
         self._last_packet_s = now_s
         self._updated_s = now_s
+        self.stalled = False
+        """A blocked joint (:attr:`FaultKind.STALL`): position mode does not move."""
         self.goal_velocity_log: deque[tuple[float, int]] = deque(maxlen=4096)
         """(time, value) of every accepted Goal Velocity write."""
 
@@ -377,6 +380,9 @@ class EmulatedServo:
         max_rpm = self._drive.motor_max_rpm
         mode = self.value("operating_mode")
         if self.torque_enabled and mode in _POSITION_MODES and not self._watchdog_tripped:
+            if self.stalled:
+                self._velocity_rpm = 0.0
+                return
             profile_rpm = self.value("profile_velocity") * unit
             speed_rpm = min(profile_rpm, max_rpm) if profile_rpm > 0 else max_rpm
             goal_revs = self.value("goal_position") / self._drive.encoder_pulses_per_rev
@@ -536,6 +542,8 @@ class FaultKind(enum.Enum):
     """Servos raise ``dxl_emulator.injected_hardware_error`` (Shutdown: torque off, Alert bit)."""
     DISCONNECT = "disconnect"
     """The pty is hung up (an unplugged USB adapter); clearing it opens a new one at ``link_path``."""
+    STALL = "stall"
+    """In position mode the servos stop where they are (a blocked joint): Moving stays 1, no error."""
 
 
 class DynamixelEmulator:
@@ -670,6 +678,9 @@ class DynamixelEmulator:
                     self._servos[dxl_id].raise_hardware_error(
                         self.config.dxl_emulator.injected_hardware_error
                     )
+            elif kind is FaultKind.STALL:
+                for dxl_id in targets:
+                    self._servos[dxl_id].stalled = True
             elif kind is FaultKind.DISCONNECT:
                 self._close_pty()
                 self._outbox.clear()
@@ -685,6 +696,8 @@ class DynamixelEmulator:
                 self._servos[dxl_id].reboot(now)
             if FaultKind.DISCONNECT in self._faults:
                 self._open_pty()
+            for dxl_id in self._faults.get(FaultKind.STALL, set()):
+                self._servos[dxl_id].stalled = False
             self._faults.clear()
         os.write(self._wake_write, b"x")
 

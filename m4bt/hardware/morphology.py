@@ -15,6 +15,7 @@ import math
 import threading
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future
+from dataclasses import dataclass
 
 from m4bt.clock import Clock
 from m4bt.config import MorphologyConfig
@@ -75,12 +76,29 @@ def validate_morphology_config(config: MorphologyConfig) -> None:
             raise ValueError(f"morphology.{name} must be a positive number, found {value!r}")
 
 
+@dataclass
+class _Job:
+    """One transform in progress: its future, goal positions (pulses) and deadline (clock s)."""
+
+    future: Future[bool]
+    to_mode: Mode
+    goals: dict[int, int]
+    deadline_s: float
+    written: bool = False
+    last_error: str = ""
+
+
 class Morphology:
     """The appendage joints on a Dynamixel bus (shared with the drive; the bus serialises access).
 
     ``wheels_moving`` tells whether the wheels turn (``GroundDrive.wheels_moving``): a
-    transform is refused while they do. ``clock`` decides the transform timeout; polling is
-    paced in real time.
+    transform is refused while they do. ``clock`` decides the transform timeout.
+
+    A transform advances by :meth:`poll`, one bus read (and the goal write) at a time, at
+    most every ``poll_period_s``. By default a worker thread of its own calls it; with
+    ``external_loop`` the owner calls :meth:`poll` from its loop (the drive's 50 Hz cycle,
+    :meth:`~m4bt.hardware.drive.GroundDrive.add_cycle_hook`), which then also refreshes the
+    joint angles between transforms.
     """
 
     def __init__(
@@ -89,16 +107,20 @@ class Morphology:
         bus: DynamixelBus,
         clock: Clock,
         wheels_moving: Callable[[], bool],
+        external_loop: bool = False,
     ) -> None:
         validate_morphology_config(config)
         self._config = config
         self._bus = bus
         self._clock = clock
         self._wheels_moving = wheels_moving
+        self._external_loop = external_loop
         self._ids = list(config.joint_ids)
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._mode: Mode | None = None
-        self._busy = False
+        self._job: _Job | None = None
+        self._positions: dict[int, int] | None = None
+        self._next_poll_s = -math.inf
         self._cancel = threading.Event()
         self._worker: threading.Thread | None = None
 
@@ -131,8 +153,9 @@ class Morphology:
             replies = self._bus.sync_read(MOVING.address, _STATUS_LENGTH, self._ids)
         except BusError as error:
             raise MorphologyStartupError(f"reading the joints failed: {error}") from error
-        positions = self._positions(replies)
+        positions = self._read_positions(replies)
         with self._lock:
+            self._positions = positions
             self._mode = next(
                 (mode for mode in Mode if self._arrived(positions, self._goals(mode))),
                 None,
@@ -154,18 +177,25 @@ class Morphology:
         with self._lock:
             return self._mode
 
+    def angles_deg(self) -> dict[int, float] | None:
+        """Each joint's Present Position as last read, degrees in [0, 360) by ID (None before start)."""
+        with self._lock:
+            if self._positions is None:
+                return None
+            return {i: self._degrees(pulses) for i, pulses in self._positions.items()}
+
     @property
     def busy(self) -> bool:
         """True while a transform is in progress."""
         with self._lock:
-            return self._busy
+            return self._job is not None
 
     def transform(self, to_mode: Mode) -> Future[bool]:
         """Start moving the joints to ``to_mode``; never blocks. See the module docstring for the outcome."""
         future: Future[bool] = Future()
         future.set_running_or_notify_cancel()
         with self._lock:
-            if self._busy:
+            if self._job is not None:
                 future.set_exception(
                     TransformError(ReasonCode.TRANSFORM_REFUSED, "a transform is in progress")
                 )
@@ -177,13 +207,14 @@ class Morphology:
                     )
                 )
                 return future
-            self._busy = True
+            deadline_s = self._clock.now() + self._config.transform_timeout_s
+            self._job = _Job(future, to_mode, self._goals(to_mode), deadline_s)
             self._mode = None
+            self._next_poll_s = -math.inf
             self._cancel.clear()
-        self._worker = threading.Thread(
-            target=self._run, args=(future, to_mode), name=f"transform-{to_mode.value}", daemon=True
-        )
-        self._worker.start()
+        if not self._external_loop:
+            self._worker = threading.Thread(target=self._run, name=f"transform-{to_mode.value}", daemon=True)
+            self._worker.start()
         return future
 
     def cancel(self) -> None:
@@ -192,54 +223,69 @@ class Morphology:
         worker = self._worker
         if worker is not None and worker is not threading.current_thread():
             worker.join(timeout=2.0)
+        with self._lock:
+            job, self._job = self._job, None
+        if job is not None and not job.future.done():
+            job.future.set_exception(TransformError(ReasonCode.CANCELED, "transform canceled"))
 
-    def _run(self, future: Future[bool], to_mode: Mode) -> None:
-        goals = self._goals(to_mode)
-        deadline = self._clock.now() + self._config.transform_timeout_s
-        written, positions, last_error = False, dict.fromkeys(self._ids, 0), ""
-        try:
-            while True:
-                try:
-                    if not written:
-                        self._bus.sync_write(GOAL_POSITION, goals)
-                        written = True
-                    replies = self._bus.sync_read(MOVING.address, _STATUS_LENGTH, self._ids)
-                    positions = self._positions(replies)
-                    moving = any(replies[i].unsigned(0, MOVING.size) for i in self._ids)
-                    if not moving and self._arrived(positions, goals):
-                        with self._lock:
-                            self._mode = to_mode
-                        future.set_result(True)
-                        return
-                except BusError as error:
-                    last_error = f" (last bus error: {error})"
-                if self._clock.now() >= deadline:
-                    far = ", ".join(
-                        f"{i}: {self._degrees(positions[i]):.1f} deg (goal {self._degrees(goals[i]):.1f})"
-                        for i in self._ids
-                        if not self._within(positions[i], goals[i])
-                    )
-                    future.set_exception(
-                        TransformError(
-                            ReasonCode.TRANSFORM_TIMEOUT,
-                            f"joints not in {to_mode.value} position after "
-                            f"{self._config.transform_timeout_s} s: {far or 'still moving'}{last_error}",
-                        )
-                    )
+    def _run(self) -> None:
+        while self.busy:
+            self.poll()
+            if self._cancel.wait(self._config.poll_period_s):
+                return
+
+    def poll(self) -> None:
+        """One step: write the goals of a new transform, read the joints, settle the transform's outcome.
+
+        Does nothing when called sooner than ``poll_period_s`` after the last read. Bus errors
+        are kept for the timeout's message, never raised.
+        """
+        with self._lock:
+            now = self._clock.now()
+            if now < self._next_poll_s:
+                return
+            self._next_poll_s = now + self._config.poll_period_s
+            job = self._job
+            moving = True
+            try:
+                if job is not None and not job.written:
+                    self._bus.sync_write(GOAL_POSITION, job.goals)
+                    job.written = True
+                replies = self._bus.sync_read(MOVING.address, _STATUS_LENGTH, self._ids)
+                self._positions = self._read_positions(replies)
+                moving = any(replies[i].unsigned(0, MOVING.size) for i in self._ids)
+            except BusError as error:
+                if job is None:
+                    log.debug("reading the joints failed: %s", error)
                     return
-                if self._cancel.wait(self._config.poll_period_s):
-                    future.set_exception(TransformError(ReasonCode.CANCELED, "transform canceled"))
-                    return
-        finally:
-            with self._lock:
-                self._busy = False
+                job.last_error = f" (last bus error: {error})"
+            if job is None:
+                return
+            positions = self._positions or dict.fromkeys(self._ids, 0)
+            if job.written and not moving and self._arrived(positions, job.goals):
+                self._mode, self._job = job.to_mode, None
+                job.future.set_result(True)
+            elif self._clock.now() >= job.deadline_s:
+                far = ", ".join(
+                    f"{i}: {self._degrees(positions[i]):.1f} deg (goal {self._degrees(job.goals[i]):.1f})"
+                    for i in self._ids
+                    if not self._within(positions[i], job.goals[i])
+                )
+                self._job = None
+                job.future.set_exception(
+                    TransformError(
+                        ReasonCode.TRANSFORM_TIMEOUT,
+                        f"joints not in {job.to_mode.value} position after "
+                        f"{self._config.transform_timeout_s} s: {far or 'still moving'}{job.last_error}",
+                    )
+                )
 
     def _goals(self, mode: Mode) -> dict[int, int]:
         angles = self._config.ground_angles_deg if mode is Mode.GROUND else self._config.aerial_angles_deg
         pulses = self._config.joint_pulses_per_rev
         return {i: min(round(a / 360.0 * pulses), pulses - 1) for i, a in zip(self._ids, angles, strict=True)}
 
-    def _positions(self, replies: Mapping[int, StatusReply]) -> dict[int, int]:
+    def _read_positions(self, replies: Mapping[int, StatusReply]) -> dict[int, int]:
         offset = PRESENT_POSITION.address - MOVING.address
         return {i: replies[i].int32(offset) for i in self._ids}
 

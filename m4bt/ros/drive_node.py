@@ -7,6 +7,15 @@ the wheel odometry on ``/odom`` (``nav_msgs/Odometry``, odom -> base_link) once 
 cycle, the same transform on ``/tf`` when ``tf2_msgs`` is installed, and the drive's health
 as JSON on ``/m4bt/drive/health`` every ``ros.health_period_s``.
 
+The transform joints (``morphology.joint_ids``) share the bus, the port and the 50 Hz loop:
+:class:`~m4bt.hardware.morphology.Morphology` moves them in Position Control Mode, stepped
+by the drive loop, and the node serves the transform requests of the ROS backend
+(:mod:`m4bt.ros.robot_commands`; flights are ``m4bt ros flight``'s). A transform is refused
+(TRANSFORM_REFUSED) while the wheels move; ``/cmd_vel`` is ignored (and counted) while one
+runs; one not done in ``morphology.transform_timeout_s`` fails with TRANSFORM_TIMEOUT. The
+joint angles go to ``/joint_states`` (``sensor_msgs/JointState``, radians) at the drive rate
+and into the health report. ``--no-joints`` drives the wheels alone.
+
 Each command is dated by its DDS source timestamp (``ros.cmd_vel_age_from_source_stamp``):
 its age when it arrives is subtracted from the drive's own monotonic clock, so a command that
 reaches the node late (the process stalled, DDS retransmitted it) is as old as it really is
@@ -28,6 +37,7 @@ import sys
 import threading
 from collections import deque
 from collections.abc import Callable, Mapping
+from concurrent.futures import Future
 from typing import Any, TypedDict, cast
 
 import numpy as np
@@ -37,20 +47,24 @@ from rclpy.clock import Clock as RclpyClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.publisher import Publisher
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from m4bt.clock import WallClock
 from m4bt.config import M4Config
 from m4bt.hardware.drive import DriveHealth, DriveStartupError, GroundDrive
 from m4bt.hardware.dynamixel import DynamixelBus
-from m4bt.hardware.kinematics import OdometryEstimate
+from m4bt.hardware.kinematics import MOTOR_NAMES, OdometryEstimate
+from m4bt.hardware.morphology import Morphology, MorphologyStartupError, TransformError
 from m4bt.ros import topics
 from m4bt.ros.clock import RosClock
 from m4bt.ros.conversions import Odometry2D, odometry_from_2d, quaternion_from_yaw, twist_to_twist2d
 from m4bt.ros.drops import DropCounter
 from m4bt.ros.node_main import add_node_arguments, run_node, split_ros_arguments
 from m4bt.ros.qos import command_qos, state_qos
+from m4bt.ros.robot_commands import RobotCommandServer
 from m4bt.ros.runtime import RosRuntime
+from m4bt.types import Mode, ReasonCode
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +73,7 @@ _AGES_KEPT = 200
 HAS_TF2_MSGS = importlib.util.find_spec("tf2_msgs") is not None
 """odom -> base_link goes to ``/tf`` only when tf2_msgs is installed (the PyPI wheels lack it)."""
 
-CONFIG_SECTIONS = ("drive", "ros")
+CONFIG_SECTIONS = ("drive", "morphology", "ros")
 """Configuration sections that the drive node declares as ROS parameters."""
 
 
@@ -72,6 +86,39 @@ class MessageInfo(TypedDict):
     """When DDS received it here, ns of system time."""
 
 
+JOINT_NAMES = tuple(f"{name.replace('-', '_')}_fold_joint" for name in MOTOR_NAMES)
+"""``/joint_states`` names of four transform joints, in ``morphology.joint_ids`` order (another
+count of joints is named ``fold_joint_ID``)."""
+COMMAND_PERIOD_S = 0.02
+"""How often the node publishes the feedback of finished transform requests."""
+
+
+class JointsOnBus:
+    """The transform requests' target on the robot: the joints beside the wheels on one bus.
+
+    :meth:`mode` is the mode the joints last reached (between modes, the one before: ground
+    until a transform has completed, when the joints started in neither position).
+    """
+
+    def __init__(self, morphology: Morphology) -> None:
+        self._morphology = morphology
+        self._last_mode = morphology.mode() or Mode.GROUND
+
+    def mode(self) -> Mode:
+        reached = self._morphology.mode()
+        if reached is not None:
+            self._last_mode = reached
+        return self._last_mode
+
+    def transform(self, to_mode: Mode) -> Future[bool]:
+        return self._morphology.transform(to_mode)
+
+    def fly_to(self, x: float, y: float) -> Future[bool]:
+        future: Future[bool] = Future()
+        future.set_exception(TransformError(ReasonCode.FLIGHT_FAILED, "the drive node does not fly"))
+        return future
+
+
 class DriveNode:
     """The ROS side of a started :class:`GroundDrive`: ``/cmd_vel`` in; ``/odom``, ``/tf``, health out.
 
@@ -79,8 +126,17 @@ class DriveNode:
     ``node`` is spun by its owner (a :class:`~m4bt.ros.runtime.RosRuntime`).
     """
 
-    def __init__(self, node: Node, drive: GroundDrive, drive_clock: WallClock, config: M4Config) -> None:
+    def __init__(
+        self,
+        node: Node,
+        drive: GroundDrive,
+        drive_clock: WallClock,
+        config: M4Config,
+        morphology: Morphology | None = None,
+    ) -> None:
         self._node = node
+        self._morphology = morphology
+        self.commands_during_transform = 0
         self._drive = drive
         self._drive_clock = drive_clock
         self._config = config
@@ -106,12 +162,22 @@ class DriveNode:
         node.create_subscription(Twist, topics.CMD_VEL, on_cmd_vel, command_qos(config.ros))
         node.create_timer(config.ros.health_period_s, self.publish_health)
         drive.add_odometry_listener(self._on_odometry)
+        self._joint_publisher: Publisher | None = None
+        if morphology is not None:
+            self._joint_publisher = node.create_publisher(
+                JointState, topics.JOINT_STATES, state_qos(config.ros)
+            )
+            server = RobotCommandServer(node, config.ros, JointsOnBus(morphology), actions=("transform",))
+            node.create_timer(COMMAND_PERIOD_S, server.poll)
 
     def _on_cmd_vel(self, msg: Twist, info: MessageInfo) -> None:
         twist = twist_to_twist2d(msg, self.drops)
         if twist is None:
             return
         self.commands_received += 1
+        if self._morphology is not None and self._morphology.busy:
+            self.commands_during_transform += 1
+            return
         measured_s = (self._system_clock.now().nanoseconds - info["source_timestamp"]) * 1e-9
         self._ages_ms.append(measured_s * 1e3)
         age_s = 0.0
@@ -149,6 +215,19 @@ class DriveNode:
             transform.transform.translation.y = estimate.pose.y
             transform.transform.rotation = quaternion_from_yaw(estimate.pose.yaw)
             self._tf_publisher.publish(TFMessage(transforms=[transform]))
+        self._publish_joints(msg.header.stamp)
+
+    def _publish_joints(self, stamp: Any) -> None:
+        angles = None if self._morphology is None else self._morphology.angles_deg()
+        if self._joint_publisher is None or angles is None:
+            return
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.name = (
+            list(JOINT_NAMES) if len(angles) == len(JOINT_NAMES) else [f"fold_joint_{i}" for i in angles]
+        )
+        msg.position = [math.radians(degrees) for degrees in angles.values()]
+        self._joint_publisher.publish(msg)
 
     def health(self) -> dict[str, Any]:
         """The drive's health, the commands taken and dropped and the odometry sent, as JSON data."""
@@ -159,6 +238,19 @@ class DriveNode:
             "cmd_vel_dropped": self.drops.counts,
             "odometry_published": self.odometry_published,
             "tf_published": self._tf_publisher is not None,
+            "cmd_vel_ignored_while_transforming": self.commands_during_transform,
+            "joints": self._joints_health(),
+        }
+
+    def _joints_health(self) -> dict[str, Any] | None:
+        if self._morphology is None:
+            return None
+        mode = self._morphology.mode()
+        angles = self._morphology.angles_deg() or {}
+        return {
+            "mode": None if mode is None else mode.value,
+            "transforming": self._morphology.busy,
+            "angles_deg": {str(dxl_id): round(degrees, 2) for dxl_id, degrees in angles.items()},
         }
 
     def publish_health(self) -> None:
@@ -192,8 +284,14 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="m4bt ros drive",
         description="The ground drive as a ROS 2 node (dyn4wd_gs): /cmd_vel (geometry_msgs/Twist) drives "
-        "the four Dynamixel wheel servos; publishes /odom at the drive rate, odom -> base_link on /tf "
+        "the four Dynamixel wheel servos; the transform joints on the same bus serve the executive's "
+        "transform requests; publishes /odom at the drive rate, /joint_states, odom -> base_link on /tf "
         "(when tf2_msgs is installed) and /m4bt/drive/health (JSON).",
+    )
+    parser.add_argument(
+        "--no-joints",
+        action="store_true",
+        help="drive the wheels only: no transform joints on the bus, transform requests not served",
     )
     parser.add_argument("--port", default=None, help="serial device (default: drive.port)")
     parser.add_argument("--baud", type=int, default=None, help="baud rate (default: drive.baud_rate)")
@@ -210,11 +308,18 @@ def main(argv: list[str]) -> int:
         bus = DynamixelBus.from_config(drive_config)
         clock = WallClock()
         drive = GroundDrive(drive_config, bus, clock)
-        node = DriveNode(ros.node, drive, clock, config)
+        morphology = None
+        if not args.no_joints:
+            morphology = Morphology(config.morphology, bus, clock, drive.wheels_moving, external_loop=True)
+        node = DriveNode(ros.node, drive, clock, config, morphology)
         try:
             drive.start()
-        except DriveStartupError as error:
+            if morphology is not None:
+                morphology.start()
+                drive.add_cycle_hook(morphology.poll)
+        except (DriveStartupError, MorphologyStartupError) as error:
             print(f"m4bt ros drive: error: {error}", file=sys.stderr, flush=True)
+            drive.stop()
             bus.close()
             return 1
         print(
@@ -225,6 +330,8 @@ def main(argv: list[str]) -> int:
             while not stop.wait(0.5):
                 pass
         finally:
+            if morphology is not None:
+                morphology.stop(torque_off=False)
             drive.stop()
             bus.close()
             node.publish_health()

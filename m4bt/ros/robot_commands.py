@@ -7,7 +7,13 @@ travel as two reliable topics:
 * ``/m4bt/robot/command``: ``{"id": 7, "action": "transform", "mode": "aerial"}`` or
   ``{"id": 8, "action": "fly_to", "x": 4.0, "y": 0.0}``;
 * ``/m4bt/robot/feedback``: ``{"id": 7, "ok": true, "mode": "aerial", "error": ""}`` once
-  the robot side has finished (``ok`` false: it failed or refused).
+  the robot side has finished (``ok`` false: it failed or refused). A failure that carries a
+  reason code (a :class:`~m4bt.types.ReasonCode` value, e.g. ``TRANSFORM_REFUSED`` or a
+  flight failsafe) adds ``"reason"``; the client's future then fails with a
+  :class:`RobotRequestError` carrying it, which the leaves report.
+
+Each server serves some of the actions (``m4bt ros sim`` both; on the robot ``m4bt ros
+drive`` the transforms and ``m4bt ros flight`` the flights); a server ignores the others.
 
 :class:`RobotCommandClient` is the executive's side, :class:`RobotCommandServer` the robot's
 (``m4bt ros sim`` serves it with the simulated robot). A request with no server listening
@@ -22,21 +28,49 @@ import json
 import logging
 import math
 import threading
-from concurrent.futures import Future
-from typing import Any
+from collections.abc import Collection
+from concurrent.futures import CancelledError, Future
+from typing import Any, Protocol
 
 from rclpy.node import Node
 from std_msgs.msg import String
 
 from m4bt.config import RosConfig
-from m4bt.hardware.interfaces import Robot
 from m4bt.ros import topics
 from m4bt.ros.qos import state_qos
-from m4bt.types import Mode
+from m4bt.types import Mode, ReasonCode
 
 log = logging.getLogger(__name__)
 
 ACTIONS = ("transform", "fly_to")
+
+
+class RobotRequestError(RuntimeError):
+    """A request that the robot side failed with a reason code (``reason``)."""
+
+    def __init__(self, reason: ReasonCode, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+class CommandTarget(Protocol):
+    """What a :class:`RobotCommandServer` carries requests out on (a part of the Robot protocol)."""
+
+    def mode(self) -> Mode: ...
+
+    def transform(self, to_mode: Mode) -> Future[bool]: ...
+
+    def fly_to(self, x: float, y: float) -> Future[bool]: ...
+
+
+def failure_reason(future: Future[bool]) -> ReasonCode | None:
+    """The reason code of a finished future's exception (None: no exception, or none carried)."""
+    try:
+        error = future.exception(timeout=0)
+    except CancelledError:
+        return None
+    reason = getattr(error, "reason", None)
+    return reason if isinstance(reason, ReasonCode) else None
 
 
 class RobotCommandClient:
@@ -96,18 +130,26 @@ class RobotCommandClient:
             return
         if not ok:
             log.warning("robot request %d failed: %s", request_id, feedback.get("error", ""))
+            reason = feedback.get("reason")
+            if reason in ReasonCode._value2member_map_:
+                future.set_exception(RobotRequestError(ReasonCode(reason), str(feedback.get("error", ""))))
+                return
         future.set_result(ok)
 
 
 class RobotCommandServer:
     """Carries out the requests on ``robot`` (its futures) and publishes each result as feedback.
 
-    Feedback is published from :meth:`poll`, which the owner calls in its node's thread (a
-    request's future may finish in any thread).
+    Only ``actions`` are served; requests for the others are left to another server. Feedback
+    is published from :meth:`poll`, which the owner calls in its node's thread (a request's
+    future may finish in any thread).
     """
 
-    def __init__(self, node: Node, config: RosConfig, robot: Robot) -> None:
+    def __init__(
+        self, node: Node, config: RosConfig, robot: CommandTarget, actions: Collection[str] = ACTIONS
+    ) -> None:
         self._robot = robot
+        self._actions = frozenset(actions)
         self._publisher = node.create_publisher(String, topics.ROBOT_FEEDBACK, state_qos(config))
         node.create_subscription(String, topics.ROBOT_COMMAND, self._on_command, state_qos(config))
         self._running: list[tuple[int, Future[bool]]] = []
@@ -117,6 +159,8 @@ class RobotCommandServer:
         try:
             command = json.loads(msg.data)
             request_id, action = int(command["id"]), command["action"]
+            if action in ACTIONS and action not in self._actions:
+                return
             if action == "transform":
                 future = self._robot.transform(Mode(command["mode"]))
             elif action == "fly_to":
@@ -143,14 +187,21 @@ class RobotCommandServer:
                 continue
             if future.cancelled():
                 self._reply(request_id, False, "cancelled by the robot")
-            elif future.exception() is not None:
-                self._reply(request_id, False, f"{type(future.exception()).__name__}: {future.exception()}")
+            elif (error := future.exception()) is not None:
+                self._reply(request_id, False, f"{type(error).__name__}: {error}", failure_reason(future))
             else:
                 self._reply(request_id, future.result() is True, "")
         self._running = still_running
 
-    def _reply(self, request_id: int, ok: bool, error: str) -> None:
-        feedback = {"id": request_id, "ok": ok, "mode": self._robot.mode().value, "error": error}
+    def _reply(self, request_id: int, ok: bool, error: str, reason: ReasonCode | None = None) -> None:
+        feedback: dict[str, Any] = {
+            "id": request_id,
+            "ok": ok,
+            "mode": self._robot.mode().value,
+            "error": error,
+        }
+        if reason is not None:
+            feedback["reason"] = reason.value
         self._publisher.publish(String(data=json.dumps(feedback)))
 
 

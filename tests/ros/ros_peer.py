@@ -5,7 +5,8 @@
 ``--ready``, then stay until SIGTERM or ``--timeout-s``.
 ``publish-cmd-vel``: once a subscriber matched, publish ``--v``, ``--w`` at ``--rate-hz``
 until killed or ``--timeout-s`` (a controller to kill); every ``--nan-every``-th command is NaN.
-``emulate-servos``: serve the Dynamixel emulator on ``--link``; every ``--poll-period-s``,
+``emulate-servos``: serve the Dynamixel emulator (wheels and transform joints, ``--stall ID``
+blocks a joint) on ``--link``; every ``--poll-period-s``,
 append each change of a servo's commanded speed (Goal Velocity, or 0 once its torque is off
 or its Bus Watchdog tripped) to ``--log`` as a line ``time_s id units`` (CLOCK_MONOTONIC,
 shared by the processes), until SIGTERM or ``--timeout-s``. No ROS.
@@ -115,17 +116,20 @@ def _publish_cmd_vel(args: argparse.Namespace) -> int:
 
 
 def _emulate_servos(args: argparse.Namespace) -> int:
-    from m4bt.hardware.emulator import DynamixelEmulator
+    from m4bt.hardware.emulator import DynamixelEmulator, FaultKind
 
     config = M4Config()
     clock = WallClock()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     logged: dict[int, int | None] = dict.fromkeys(config.drive.motor_ids)
+    ids = [*config.drive.motor_ids, *config.morphology.joint_ids]
     with (
-        DynamixelEmulator(config.drive.motor_ids, config=config, link_path=str(args.link)) as emulator,
+        DynamixelEmulator(ids, config=config, link_path=str(args.link)) as emulator,
         args.log.open("w", encoding="utf-8") as log,
     ):
+        if args.stall:
+            emulator.inject(FaultKind.STALL, ids=args.stall)
         deadline_s = clock.now() + args.timeout_s
         while not stop.wait(args.poll_period_s) and clock.now() < deadline_s:
             for dxl_id in config.drive.motor_ids:
@@ -160,6 +164,7 @@ def main(argv: list[str]) -> int:
     servos.add_argument("--link", type=Path, required=True)
     servos.add_argument("--log", type=Path, required=True)
     servos.add_argument("--poll-period-s", type=float, default=0.002)
+    servos.add_argument("--stall", type=int, nargs="*", default=[], help="joint servo IDs that stall")
     servos.add_argument("--timeout-s", type=float, required=True)
     args = parser.parse_args(argv)
     modes_run = {
