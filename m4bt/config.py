@@ -682,6 +682,82 @@ class DxlEmulatorConfig:
 
 
 @dataclass(frozen=True)
+class FlightConfig:
+    """The flight bridge to a MAVLink autopilot (``m4bt ros flight``; ``docs/hardware.md``, Flight).
+
+    The thesis left flight to future work: none of these figures comes from it. The local-frame
+    origin, geofence and battery threshold are placeholders to be set per robot and site.
+    """
+
+    connection: str = "udpin:127.0.0.1:14550"
+    """pymavlink connection: ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT``, or a serial device path."""
+    baud_rate: int = 921600
+    """Serial baud rate (ignored for UDP)."""
+    autopilot_system_id: int = 1
+    """MAVLink system id of the autopilot; messages from other systems are ignored and counted."""
+    own_system_id: int = 245
+    """MAVLink system id that the bridge sends as (an onboard computer's)."""
+    heartbeat_timeout_s: float = 3.0
+    """No autopilot heartbeat within this, before a flight: FLIGHT_NO_HEARTBEAT."""
+    link_timeout_s: float = 2.0
+    """No message from the autopilot for this long in flight: FLIGHT_LINK_LOST."""
+    command_timeout_s: float = 2.0
+    """A mode change or arming not confirmed (ACK and heartbeat) within this has failed."""
+    command_retry_s: float = 0.5
+    """A COMMAND_LONG without COMMAND_ACK is sent again after this (a lost or corrupted packet)."""
+    takeoff_timeout_s: float = 15.0
+    """Take-off to the clearance not reached within this: landed, FLIGHT_FAILED."""
+    landing_timeout_s: float = 30.0
+    """EXTENDED_SYS_STATE not ON_GROUND within this after the land command: FLIGHT_FAILED."""
+    cruise_timeout_margin_s: float = 20.0
+    """The cruise may take distance / ``energy.flight_speed_mps`` plus this before it has failed."""
+    setpoint_rate_hz: float = 10.0
+    """SET_POSITION_TARGET_LOCAL_NED stream rate (PX4 offboard needs more than 2 Hz)."""
+    clearance_m: float = 1.0
+    """Take-off and cruise height above the take-off point, m."""
+    arrival_tolerance_m: float = 0.3
+    """Horizontal distance to the target under which the cruise has arrived, m."""
+    guided_mode: int = 4
+    """Custom mode of position control from the bridge (ArduCopter GUIDED = 4)."""
+    land_mode: int = 9
+    """Custom mode that lands in place (ArduCopter LAND = 9)."""
+    local_origin_x_m: float = 0.0
+    """Map-frame x of the autopilot's local NED origin, m (placeholder: set per site)."""
+    local_origin_y_m: float = 0.0
+    """Map-frame y of the autopilot's local NED origin, m (placeholder)."""
+    local_north_yaw_rad: float = math.pi / 2
+    """Map-frame (ENU) heading of local north, rad: pi/2 when map x is east and map y is north."""
+    geofence_radius_m: float = 30.0
+    """Targets farther than this from the local origin are refused (FLIGHT_GEOFENCE), m (placeholder)."""
+    low_battery_percent: float = 20.0
+    """Below this battery_remaining a flight is refused, or lands at once in the air (FLIGHT_LOW_BATTERY)."""
+
+
+@dataclass(frozen=True)
+class MavlinkEmulatorConfig:
+    """The MAVLink autopilot emulator (``m4bt mavlink-emulator``): an ArduCopter-like point mass for tests.
+
+    Its speed and power are ``energy.flight_speed_mps`` and ``energy.flight_power_w``; nothing here
+    comes from the thesis.
+    """
+
+    vertical_speed_mps: float = 0.5
+    """Climb and descent speed of the point mass."""
+    battery_capacity_j: float = 360_000.0
+    """Usable battery energy (100 Wh), J."""
+    battery_voltage_v: float = 14.8
+    """Pack voltage reported in BATTERY_STATUS (4S)."""
+    low_battery_remaining_percent: int = 10
+    """battery_remaining after the LOW_BATTERY fault."""
+    gcs_failsafe_s: float = 1.5
+    """In the air, no heartbeat from the bridge for this long: the emulator lands by itself (LAND)."""
+    auto_disarm_s: float = 2.0
+    """Landed in LAND mode for this long: the emulator disarms by itself (ArduCopter's DISARM_DELAY)."""
+    physics_rate_hz: float = 50.0
+    """Point-mass integration and receive rate."""
+
+
+@dataclass(frozen=True)
 class ReportConfig:
     """The run folder and live progress line of ``m4bt run`` (docs/missions.md; not in the thesis)."""
 
@@ -720,6 +796,8 @@ class M4Config:
     sim: SimConfig = field(default_factory=SimConfig)
     ros: RosConfig = field(default_factory=RosConfig)
     dxl_emulator: DxlEmulatorConfig = field(default_factory=DxlEmulatorConfig)
+    flight: FlightConfig = field(default_factory=FlightConfig)
+    mavlink_emulator: MavlinkEmulatorConfig = field(default_factory=MavlinkEmulatorConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
 

@@ -69,6 +69,20 @@ class ReasonCode(enum.Enum):
     HARDWARE_FAULT = "HARDWARE_FAULT"
     TREE_FAILED = "TREE_FAILED"
     TRANSFORM_REFUSED = "TRANSFORM_REFUSED"
+    FLIGHT_NO_HEARTBEAT = "FLIGHT_NO_HEARTBEAT"
+    """No autopilot heartbeat within ``flight.heartbeat_timeout_s``: nothing was sent, on the ground."""
+    FLIGHT_ARMING_REFUSED = "FLIGHT_ARMING_REFUSED"
+    """The autopilot refused to arm (its STATUSTEXT reason is in the message)."""
+    FLIGHT_MODE_REFUSED = "FLIGHT_MODE_REFUSED"
+    """The autopilot refused, or never reached, the requested flight mode."""
+    FLIGHT_LINK_LOST = "FLIGHT_LINK_LOST"
+    """The MAVLink link went silent in flight: the autopilot's own failsafe lands."""
+    FLIGHT_GEOFENCE = "FLIGHT_GEOFENCE"
+    """The flight target is not finite or lies outside the geofence: refused before take-off."""
+    FLIGHT_LOW_BATTERY = "FLIGHT_LOW_BATTERY"
+    """The battery fell below ``flight.low_battery_percent``: landed at once (or never took off)."""
+    FLIGHT_REFUSED = "FLIGHT_REFUSED"
+    """A flight was asked while another one runs."""
 
 
 @dataclass(frozen=True)
