@@ -202,7 +202,7 @@ def cmd_vel_latency(environment: DdsEnvironment, folder: Path, samples: int) -> 
     latencies_ms: list[float] = []
     with (
         DynamixelEmulator(ids, config=config, link_path=link) as emulator,
-        m4bt_process(environment, log, "ros", "drive", "--port", link),
+        m4bt_process(environment, log, "ros", "drive", "--port", link, "--no-joints"),
         RosRuntime("m4bt_bench_cmd_vel_source") as ros,
     ):
         ros.node.create_subscription(String, topics.DRIVE_HEALTH, _collect(health), state_qos(config.ros))

@@ -21,6 +21,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "train": ("m4bt.perception.training", "cli_main", "train the traversability CNN"),
     "drive": ("m4bt.hardware.drive", "cli_main", "run the Dynamixel ground drive alone"),
     "dxl-emulator": ("m4bt.hardware.emulator", "cli_main", "serve a Dynamixel emulator on a pty"),
+    "mavlink-emulator": (
+        "m4bt.hardware.mavlink_emulator",
+        "cli_main",
+        "emulate a MAVLink autopilot on a UDP port of this machine",
+    ),
     "ros": ("m4bt.ros.commands", "cli_main", "run an m4bt ROS 2 node"),
 }
 

@@ -656,6 +656,14 @@ class RosConfig:
     cloud_pose_tolerance_s: float = 0.05
     """A scan is paired with the LIO pose whose stamp is nearest to its own, if within this (s);
     FAST-LIO stamps both with the scan's time."""
+    robot_request_retry_s: float = 1.0
+    """A transform or flight request without feedback is sent again after this (DDS discovery is not
+    symmetric: the first copy can be lost); the robot side carries each request out once."""
+    flight_status_period_s: float = 0.5
+    """How often ``m4bt ros flight`` publishes its status (``/m4bt/flight/status``, JSON)."""
+    flight_status_timeout_s: float = 3.0
+    """A flight request whose flight node has sent no status for this long fails (FLIGHT_LINK_LOST):
+    the node died in flight, and the autopilot's own failsafe lands."""
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,8 @@
 
 :meth:`FlightBridge.fly_to` returns a future at once; a worker thread flies:
 
-1. wait for the autopilot's HEARTBEAT (``flight.heartbeat_timeout_s``);
+1. wait for a HEARTBEAT of the autopilot not older than ``flight.heartbeat_timeout_s`` (at most
+   that long);
 2. check the target (finite, inside ``flight.geofence_radius_m`` of the local origin) and the
    battery (``flight.low_battery_percent``);
 3. stream SET_POSITION_TARGET_LOCAL_NED at ``flight.setpoint_rate_hz`` from the start (holding
@@ -123,8 +124,10 @@ class FlightBridge:
         """Measured energy of the completed or failed flights so far (BATTERY_STATUS), J."""
         self.flights = Counter[str]()
         """Flights by outcome: 'landed' or a reason code value."""
+        self.requested_s: float | None = None
+        """CLOCK_MONOTONIC time at which the current (or last) flight was accepted."""
         self.first_setpoint_s: float | None = None
-        """CLOCK_MONOTONIC time at which the current flight sent its first setpoint."""
+        """CLOCK_MONOTONIC time at which the current (or last) flight sent its first setpoint."""
 
     # -- life cycle -------------------------------------------------------------------------
     def start(self) -> None:
@@ -170,6 +173,7 @@ class FlightBridge:
                 return future
             self._busy = True
             self._cancel.clear()
+            self.requested_s, self.first_setpoint_s = time.monotonic(), None
         worker = threading.Thread(target=self._run, args=(future, x_m, y_m), name="flight", daemon=True)
         worker.start()
         return future
@@ -179,7 +183,7 @@ class FlightBridge:
         try:
             self._fence(x_m, y_m)
             self._wait(
-                lambda t: math.isfinite(t.heartbeat_s),
+                lambda t: self._clock.now() - t.heartbeat_s <= self._config.heartbeat_timeout_s,
                 self._config.heartbeat_timeout_s,
                 ReasonCode.FLIGHT_NO_HEARTBEAT,
                 f"no heartbeat from system {self._config.autopilot_system_id} on {self._config.connection}",
@@ -222,7 +226,6 @@ class FlightBridge:
             )
         north, east = (now.north_m, now.east_m) if math.isfinite(now.north_m) else (0.0, 0.0)
         ground_down = now.down_m if math.isfinite(now.down_m) else 0.0
-        self.first_setpoint_s = None
         with self._lock:
             self._setpoint = (north, east, ground_down)
         self._send_setpoint()

@@ -28,6 +28,10 @@ NODE_COMMANDS: dict[str, tuple[str, str]] = {
         "the perception pipeline: FAST-LIO's scans in, /m4bt/costmap out",
     ),
     "drive": ("m4bt.ros.drive_node", "the ground drive (dyn4wd_gs): /cmd_vel -> wheel servos, /odom"),
+    "flight": (
+        "m4bt.ros.flight_node",
+        "the flight bridge: flight requests -> a MAVLink autopilot (pymavlink), /m4bt/flight/status",
+    ),
     "sim": ("m4bt.ros.sim_node", "the simulated M4 as a ROS robot (FAST-LIO's topics, /odom, /cmd_vel)"),
 }
 """Node command -> (module with ``main(argv) -> int``, one-line help)."""

@@ -62,7 +62,7 @@ from m4bt.ros.conversions import Odometry2D, odometry_from_2d, quaternion_from_y
 from m4bt.ros.drops import DropCounter
 from m4bt.ros.node_main import add_node_arguments, run_node, split_ros_arguments
 from m4bt.ros.qos import command_qos, state_qos
-from m4bt.ros.robot_commands import RobotCommandServer
+from m4bt.ros.robot_commands import COMMAND_PERIOD_S, RobotCommandServer
 from m4bt.ros.runtime import RosRuntime
 from m4bt.types import Mode, ReasonCode
 
@@ -89,8 +89,6 @@ class MessageInfo(TypedDict):
 JOINT_NAMES = tuple(f"{name.replace('-', '_')}_fold_joint" for name in MOTOR_NAMES)
 """``/joint_states`` names of four transform joints, in ``morphology.joint_ids`` order (another
 count of joints is named ``fold_joint_ID``)."""
-COMMAND_PERIOD_S = 0.02
-"""How often the node publishes the feedback of finished transform requests."""
 
 
 class JointsOnBus:
@@ -313,9 +311,10 @@ def main(argv: list[str]) -> int:
             morphology = Morphology(config.morphology, bus, clock, drive.wheels_moving, external_loop=True)
         node = DriveNode(ros.node, drive, clock, config, morphology)
         try:
+            if morphology is not None:  # the joints first: their start-up has the bus to itself
+                morphology.start()
             drive.start()
             if morphology is not None:
-                morphology.start()
                 drive.add_cycle_hook(morphology.poll)
         except (DriveStartupError, MorphologyStartupError) as error:
             print(f"m4bt ros drive: error: {error}", file=sys.stderr, flush=True)

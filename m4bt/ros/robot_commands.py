@@ -14,6 +14,15 @@ travel as two reliable topics:
 
 Each server serves some of the actions (``m4bt ros sim`` both; on the robot ``m4bt ros
 drive`` the transforms and ``m4bt ros flight`` the flights); a server ignores the others.
+Each request carries its client's ``"client"`` token, which its feedback repeats. DDS
+discovery is not symmetric: a request sent as soon as the publisher sees the robot's
+subscription can be lost, so the client sends a request again every
+``ros.robot_request_retry_s`` until its feedback comes; a server carries out a (client, id)
+once and answers a repeat with the same feedback.
+A server that does not know the joints' mode (the flight node) leaves ``"mode"`` out. Once a
+flight node has been heard on ``/m4bt/flight/status``, a flight whose node then falls silent
+for ``ros.flight_status_timeout_s`` fails with FLIGHT_LINK_LOST (the node died in the air; the
+autopilot's own failsafe lands).
 
 :class:`RobotCommandClient` is the executive's side, :class:`RobotCommandServer` the robot's
 (``m4bt ros sim`` serves it with the simulated robot). A request with no server listening
@@ -28,6 +37,8 @@ import json
 import logging
 import math
 import threading
+import uuid
+from collections import OrderedDict
 from collections.abc import Collection
 from concurrent.futures import CancelledError, Future
 from typing import Any, Protocol
@@ -43,6 +54,10 @@ from m4bt.types import Mode, ReasonCode
 log = logging.getLogger(__name__)
 
 ACTIONS = ("transform", "fly_to")
+ANSWERS_KEPT = 256
+"""Feedback of this many finished requests is kept by a server, to answer their repeats."""
+COMMAND_PERIOD_S = 0.02
+"""How often a robot-side node publishes the feedback of finished requests (``RobotCommandServer.poll``)."""
 
 
 class RobotRequestError(RuntimeError):
@@ -56,7 +71,9 @@ class RobotRequestError(RuntimeError):
 class CommandTarget(Protocol):
     """What a :class:`RobotCommandServer` carries requests out on (a part of the Robot protocol)."""
 
-    def mode(self) -> Mode: ...
+    def mode(self) -> Mode | None:
+        """The joints' mode; None: this server does not know it (the feedback leaves it out)."""
+        ...
 
     def transform(self, to_mode: Mode) -> Future[bool]: ...
 
@@ -82,11 +99,22 @@ class RobotCommandClient:
     def __init__(self, node: Node, config: RosConfig, initial_mode: Mode = Mode.GROUND) -> None:
         self._publisher = node.create_publisher(String, topics.ROBOT_COMMAND, state_qos(config))
         node.create_subscription(String, topics.ROBOT_FEEDBACK, self._on_feedback, state_qos(config))
+        node.create_subscription(String, topics.FLIGHT_STATUS, self._on_flight_status, state_qos(config))
+        self._clock = node.get_clock()
+        self._flight_timeout_ns = round(config.flight_status_timeout_s * 1e9)
+        node.create_timer(config.flight_status_period_s, self._check_flight_node)
+        node.create_timer(config.robot_request_retry_s, self._send_again)
+        self._token = uuid.uuid4().hex
         self._lock = threading.Lock()
         self._pending: dict[int, Future[bool]] = {}
+        self._requests: dict[int, str] = {}
+        self._flights: set[int] = set()
+        self._flight_status_ns: int | None = None
         self._next_id = 1
         self._mode = initial_mode
         self.malformed_feedback = 0
+        self.flight_status: dict[str, Any] = {}
+        """The flight node's latest status (empty until one is heard)."""
 
     def mode(self) -> Mode:
         """The mode the robot last reported (``initial_mode`` before any report)."""
@@ -97,6 +125,43 @@ class RobotCommandClient:
 
     def fly_to(self, x: float, y: float) -> Future[bool]:
         return self._request({"action": "fly_to", "x": float(x), "y": float(y)})
+
+    def measured_flight_energy_j(self) -> float | None:
+        """The flight node's measured energy of its flights so far (BATTERY_STATUS), J; None: no node."""
+        energy = self.flight_status.get("energy_used_j")
+        return float(energy) if isinstance(energy, int | float) else None
+
+    def _on_flight_status(self, msg: String) -> None:
+        try:
+            status = json.loads(msg.data)
+        except ValueError:
+            self.malformed_feedback += 1
+            return
+        if isinstance(status, dict):
+            self.flight_status = status
+            self._flight_status_ns = self._clock.now().nanoseconds
+
+    def _check_flight_node(self) -> None:
+        """Fail the flights of a flight node that has gone silent (FLIGHT_LINK_LOST)."""
+        heard_ns = self._flight_status_ns
+        if heard_ns is None or self._clock.now().nanoseconds - heard_ns <= self._flight_timeout_ns:
+            return
+        with self._lock:
+            lost = [
+                self._pending.pop(request_id) for request_id in self._flights if request_id in self._pending
+            ]
+            for request_id in self._flights:
+                self._requests.pop(request_id, None)
+            self._flights.clear()
+        for future in lost:
+            if not future.done():
+                future.set_exception(
+                    RobotRequestError(
+                        ReasonCode.FLIGHT_LINK_LOST,
+                        f"the flight node sent no {topics.FLIGHT_STATUS} for "
+                        f"{self._flight_timeout_ns * 1e-9:.1f} s: the autopilot's failsafe lands",
+                    )
+                )
 
     def _request(self, body: dict[str, Any]) -> Future[bool]:
         future: Future[bool] = Future()
@@ -109,23 +174,39 @@ class RobotCommandClient:
             request_id = self._next_id
             self._next_id += 1
             self._pending[request_id] = future
-        self._publisher.publish(String(data=json.dumps({"id": request_id, **body})))
+            if body["action"] == "fly_to":
+                self._flights.add(request_id)
+            text = json.dumps({"id": request_id, "client": self._token, **body})
+            self._requests[request_id] = text
+        self._publisher.publish(String(data=text))
         return future
+
+    def _send_again(self) -> None:
+        """Send every request still without feedback again (the server answers a repeat once)."""
+        with self._lock:
+            waiting = [self._requests[i] for i, future in self._pending.items() if not future.done()]
+        for text in waiting:
+            self._publisher.publish(String(data=text))
 
     def _on_feedback(self, msg: String) -> None:
         try:
             feedback = json.loads(msg.data)
             request_id, ok = int(feedback["id"]), feedback["ok"]
-            mode = Mode(feedback["mode"])
+            if feedback.get("client", self._token) != self._token:
+                return  # another executive's request
+            mode = Mode(feedback["mode"]) if "mode" in feedback else None
             if not isinstance(ok, bool):
                 raise TypeError(f"ok is {ok!r}")
         except (ValueError, KeyError, TypeError) as error:
             self.malformed_feedback += 1
             log.warning("robot feedback dropped (%s): %.200s", error, msg.data)
             return
-        self._mode = mode
+        if mode is not None:
+            self._mode = mode
         with self._lock:
             future = self._pending.pop(request_id, None)
+            self._requests.pop(request_id, None)
+            self._flights.discard(request_id)
         if future is None or future.done():
             return
         if not ok:
@@ -152,14 +233,23 @@ class RobotCommandServer:
         self._actions = frozenset(actions)
         self._publisher = node.create_publisher(String, topics.ROBOT_FEEDBACK, state_qos(config))
         node.create_subscription(String, topics.ROBOT_COMMAND, self._on_command, state_qos(config))
-        self._running: list[tuple[int, Future[bool]]] = []
+        self._running: list[tuple[tuple[str, int], Future[bool]]] = []
+        self._answers: OrderedDict[tuple[str, int], dict[str, Any]] = OrderedDict()
         self.malformed_commands = 0
+        self.repeats = 0
+        """Requests received again (the client had no feedback yet): answered once, carried out once."""
 
     def _on_command(self, msg: String) -> None:
         try:
             command = json.loads(msg.data)
             request_id, action = int(command["id"]), command["action"]
+            key = (str(command.get("client", "")), request_id)
             if action in ACTIONS and action not in self._actions:
+                return
+            if key in self._answers or any(key == running for running, _ in self._running):
+                self.repeats += 1
+                if key in self._answers:
+                    self._publisher.publish(String(data=json.dumps(self._answers[key])))
                 return
             if action == "transform":
                 future = self._robot.transform(Mode(command["mode"]))
@@ -174,34 +264,38 @@ class RobotCommandServer:
             self.malformed_commands += 1
             log.warning("robot command dropped (%s): %.200s", error, msg.data)
             if isinstance(command := _loaded(msg.data), dict) and isinstance(command.get("id"), int):
-                self._reply(command["id"], False, str(error))
+                self._reply((str(command.get("client", "")), command["id"]), False, str(error))
             return
-        self._running.append((request_id, future))
+        self._running.append((key, future))
 
     def poll(self) -> None:
         """Publish the feedback of every request that has finished since the last call."""
         still_running = []
-        for request_id, future in self._running:
+        for key, future in self._running:
             if not future.done():
-                still_running.append((request_id, future))
+                still_running.append((key, future))
                 continue
             if future.cancelled():
-                self._reply(request_id, False, "cancelled by the robot")
+                self._reply(key, False, "cancelled by the robot")
             elif (error := future.exception()) is not None:
-                self._reply(request_id, False, f"{type(error).__name__}: {error}", failure_reason(future))
+                self._reply(key, False, f"{type(error).__name__}: {error}", failure_reason(future))
             else:
-                self._reply(request_id, future.result() is True, "")
+                self._reply(key, future.result() is True, "")
         self._running = still_running
 
-    def _reply(self, request_id: int, ok: bool, error: str, reason: ReasonCode | None = None) -> None:
-        feedback: dict[str, Any] = {
-            "id": request_id,
-            "ok": ok,
-            "mode": self._robot.mode().value,
-            "error": error,
-        }
+    def _reply(self, key: tuple[str, int], ok: bool, error: str, reason: ReasonCode | None = None) -> None:
+        client, request_id = key
+        feedback: dict[str, Any] = {"id": request_id, "ok": ok, "error": error}
+        if client:
+            feedback["client"] = client
+        mode = self._robot.mode()
+        if mode is not None:
+            feedback["mode"] = mode.value
         if reason is not None:
             feedback["reason"] = reason.value
+        self._answers[key] = feedback
+        while len(self._answers) > ANSWERS_KEPT:
+            self._answers.popitem(last=False)
         self._publisher.publish(String(data=json.dumps(feedback)))
 
 

@@ -112,9 +112,11 @@ def test_a_flight_takes_off_flies_lands_disarms_and_measures_its_energy(
 
 
 def test_no_heartbeat_fails_before_anything_is_sent(
-    emulator: MavlinkAutopilotEmulator, bridge: FlightBridge
+    emulator: MavlinkAutopilotEmulator, bridge: FlightBridge, config: M4Config
 ) -> None:
     emulator.inject(AutopilotFault.NO_HEARTBEAT)
+    timeout_s = config.flight.heartbeat_timeout_s
+    wait(lambda: not time.monotonic() - bridge.telemetry().heartbeat_s <= timeout_s, 2 * timeout_s, "silence")
     error = failure(bridge.fly_to(1.0, 1.0))
     assert error.reason is ReasonCode.FLIGHT_NO_HEARTBEAT and "system 1" in str(error)
     assert not emulator.state().armed

@@ -72,7 +72,7 @@ def test_the_executive_drives_the_simulated_robot_flies_over_a_blocked_goal_and_
     servos = ServoLog(tmp_path / "servos.log")
     start_peer("emulate-servos", "--link", link, "--log", str(servos.path), "--timeout-s", "230")
     wait_for(lambda: Path(link).exists(), START_TIMEOUT_S, "the emulator's pty")
-    drive = start_m4bt("ros", "drive", "--port", link)
+    drive = start_m4bt("ros", "drive", "--port", link, "--no-joints")  # the simulator transforms
     sim = start_m4bt("ros", "sim", "--world", str(WORLD))
     executive = start_m4bt(
         "ros", "executive", "--mission", str(MISSION), "--wait-for-goal", "--out", str(tmp_path / "events")

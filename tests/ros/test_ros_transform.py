@@ -62,7 +62,7 @@ def _settled(future: Future[bool], wait_for: WaitFor, what: str, drive: NodeProc
     wait_for(
         lambda: future.done() or drive.process.poll() is not None,
         START_TIMEOUT_S,
-        lambda: f"{what}\n{drive.output()}",
+        lambda: f"{what} (pending: {future})\n{drive.output()}",
     )
     assert future.done(), drive.output()
     return future
@@ -101,7 +101,12 @@ def test_the_joints_reach_their_angles_and_a_transform_while_driving_is_refused(
             assert took_s <= config.morphology.transform_timeout_s, took_s
             assert client.mode() is mode
             # The angles read back from the emulated servos reach the configured goals.
-            wait_for(lambda: joints[-1].header.stamp.sec > 0, 2.0, "a fresh joint state")
+            received = len(joints)
+            wait_for(
+                lambda count=received: len(joints) > count + 1,  # type: ignore[misc]
+                2.0,
+                "a joint state published after the transform",
+            )
             latest = joints[-1]
             tolerance = math.radians(config.morphology.position_tolerance_deg)
             assert latest.name == [
