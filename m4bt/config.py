@@ -465,6 +465,9 @@ class MorphologyConfig:
     """Tries of each start-up transaction before a joint servo counts as missing."""
     poll_period_s: float = 0.05
     """How often a transform in progress reads the joints' Moving flag and Present Position."""
+    wheel_settle_s: float = 0.5
+    """A transform asked while the wheels still turn (just stopped) waits this long for them to come to
+    rest before it is refused (TRANSFORM_REFUSED); not in the thesis."""
     joint_model_number: int = 1120
     """Model Number expected on every joint servo (XM540-W270 assumed)."""
     joint_velocity_unit_rpm: float = 0.229

@@ -2,10 +2,11 @@
 
 :class:`Morphology` puts the joint servos in Position Control Mode with a Profile Velocity,
 and :meth:`Morphology.transform` moves them to the goal angles of a :class:`~m4bt.types.Mode`
-in a worker thread. The returned future resolves to True once every joint is within
-``position_tolerance_deg`` of its goal and no longer Moving, or fails with a
-:class:`TransformError` whose ``reason`` is TRANSFORM_TIMEOUT (not there in time),
-TRANSFORM_REFUSED (wheels moving, a transform already running) or CANCELED.
+in a worker thread. Asked while the wheels turn, a transform waits ``wheel_settle_s`` for them
+to come to rest (wheels just stopped), then starts or is refused. The returned future resolves
+to True once every joint is within ``position_tolerance_deg`` of its goal and no longer Moving,
+or fails with a :class:`TransformError` whose ``reason`` is TRANSFORM_TIMEOUT (not there in
+time), TRANSFORM_REFUSED (wheels still moving, a transform already running) or CANCELED.
 """
 
 from __future__ import annotations
@@ -84,6 +85,8 @@ class _Job:
     to_mode: Mode
     goals: dict[int, int]
     deadline_s: float
+    settle_deadline_s: float
+    """Until then the job waits for the wheels to rest; after it, still turning: refused."""
     written: bool = False
     last_error: str = ""
 
@@ -186,9 +189,15 @@ class Morphology:
 
     @property
     def busy(self) -> bool:
-        """True while a transform is in progress."""
+        """True while a transform is in progress (waiting for the wheels to rest, or moving the joints)."""
         with self._lock:
             return self._job is not None
+
+    @property
+    def joints_moving(self) -> bool:
+        """True once a transform has sent the joints their goals, until it ends."""
+        with self._lock:
+            return self._job is not None and self._job.written
 
     def transform(self, to_mode: Mode) -> Future[bool]:
         """Start moving the joints to ``to_mode``; never blocks. See the module docstring for the outcome."""
@@ -200,15 +209,14 @@ class Morphology:
                     TransformError(ReasonCode.TRANSFORM_REFUSED, "a transform is in progress")
                 )
                 return future
-            if self._wheels_moving():
-                future.set_exception(
-                    TransformError(
-                        ReasonCode.TRANSFORM_REFUSED, "the wheels are moving: stop before transforming"
-                    )
-                )
-                return future
-            deadline_s = self._clock.now() + self._config.transform_timeout_s
-            self._job = _Job(future, to_mode, self._goals(to_mode), deadline_s)
+            now_s = self._clock.now()
+            self._job = _Job(
+                future,
+                to_mode,
+                self._goals(to_mode),
+                now_s + self._config.transform_timeout_s,
+                now_s + self._config.wheel_settle_s,
+            )
             self._mode = None
             self._next_poll_s = -math.inf
             self._cancel.clear()
@@ -246,6 +254,16 @@ class Morphology:
                 return
             self._next_poll_s = now + self._config.poll_period_s
             job = self._job
+            if job is not None and not job.written and self._wheels_moving():
+                if now < job.settle_deadline_s:
+                    return
+                self._job = None
+                job.future.set_exception(
+                    TransformError(
+                        ReasonCode.TRANSFORM_REFUSED, "the wheels are moving: stop before transforming"
+                    )
+                )
+                return
             moving = True
             try:
                 if job is not None and not job.written:

@@ -11,17 +11,11 @@ The transform joints (``morphology.joint_ids``) share the bus, the port and the 
 :class:`~m4bt.hardware.morphology.Morphology` moves them in Position Control Mode, stepped
 by the drive loop, and the node serves the transform requests of the ROS backend
 (:mod:`m4bt.ros.robot_commands`; flights are ``m4bt ros flight``'s). A transform is refused
-(TRANSFORM_REFUSED) while the wheels move; ``/cmd_vel`` is ignored (and counted) while one
-runs; one not done in ``morphology.transform_timeout_s`` fails with TRANSFORM_TIMEOUT. The
-joint angles go to ``/joint_states`` (``sensor_msgs/JointState``, radians) at the drive rate
-and into the health report. ``--no-joints`` drives the wheels alone.
-
-Each command is dated by its DDS source timestamp (``ros.cmd_vel_age_from_source_stamp``):
-its age when it arrives is subtracted from the drive's own monotonic clock, so a command that
-reaches the node late (the process stalled, DDS retransmitted it) is as old as it really is
-and cannot keep the wheels turning past the timeout; ``cmd_vel_stale`` counts those that
-arrive already expired. A malformed command (NaN or infinite) is dropped and counted (health
-``cmd_vel_dropped``). If this process dies the servos' Bus Watchdog stops them 100 ms later.
+(TRANSFORM_REFUSED) while the wheels move (wheels just stopped get
+``morphology.wheel_settle_s`` to come to rest); ``/cmd_vel`` is ignored (and counted) while
+the joints move; a transform not done in ``morphology.transform_timeout_s`` fails with
+TRANSFORM_TIMEOUT. The joint angles go to ``/joint_states`` (``sensor_msgs/JointState``,
+radians) at the drive rate and into the health report. ``--no-joints`` drives the wheels alone.
 """
 
 from __future__ import annotations
@@ -173,7 +167,7 @@ class DriveNode:
         if twist is None:
             return
         self.commands_received += 1
-        if self._morphology is not None and self._morphology.busy:
+        if self._morphology is not None and self._morphology.joints_moving:
             self.commands_during_transform += 1
             return
         measured_s = (self._system_clock.now().nanoseconds - info["source_timestamp"]) * 1e-9
