@@ -760,8 +760,9 @@ class MavlinkEmulatorConfig:
     """Pack voltage reported in BATTERY_STATUS (4S)."""
     low_battery_remaining_percent: int = 10
     """battery_remaining after the LOW_BATTERY fault."""
-    gcs_failsafe_s: float = 1.5
-    """In the air, no heartbeat from the bridge for this long: the emulator lands by itself (LAND)."""
+    gcs_failsafe_s: float = 5.0
+    """In the air, no heartbeat from the bridge for this long: the emulator lands by itself (LAND), as
+    ArduCopter's GCS failsafe (FS_GCS_TIMEOUT, 5 s by default)."""
     auto_disarm_s: float = 2.0
     """Landed in LAND mode for this long: the emulator disarms by itself (ArduCopter's DISARM_DELAY)."""
     physics_rate_hz: float = 50.0

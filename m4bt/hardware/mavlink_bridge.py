@@ -115,6 +115,8 @@ class FlightBridge:
         self._statustexts: deque[str] = deque(maxlen=20)
         self._setpoint: tuple[float, float, float] | None = None
         self._busy = False
+        self._guided_since_s = math.inf
+        """When the current flight's position mode was confirmed (clock s)."""
         self._cancel = threading.Event()
         self._stop = threading.Event()
         self._reader: threading.Thread | None = None
@@ -230,6 +232,7 @@ class FlightBridge:
             self._setpoint = (north, east, ground_down)
         self._send_setpoint()
         self._set_mode(config.guided_mode, "position (guided/offboard)")
+        self._guided_since_s = self._clock.now()
         self._arm()
         try:
             cruise_down = ground_down - config.clearance_m
@@ -281,6 +284,11 @@ class FlightBridge:
                 )
             if self._cancel.is_set():
                 raise FlightError(ReasonCode.CANCELED, f"flight canceled during {what}: landed first")
+            if telemetry.custom_mode != config.guided_mode and telemetry.heartbeat_s > self._guided_since_s:
+                raise FlightError(
+                    ReasonCode.FLIGHT_FAILED,
+                    f"the autopilot left the position mode (now {telemetry.custom_mode}) during {what}",
+                )
             if done(telemetry):
                 return
             if now_s >= deadline_s:

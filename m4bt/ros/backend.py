@@ -148,6 +148,13 @@ class RosRobot:
     def fly_to(self, x: float, y: float) -> Future[bool]:
         return self._commands.fly_to(x, y)
 
+    def measured_flight_energy_j(self) -> float | None:
+        """Energy the flights have drawn so far, as the flight node measures it (BATTERY_STATUS), J.
+
+        None without a flight node (the simulator, or none heard yet): the energy model stands.
+        """
+        return self._commands.measured_flight_energy_j()
+
 
 class RemoteCostmap:
     """The PerceptionService of an executive whose perception runs in another node: ``/m4bt/costmap``.

@@ -122,6 +122,7 @@ class ExecutiveNode:
         )
         self._executive, self._runner = executive, runner
         self.runs += 1
+        energy_before_j = backend.robot.measured_flight_energy_j()
         backend.restart_ticking()
         try:
             result = executive.run()
@@ -133,6 +134,10 @@ class ExecutiveNode:
         self.results.append(result)
         preempted = result.reason == ReasonCode.CANCELED and self.pending_goals is not None
         document = result.to_json() | {"run": self.runs, "goals": [list(goal) for goal in goals]}
+        energy_after_j = backend.robot.measured_flight_energy_j()
+        if energy_after_j is not None:  # a flight node reports what the battery gave (BATTERY_STATUS)
+            document["energy_j"] = {"aerial": round(energy_after_j - (energy_before_j or 0.0), 1)}
+            document["energy_source"] = {"aerial": "measured (BATTERY_STATUS)"}
         self._result_publisher.publish(String(data=json.dumps(document | {"preempted": preempted})))
         return result
 

@@ -38,7 +38,7 @@ def fast_config(port: int) -> M4Config:
         command_timeout_s=1.5,
         link_timeout_s=1.0,
     )
-    emulator = dataclasses.replace(config.mavlink_emulator, vertical_speed_mps=1.0, gcs_failsafe_s=1.0)
+    emulator = dataclasses.replace(config.mavlink_emulator, vertical_speed_mps=1.0, gcs_failsafe_s=3.0)
     return dataclasses.replace(config, flight=flight, mavlink_emulator=emulator)
 
 

@@ -32,7 +32,7 @@ from m4bt.sim.world import load_world
 from m4bt.types import Pose2D
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "hardware"))
-from test_mavlink_bridge import fast_config, free_udp_port  # noqa: E402
+from test_mavlink_bridge import fast_config, free_udp_port
 
 WaitFor = Callable[[Callable[[], bool], float, str | Callable[[], str]], None]
 StartM4bt = Callable[..., NodeProcess]
@@ -118,3 +118,7 @@ def test_the_default_trees_bypass_transforms_flies_lands_and_transforms_back_on_
         assert landed is not None and landed.distance_to(*BLOCKED_GOAL) <= config.controller.goal_tolerance_m
         assert time.monotonic() - started_s < 120.0
         assert servos.speeds(config.drive.motor_ids) == (0, 0, 0, 0)
+        # The mission's flight energy is the battery's (BATTERY_STATUS, hJ at 2 Hz), not the model's.
+        measured = result["energy_j"]["aerial"]
+        assert measured > 0.0 and result["energy_source"]["aerial"] == "measured (BATTERY_STATUS)"
+        assert measured == pytest.approx(state.energy_used_j, abs=config.energy.flight_power_w * 0.6)
