@@ -6,7 +6,9 @@ it (latched QoS) while a subscriber in a second process is matched, median and p
 CostGrid again (the clocks agree: both processes read the machine's monotonic clock).
 Both processes run in m4bt's local DDS environment (shared memory only, 4 MiB segment,
 own domain). The figures of the nodes (``cloud_to_costmap_ms``, ``cmd_vel_latency_ms``,
-``executive_tick_jitter_ms``) are measured by :mod:`benchmarks.ros_nodes`; ``--parts``
+``executive_tick_jitter_ms``) are measured by :mod:`benchmarks.ros_nodes`, those of the
+aerial subtree on the robot (``transform_request_to_done_s``, ``flight_command_latency_ms``,
+``failsafes_survived``) by :mod:`benchmarks.ros_robot`; ``--parts``
 chooses which run (all by default).
 
 Run as a module (``python -m benchmarks.ros subscribe ...``) it is the subscriber process.
@@ -37,7 +39,7 @@ if TYPE_CHECKING:
 
 _REPO_ROOT = Path(__file__).resolve().parent.parent
 _TOPIC = "m4bt_bench/costmap"
-PARTS = ("costmap", "cloud", "cmd_vel", "tick")
+PARTS = ("costmap", "cloud", "cmd_vel", "tick", "transform", "flight")
 _IDLE_S = 2.0
 """The subscriber stops once no costmap came for this long."""
 
@@ -56,7 +58,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=PARTS,
         default=list(PARTS),
         help="which figures to measure (default: all): costmap publishing, cloud to costmap through the "
-        "perception node, cmd_vel to the servos through the drive node, the executive's tick timing",
+        "perception node, cmd_vel to the servos through the drive node, the executive's tick timing, "
+        "transforms through the drive node, flights and failsafes through the flight node",
     )
     parser.add_argument(
         "--cloud-duration-s", type=float, default=20.0, help="seconds of 10 Hz clouds (default 20)"
@@ -65,6 +68,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tick-duration-s", type=float, default=15.0, help="seconds of a driving mission timed (default 15)"
     )
+    parser.add_argument("--transform-samples", type=int, default=6, help="transforms timed (default 6)")
+    parser.add_argument("--flight-samples", type=int, default=4, help="short flights timed (default 4)")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -80,6 +85,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "cloud": args.cloud_duration_s,
             "cmd_vel": args.cmd_vel_samples,
             "tick": args.tick_duration_s,
+            "transform": args.transform_samples,
+            "flight": args.flight_samples,
         }
         return figures | node_figures(
             environment, [part for part in args.parts if part != "costmap"], durations

@@ -329,12 +329,17 @@ def _send_until(ros: RosRuntime, goals: Any, health: list[dict[str, Any]], goal:
 def node_figures(
     environment: DdsEnvironment, parts: list[str], durations: dict[str, float]
 ) -> dict[str, Any]:
-    """The figures of ``parts`` (``cloud``, ``cmd_vel``, ``tick``), each in a fresh temporary folder."""
+    """The figures of ``parts`` (``cloud``, ``cmd_vel``, ``tick``, ``transform``, ``flight``), each in a
+    fresh temporary folder."""
+    from benchmarks.ros_robot import flight_figures, transform_figures
+
     figures: dict[str, Any] = {}
     runners: dict[str, Callable[[Path], dict[str, Any]]] = {
         "cloud": lambda folder: cloud_to_costmap(environment, folder, durations["cloud"]),
         "cmd_vel": lambda folder: cmd_vel_latency(environment, folder, int(durations["cmd_vel"])),
         "tick": lambda folder: executive_tick_jitter(environment, folder, durations["tick"]),
+        "transform": lambda folder: transform_figures(environment, folder, int(durations["transform"])),
+        "flight": lambda folder: flight_figures(environment, folder, int(durations["flight"])),
     }
     for part in parts:
         with tempfile.TemporaryDirectory(prefix=f"m4bt-bench-ros-{part}-") as folder:

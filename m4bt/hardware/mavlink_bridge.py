@@ -20,7 +20,8 @@ FLIGHT_MODE_REFUSED, FLIGHT_LINK_LOST, FLIGHT_GEOFENCE, FLIGHT_LOW_BATTERY, FLIG
 CANCELED, FLIGHT_FAILED). m4bt never leaves the robot in the air: any failure in the air
 (a timeout, a low battery, :meth:`FlightBridge.cancel`) lands and disarms first. Only a lost
 link cannot be landed from here: the autopilot's own failsafe lands (the bridge's heartbeat
-stops with it), and the flight fails with FLIGHT_LINK_LOST.
+stops with it), and the flight fails with FLIGHT_LINK_LOST at once; should the link come back
+within ``landing_timeout_s``, the bridge lands and disarms then.
 
 The energy of each flight is measured: the change of BATTERY_STATUS ``energy_consumed``
 (hJ) between the start and the end (:attr:`FlightBridge.energy_used_j`).
@@ -198,6 +199,8 @@ class FlightBridge:
             self.flights[error.reason.value] += 1
             log.warning("flight failed (%s): %s", error.reason.value, error)
             future.set_exception(error)
+            if error.reason is ReasonCode.FLIGHT_LINK_LOST:
+                self._land_when_heard()
         finally:
             end_energy_j = self.telemetry().energy_consumed_j
             if math.isfinite(start_energy_j) and math.isfinite(end_energy_j):
@@ -205,6 +208,26 @@ class FlightBridge:
             with self._lock:
                 self._setpoint = None
                 self._busy = False
+
+    def _land_when_heard(self) -> None:
+        """After a lost link: land and disarm as soon as the link is back (the autopilot's failsafe may
+        already be landing), trying for ``landing_timeout_s``; no new flight starts meanwhile."""
+        deadline_s = self._clock.now() + self._config.landing_timeout_s
+        while self._clock.now() < deadline_s and not self._stop.is_set():
+            telemetry = self.telemetry()
+            if self._clock.now() - telemetry.heard_s <= self._config.link_timeout_s:
+                if telemetry.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND and not telemetry.armed:
+                    return
+                try:
+                    self._land_and_disarm()
+                    return
+                except FlightError as error:
+                    log.warning("landing after the lost link: %s", error)
+            time.sleep(self._config.command_retry_s)
+        log.error(
+            "the link stayed lost for %s s: the autopilot's failsafe has the vehicle",
+            self._config.landing_timeout_s,
+        )
 
     def _fence(self, x_m: float, y_m: float) -> None:
         if not (math.isfinite(x_m) and math.isfinite(y_m)):
