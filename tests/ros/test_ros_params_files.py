@@ -1,4 +1,4 @@
-"""The parameters files shipped in ros/params load with ``--ros-args --params-file`` into each node's config."""
+"""The parameters files in ros/params load with ``--ros-args --params-file`` into each node's config."""
 
 from __future__ import annotations
 
