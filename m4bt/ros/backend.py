@@ -58,6 +58,7 @@ from m4bt.ros.qos import command_qos, latched_qos, sensor_qos, state_qos
 from m4bt.ros.robot_commands import RobotCommandClient
 from m4bt.ros.runtime import RosRuntime
 from m4bt.ros.scans import LioScans
+from m4bt.ros.tf import map_to_odom, planar_transform, tf_publisher
 from m4bt.types import CostGrid, Mode, PlanResult, Pose2D, Twist2D
 
 PERCEPTION_SOURCES = ("remote", "in_process")
@@ -102,6 +103,9 @@ class RosRobot:
         self.external_driver: Callable[[], bool] = lambda: False
         """While this returns True another node commands the wheels (Nav2): commands are not sent."""
         self._cmd_vel = node.create_publisher(Twist, topics.CMD_VEL, command_qos(config.ros))
+        self._tf = tf_publisher(node, config.ros)
+        """map -> odom on ``/tf`` at each LIO pose, with tf2_msgs (:mod:`m4bt.ros.tf`)."""
+        self._odom_pose: Pose2D | None = None
         node.create_subscription(Odometry, topics.LIO_ODOMETRY, self._on_lio, sensor_qos(config.ros))
         node.create_subscription(Odometry, topics.ODOM, self._on_wheels, state_qos(config.ros))
         if receive_clouds:
@@ -113,12 +117,19 @@ class RosRobot:
         if pose is not None:
             self._measured = True
             self.estimator.add_lio_pose(self._scans.pose_stamp_s, pose)
+            if self._tf is not None and self._odom_pose is not None:
+                ros = self._config.ros
+                correction = map_to_odom(pose, self._odom_pose)
+                self._tf.publish(
+                    planar_transform(ros.map_frame, ros.odom_frame, msg.header.stamp, correction)
+                )
 
     def _on_wheels(self, msg: Odometry) -> None:
         odometry = odometry_to_2d(msg, self.drops, self._config.ros.quaternion_norm_tolerance)
         if odometry is None:
             return
         self._measured = True
+        self._odom_pose = odometry.pose
         self.estimator.add_wheel_odometry(odometry.stamp_s, odometry.twist.v_mps, odometry.twist.w_rad_s)
 
     # -- the Robot protocol ---------------------------------------------------------------

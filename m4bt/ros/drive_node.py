@@ -4,7 +4,8 @@ Subscribes ``/cmd_vel`` (``geometry_msgs/Twist``) and hands each command to
 :class:`~m4bt.hardware.drive.GroundDrive`, which drives the four Dynamixel wheel servos at
 50 Hz and stops them 300 ms after the last command (``drive.command_timeout_s``). Publishes
 the wheel odometry on ``/odom`` (``nav_msgs/Odometry``, odom -> base_link) once per drive
-cycle, the same transform on ``/tf`` when ``tf2_msgs`` is installed, and the drive's health
+cycle, the same transform on ``/tf`` and the LiDAR mount on ``/tf_static`` when ``tf2_msgs`` is
+importable (:mod:`m4bt.ros.tf`), and the drive's health
 as JSON on ``/m4bt/drive/health`` every ``ros.health_period_s``.
 
 The transform joints (``morphology.joint_ids``) share the bus, the port and the 50 Hz loop:
@@ -23,7 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import enum
-import importlib.util
 import json
 import logging
 import math
@@ -35,7 +35,7 @@ from concurrent.futures import Future
 from typing import Any, TypedDict, cast
 
 import numpy as np
-from geometry_msgs.msg import TransformStamped, Twist
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock as RclpyClock
 from rclpy.clock import ClockType
@@ -52,20 +52,20 @@ from m4bt.hardware.kinematics import MOTOR_NAMES, OdometryEstimate
 from m4bt.hardware.morphology import Morphology, MorphologyStartupError, TransformError
 from m4bt.ros import topics
 from m4bt.ros.clock import RosClock
-from m4bt.ros.conversions import Odometry2D, odometry_from_2d, quaternion_from_yaw, twist_to_twist2d
+from m4bt.ros.conversions import Odometry2D, odometry_from_2d, twist_to_twist2d
 from m4bt.ros.drops import DropCounter
+from m4bt.ros.mount import lidar_mount
 from m4bt.ros.node_main import add_node_arguments, run_node, split_ros_arguments
 from m4bt.ros.qos import command_qos, state_qos
 from m4bt.ros.robot_commands import COMMAND_PERIOD_S, RobotCommandServer
 from m4bt.ros.runtime import RosRuntime
+from m4bt.ros.tf import planar_transform, tf_publisher
 from m4bt.types import Mode, ReasonCode
 
 log = logging.getLogger(__name__)
 
 _AGES_KEPT = 200
 """Commands whose age at arrival (DDS source stamp to callback) the health report summarises."""
-HAS_TF2_MSGS = importlib.util.find_spec("tf2_msgs") is not None
-"""odom -> base_link goes to ``/tf`` only when tf2_msgs is installed (the PyPI wheels lack it)."""
 
 CONFIG_SECTIONS = ("drive", "morphology", "ros")
 """Configuration sections that the drive node declares as ROS parameters."""
@@ -143,11 +143,10 @@ class DriveNode:
         self._ages_ms: deque[float] = deque(maxlen=_AGES_KEPT)
         self.odometry_published = 0
         self._odometry_publisher = node.create_publisher(Odometry, topics.ODOM, state_qos(config.ros))
-        self._tf_publisher: Publisher | None = None
-        if HAS_TF2_MSGS:  # untested here: the PyPI wheels have no tf2_msgs
-            from tf2_msgs.msg import TFMessage
-
-            self._tf_publisher = node.create_publisher(TFMessage, topics.TF, state_qos(config.ros))
+        self._tf = tf_publisher(node, config.ros)
+        """odom -> base_link on ``/tf`` and the LiDAR mount on ``/tf_static``, with tf2_msgs (m4bt.ros.tf)."""
+        if self._tf is not None:
+            self._tf.publish_mount(config.ros.base_frame, lidar_mount(config))
         self._health_publisher = node.create_publisher(String, topics.DRIVE_HEALTH, state_qos(config.ros))
         # rclpy passes a MessageInfo to a callback of two parameters (its type hints know one).
         on_cmd_vel = cast(Callable[[Twist], None], self._on_cmd_vel)
@@ -197,16 +196,10 @@ class DriveNode:
         )
         self._odometry_publisher.publish(msg)
         self.odometry_published += 1
-        if self._tf_publisher is not None:
-            from tf2_msgs.msg import TFMessage
-
-            transform = TransformStamped()
-            transform.header = msg.header
-            transform.child_frame_id = ros.base_frame
-            transform.transform.translation.x = estimate.pose.x
-            transform.transform.translation.y = estimate.pose.y
-            transform.transform.rotation = quaternion_from_yaw(estimate.pose.yaw)
-            self._tf_publisher.publish(TFMessage(transforms=[transform]))
+        if self._tf is not None:
+            self._tf.publish(
+                planar_transform(ros.odom_frame, ros.base_frame, msg.header.stamp, estimate.pose)
+            )
         self._publish_joints(msg.header.stamp)
 
     def _publish_joints(self, stamp: Any) -> None:
@@ -229,7 +222,7 @@ class DriveNode:
             "cmd_vel_age_ms": _median_p95(list(self._ages_ms)),
             "cmd_vel_dropped": self.drops.counts,
             "odometry_published": self.odometry_published,
-            "tf_published": self._tf_publisher is not None,
+            "tf_published": self._tf is not None,
             "cmd_vel_ignored_while_transforming": self.commands_during_transform,
             "joints": self._joints_health(),
         }

@@ -24,6 +24,7 @@ from m4bt.ros.conversions import Odometry2D, odometry_to_2d
 from m4bt.ros.drops import DropCounter, DropReason
 from m4bt.ros.qos import state_qos
 from m4bt.ros.runtime import RosRuntime
+from m4bt.ros.tf import HAS_TF2_MSGS
 from m4bt.types import Twist2D
 
 WaitFor = Callable[[Callable[[], bool], float, str | Callable[[], str]], None]
@@ -111,7 +112,7 @@ def test_cmd_vel_drives_the_wheels_and_a_dead_command_source_stops_them_within_t
         report = health[-1]
         assert report["cmd_vel_dropped"][DropReason.NONFINITE_TWIST.value] < report["cmd_vel_received"]
         assert report["state"] == "ok", report
-        assert report["odometry_published"] > 0 and report["tf_published"] is False
+        assert report["odometry_published"] > 0 and report["tf_published"] is HAS_TF2_MSGS
 
 
 def test_drive_node_names_the_missing_port_and_exits(start_m4bt: StartM4bt, tmp_path: Path) -> None:
