@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import py_trees
+import pytest
 from py_trees.common import Status
 
 from m4bt.behaviours.aerial import AerialCheaper, FlyTo, ResetDetectors, TransformTo
@@ -93,6 +94,29 @@ def test_fly_to_failure_is_flight_failed(rig: Rig) -> None:
     tick(leaf)
     rig.robot.flights[0][2].set_result(False)
     assert tick(leaf) == Status.FAILURE and leaf.reason == ReasonCode.FLIGHT_FAILED
+
+
+@pytest.mark.parametrize(
+    ("reason", "reported"),
+    [
+        (ReasonCode.FLIGHT_LOW_BATTERY, ReasonCode.FLIGHT_LOW_BATTERY),
+        (ReasonCode.FLIGHT_LINK_LOST, ReasonCode.FLIGHT_LINK_LOST),
+        (ReasonCode.CANCELED, ReasonCode.FLIGHT_FAILED),  # the robot's cancel is no reason of its own
+    ],
+)
+def test_a_flight_failure_keeps_the_reason_code_of_its_failsafe(
+    rig: Rig, reason: ReasonCode, reported: ReasonCode
+) -> None:
+    class Failsafe(RuntimeError):
+        def __init__(self) -> None:
+            super().__init__("failsafe")
+            self.reason = reason
+
+    BB.set("/goal", (3.0, 4.0))
+    leaf = FlyTo("FlyTo", context=rig.context)
+    tick(leaf)
+    rig.robot.flights[0][2].set_exception(Failsafe())
+    assert tick(leaf) == Status.FAILURE and leaf.reason == reported
 
 
 def test_fly_to_without_a_target_fails(rig: Rig) -> None:
