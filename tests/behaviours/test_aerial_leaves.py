@@ -107,7 +107,7 @@ def test_fly_to_failure_is_flight_failed(rig: Rig) -> None:
 def test_a_flight_failure_keeps_the_reason_code_of_its_failsafe(
     rig: Rig, reason: ReasonCode, reported: ReasonCode
 ) -> None:
-    class Failsafe(RuntimeError):
+    class FailsafeError(RuntimeError):
         def __init__(self) -> None:
             super().__init__("failsafe")
             self.reason = reason
@@ -115,7 +115,7 @@ def test_a_flight_failure_keeps_the_reason_code_of_its_failsafe(
     BB.set("/goal", (3.0, 4.0))
     leaf = FlyTo("FlyTo", context=rig.context)
     tick(leaf)
-    rig.robot.flights[0][2].set_exception(Failsafe())
+    rig.robot.flights[0][2].set_exception(FailsafeError())
     assert tick(leaf) == Status.FAILURE and leaf.reason == reported
 
 
