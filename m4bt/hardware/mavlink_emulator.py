@@ -19,7 +19,9 @@ stands in for the servos, and speaks the MAVLink 2 common message set through py
   STATUSTEXT), mode changes refused or acknowledged but never made, the link dropped both ways, a low battery.
 
 Runs in a thread (:meth:`MavlinkAutopilotEmulator.start`) or as ``m4bt mavlink-emulator``.
-It sends to ``127.0.0.1`` only. The time of every position setpoint received is kept
+It sends to ``127.0.0.1`` only, or talks on a pseudo-terminal (``serial_link``: a symlink to
+its slave side, which the bridge opens as a serial device). The time of every position
+setpoint received is kept
 (:attr:`MavlinkAutopilotEmulator.setpoint_times_s`, CLOCK_MONOTONIC) for latency figures.
 """
 
@@ -29,9 +31,11 @@ import argparse
 import contextlib
 import enum
 import math
+import os
 import signal
 import threading
 import time
+import tty
 from collections import deque
 from dataclasses import dataclass
 from types import FrameType, TracebackType
@@ -49,6 +53,43 @@ POSITION_TYPE_MASK = 0b0000_1101_1111_1000
 _FORCE_DISARM = 21196
 """COMMAND_LONG ARM_DISARM param2 that disarms in the air (ArduPilot and PX4)."""
 _SETPOINT_TIMES_KEPT = 10_000
+
+
+class _PtyLink(mavutil.mavfile):
+    """The autopilot's end of a serial line: the master side of a pty, its slave reachable at ``path``.
+
+    The bridge opens ``path`` as a serial device (pyserial), as it opens a USB autopilot.
+    """
+
+    def __init__(self, path: str, system_id: int) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        self._slave = slave
+        self.path = path
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+        os.symlink(os.ttyname(slave), path)
+        super().__init__(
+            master, path, source_system=system_id, source_component=mavlink.MAV_COMP_ID_AUTOPILOT1
+        )
+
+    def recv(self, n: int | None = None) -> bytes:
+        try:
+            return os.read(self.fd, n or 4096)
+        except (BlockingIOError, OSError):
+            return b""
+
+    def write(self, buf: bytes) -> None:
+        with contextlib.suppress(BlockingIOError, OSError):  # nobody reads the line: bytes are lost
+            os.write(self.fd, buf)
+
+    def close(self) -> None:
+        for fd in (self.fd, self._slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.path)
 
 
 class AutopilotFault(enum.Enum):
@@ -95,17 +136,30 @@ class MavlinkAutopilotEmulator:
     :meth:`state` may be called from any thread.
     """
 
-    def __init__(self, port: int, config: M4Config | None = None, clock: Clock | None = None) -> None:
+    def __init__(
+        self,
+        port: int | None,
+        config: M4Config | None = None,
+        clock: Clock | None = None,
+        serial_link: str | None = None,
+    ) -> None:
         self.config = config or M4Config()
         self._emulation = self.config.mavlink_emulator
         self._energy = self.config.energy
         self._flight = self.config.flight
         self._clock = clock or WallClock()
-        self._link: Any = mavutil.mavlink_connection(
-            f"udpout:{LOOPBACK}:{port}",
-            source_system=self._flight.autopilot_system_id,
-            source_component=mavlink.MAV_COMP_ID_AUTOPILOT1,
-        )
+        self._serial_link = serial_link
+        self._link: Any
+        if serial_link is not None:
+            self._link = _PtyLink(serial_link, self._flight.autopilot_system_id)
+        elif port is not None:
+            self._link = mavutil.mavlink_connection(
+                f"udpout:{LOOPBACK}:{port}",
+                source_system=self._flight.autopilot_system_id,
+                source_component=mavlink.MAV_COMP_ID_AUTOPILOT1,
+            )
+        else:
+            raise ValueError("give a UDP port or a serial link path")
         self._state = AutopilotState(custom_mode=self._flight.land_mode)
         self._faults: set[AutopilotFault] = set()
         self._lock = threading.RLock()
@@ -390,6 +444,12 @@ def cli_main(argv: list[str]) -> int:
         default=[],
         help="inject a fault from the start (repeatable)",
     )
+    parser.add_argument(
+        "--serial-link",
+        default=None,
+        help="talk on a pseudo-terminal instead of UDP, its device reachable at this symlink path "
+        "(m4bt ros flight --connection PATH)",
+    )
     args = parser.parse_args(argv)
     if not 0 < args.port < 65536:
         print(f"m4bt mavlink-emulator: error: --port {args.port} is not a UDP port", flush=True)
@@ -401,10 +461,10 @@ def cli_main(argv: list[str]) -> int:
 
     signal.signal(signal.SIGTERM, request_stop)
     signal.signal(signal.SIGINT, request_stop)
-    with MavlinkAutopilotEmulator(args.port) as emulator:
+    with MavlinkAutopilotEmulator(args.port, serial_link=args.serial_link) as emulator:
         for fault in args.fault:
             emulator.inject(AutopilotFault(fault))
-        print(f"udpin:{LOOPBACK}:{args.port}", flush=True)
+        print(args.serial_link or f"udpin:{LOOPBACK}:{args.port}", flush=True)
         while not stop.wait(0.5):
             pass
     return 0

@@ -182,3 +182,20 @@ def test_link_loss_in_flight_is_reported_and_the_autopilot_lands_by_itself(
     assert error.reason is ReasonCode.FLIGHT_LINK_LOST
     wait(lambda: not emulator.state().in_air, 10.0, "the emulator's own failsafe landing")
     assert "Failsafe: GCS lost, landing" in emulator.statustexts_sent
+
+
+def test_a_flight_over_a_serial_line(tmp_path: object) -> None:
+    """The bridge on a serial device (pyserial on a pty) flies the emulator at the line's other end."""
+    link = f"{tmp_path}/autopilot"
+    config = fast_config(0)
+    config = dataclasses.replace(config, flight=dataclasses.replace(config.flight, connection=link))
+    with MavlinkAutopilotEmulator(None, config, serial_link=link) as emulator:
+        bridge = FlightBridge(config.flight, config.energy.flight_speed_mps, WallClock())
+        bridge.start()
+        try:
+            assert bridge.fly_to(1.0, 0.0).result(timeout=FLIGHT_TIMEOUT_S) is True
+        finally:
+            bridge.close()
+        state = emulator.state()
+        assert state.east_m == pytest.approx(1.0, abs=config.flight.arrival_tolerance_m)
+        assert not state.in_air and not state.armed
