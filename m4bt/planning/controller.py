@@ -252,7 +252,7 @@ class LocalController:
             + config.alignment_weight * alignment / math.pi
             + config.obstacle_weight * obstacle
         )
-        best = int(np.argmin(np.where(valid, score, np.inf)))
+        best = int(np.argmin(np.where(valid & moving, score, np.inf)))
         return ControlOutput(Twist2D(float(v[best]), float(w[best])), ControlStatus.RUNNING)
 
     def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:

@@ -10,9 +10,9 @@ twice, and checking the centre alone misses the rectangle's corners (0.371 m fro
 against the disc's 0.285 m).
 
 So the check runs against an **obstacle estimate** (:func:`obstacle_mask`): the lethal cells
-whose whole disc of radius ``label_radius_m - resolution`` is lethal (a binary erosion). One
-cell less than the label radius keeps the estimate on the safe side of the max-pooling that
-builds the 0.1 m costmap from the 0.04 m map. Lethal cells that no such core explains (a thin
+whose whole disc of radius ``label_radius_m - resolution / 2`` is lethal (a binary erosion).
+Half a cell less than the label radius keeps the estimate on the safe side of the max-pooling
+that builds the 0.1 m costmap from the 0.04 m map. Lethal cells that no such core explains (a thin
 line, a geofence, a costmap from another source) are obstacles themselves, so the estimate never
 drops a lethal cell unexplained. A pose collides when the centre of an obstacle cell lies inside
 the rectangle grown by ``controller.footprint_padding_m`` on every side.
@@ -89,13 +89,13 @@ def obstacle_mask(
 ) -> npt.NDArray[np.bool_]:
     """The obstacle estimate of a lethal mask (cells beyond the mask's edge count as lethal).
 
-    The core: the cells whose disc of radius ``label_radius - resolution_m`` lies inside
+    The core: the cells whose disc of radius ``label_radius - resolution_m / 2`` lies inside
     ``lethal``. A lethal cell farther than ``label_radius`` from every core cell is not the band
     round an obstacle but an obstacle of its own (a thin line, a speck, a costmap that is not the
     labels' kind, such as a geofence): it stays in the estimate, so that nothing lethal is ever
     dropped unexplained. ``lethal`` itself when the core's radius is under a cell.
     """
-    core_radius_cells = (label_radius - resolution_m) / resolution_m
+    core_radius_cells = (label_radius - resolution_m / 2.0) / resolution_m
     if math.floor(core_radius_cells + 1e-9) < 1:
         return lethal
     core: npt.NDArray[np.bool_] = ndimage.binary_erosion(

@@ -181,19 +181,22 @@ def test_slows_down_near_obstacles() -> None:
 
 
 def test_backs_up_a_short_distance_when_nothing_forward_is_safe() -> None:
-    """In a corridor too narrow to turn in, facing a wall close ahead with the path leading into it:
-    once no forward arc or turn is safe, it reverses, at most ``backup_distance_m``, and aborts."""
+    """In a corridor too narrow to turn in, 1.4 cm short of a line across it with the path leading
+    into it: no arc and no turn is safe, so it reverses, at most ``backup_distance_m`` before it
+    moves on, never touching anything, and finally aborts."""
     grid = open_floor()
-    grid.data[:, 52:55] = 100  # x in [0.2, 0.5): the obstacle estimate is its middle column
-    grid.data[:48, :] = 100  # y < -0.2: the obstacle estimate from y = -0.3 on
-    grid.data[52:, :] = 100  # y >= 0.2: the obstacle estimate from y = 0.3 on
+    grid.data[:, 53] = 100  # a bare line at x in [0.3, 0.4): an obstacle of its own
+    grid.data[:49, :] = 100  # y < -0.1: the obstacle estimate from three cells in
+    grid.data[51:, :] = 100  # y >= 0.1
     controller = LocalController(CONTROLLER, DRIVE)
-    path = np.array([[0.0, 0.0], [3.0, 0.0]])
-    output, _pose, trajectory = drive(controller, grid, path, Pose2D(0.0, 0.0, 0.0), max_steps=2000)
+    path = np.array([[0.06, 0.0], [3.0, 0.0]])
+    start = Pose2D(0.06, 0.0, 0.0)  # the padded front at 0.336 m, the line's centres at 0.35 m
+    first = controller.compute(start, Twist2D(0.0, 0.0), path, grid, 0.0)
+    assert first.status is ControlStatus.RUNNING and first.twist.v_mps < 0.0 and first.twist.w_rad_s == 0.0
+    output, _pose, trajectory = drive(controller, grid, path, start, max_steps=2000)
     assert (output.status, output.reason) == (ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
-    assert trajectory[:, 0].min() < -0.02  # it did reverse ...
-    assert trajectory[:, 0].min() > -CONTROLLER.backup_distance_m - 0.01  # ... but not far
-    assert hits_along(grid, trajectory).max() == 0
+    assert trajectory[:, 0].min() > 0.06 - CONTROLLER.backup_distance_m - 0.01
+    assert hits_along(grid, trajectory, CONTROLLER.footprint_padding_m).max() == 0
 
 
 def test_a_wall_across_the_path_ends_in_controller_aborted() -> None:

@@ -39,26 +39,30 @@ def test_the_obstacle_estimate_of_a_band_is_its_core_and_thin_lines_stay() -> No
     lethal[5:12, 5:25] = True  # a band 0.7 m thick round something
     lethal[20, 5:25] = True  # a one-cell line (no core explains it)
     estimate = obstacle_mask(lethal, RES, label_radius_m(CONFIG))
-    assert estimate[6:11, 6:24].all() and not estimate[5, 10] and not estimate[11, 10]  # one cell in
+    # The core starts three cells in (0.3 m; the labels' radius is 0.285 m).
+    assert estimate[7:10, 7:23].all() and not estimate[6, 10].any() and not estimate[10, 10].any()
     assert estimate[20, 5:25].all()  # kept
     assert not (estimate & ~lethal).any()  # never more than the lethal cells
 
 
-def wall_with_gap(gap_m: float) -> CostGrid:
-    """A lethal band across x in [2.0, 2.6) (a C-space band round a thin wall), with a gap in it."""
+def wall_with_gap(gap_m: float, thickness_cells: int = 6) -> CostGrid:
+    """A lethal band across x from 2.0 m (a C-space band round a thin wall, or with one cell a
+    bare line of another costmap's kind), with a gap in it centred at y = 2.0."""
     data = np.zeros((40, 60), dtype=np.int8)
-    data[:, 20:26] = 100
+    data[:, 20 : 20 + thickness_cells] = 100
     half = round(gap_m / RES / 2)
-    data[20 - half : 20 + half, 20:26] = 0
+    data[20 - half : 20 + half, 20 : 20 + thickness_cells] = 0
     return CostGrid(data, RES, 0.0, 0.0)
 
 
-@pytest.mark.parametrize(("gap_m", "found"), [(0.2, False), (1.2, True)])
-def test_the_search_keeps_the_rectangle_off_the_obstacle_estimate(gap_m: float, found: bool) -> None:
-    """A gap in the band that the point planner takes but the rectangle's sides cannot clear of the
-    obstacle estimate: the footprint search finds no path (the robot must fly, not scrape); a
-    wide one it keeps the rectangle's half-width from the estimate."""
-    grid = wall_with_gap(gap_m)
+@pytest.mark.parametrize(("gap_m", "thickness_cells", "found"), [(0.4, 1, False), (1.2, 6, True)])
+def test_the_search_keeps_the_rectangle_off_the_obstacle_estimate(
+    gap_m: float, thickness_cells: int, found: bool
+) -> None:
+    """A 0.4 m gap in a bare lethal line: the point planner takes it, but the rectangle (0.57 m
+    wide with its padding) cannot pass, so the footprint search finds no path (the robot must fly,
+    not scrape). A wide gap in a band it takes, keeping the half-width from the estimate."""
+    grid = wall_with_gap(gap_m, thickness_cells)
     planner = GroundPlanner(PLANNER, EnergyConfig())
     search = FootprintSearch.from_config(CONFIG)
     assert planner.plan(grid, (0.5, 2.0), (5.5, 2.0)).found  # the point planner goes through both
