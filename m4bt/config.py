@@ -702,6 +702,38 @@ class ReportConfig:
 
 
 @dataclass(frozen=True)
+class ObserveConfig:
+    """The run's logs (``tree.btlog``, ``run.mcap``) and live monitors (docs/observability.md; not in
+    the thesis)."""
+
+    mcap_chunk_bytes: int = 262144
+    """``run.mcap`` is written in zstd chunks of about this many bytes; a killed run loses at most the
+    last chunk (its file is flushed after each tick)."""
+    cloud_max_points: int = 2000
+    """The LiDAR cloud in ``run.mcap`` keeps at most this many points of each scan (evenly subsampled)."""
+    cloud_period_s: float = 0.5
+    """At most one LiDAR cloud per this many clock seconds."""
+    costmap_period_s: float = 1.0
+    """The costmap (and the elevation and traversability layers) at most once per this many clock seconds."""
+    trajectory_period_s: float = 1.0
+    """The driven path is published once per this many clock seconds."""
+    trajectory_spacing_m: float = 0.05
+    """The driven path keeps a pose when the robot has moved this far (m) since the last kept one."""
+    groot2_port: int = 1667
+    """Default ZMQ REP port of ``--monitor`` (Groot2's default); its PUB socket is on the next port."""
+    groot2_heartbeat_timeout_s: float = 5.0
+    """A Groot2 client silent for this long (wall seconds) is taken as gone (BT.CPP's 5000 ms)."""
+    groot2_max_requests_per_s: float = 200.0
+    """The monitor answers at most this many requests a second (a flooding client waits, the ticks do not)."""
+    groot2_max_request_bytes: int = 65536
+    """A request frame larger than this drops its client (ZMQ_MAXMSGSIZE): a request is a few bytes."""
+    monitor_host: str = "127.0.0.1"
+    """Address the monitors (Groot2, Foxglove) bind; 0.0.0.0 lets another machine connect."""
+    foxglove_port: int = 8765
+    """Default WebSocket port of ``--live`` (Foxglove's default)."""
+
+
+@dataclass(frozen=True)
 class M4Config:
     """Every parameter of m4bt, grouped by the service that uses it."""
 
@@ -722,6 +754,7 @@ class M4Config:
     dxl_emulator: DxlEmulatorConfig = field(default_factory=DxlEmulatorConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
+    observe: ObserveConfig = field(default_factory=ObserveConfig)
 
 
 class ConfigError(ValueError):

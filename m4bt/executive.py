@@ -359,6 +359,20 @@ def failure_reason(node: Behaviour) -> ReasonCode:
     return ReasonCode.NONE
 
 
+class TickObserver(Protocol):
+    """Watches a run (the logs and live monitors of :mod:`m4bt.observe`); must never block.
+
+    ``on_start`` comes before the first tick, ``on_tick`` after each tick (the runner's
+    ``events`` hold everything recorded so far), ``on_end`` once the tree is halted.
+    """
+
+    def on_start(self, runner: TreeRunner) -> None: ...
+
+    def on_tick(self, runner: TreeRunner) -> None: ...
+
+    def on_end(self, runner: TreeRunner, result: MissionResult) -> None: ...
+
+
 class Executive:
     """Ticks a mission tree at its rate until it ends, the time limit passes or it is cancelled.
 
@@ -366,7 +380,8 @@ class Executive:
     clock reads at least ``time_s``: a simulator steps its world, a test advances a
     ManualClock; None waits in real time (and wakes on :meth:`cancel`). ``services.robot``
     is sent a stop when the mission ends. ``show_tree`` receives a unicode snapshot of the
-    tree after each tick, ``on_tick`` the tree's root (for a progress display).
+    tree after each tick, ``on_tick`` the tree's root (for a progress display); ``observers``
+    are called around and after every tick.
     """
 
     def __init__(
@@ -379,6 +394,7 @@ class Executive:
         wait_until: Callable[[float], None] | None = None,
         show_tree: Callable[[str], None] | None = None,
         on_tick: Callable[[Behaviour], None] | None = None,
+        observers: Sequence[TickObserver] = (),
     ) -> None:
         self.runner = runner
         self.root = runner.root
@@ -389,6 +405,7 @@ class Executive:
         self._wait_until = wait_until
         self._show_tree = show_tree
         self._on_tick = on_tick
+        self._observers = tuple(observers)
         self._cancel = threading.Event()
 
     def cancel(self) -> None:
@@ -408,6 +425,8 @@ class Executive:
         start_s = self.clock.now()
         next_tick_s = start_s
         self.events.record("mission_start", detail={"tick_rate_hz": self.config.executive.tick_rate_hz})
+        for observer in self._observers:
+            observer.on_start(self.runner)
         while True:
             if self._cancel.is_set():
                 return self._finish(MissionOutcome.CANCELED, ReasonCode.CANCELED, start_s)
@@ -422,6 +441,8 @@ class Executive:
                 self._show_tree(py_trees.display.unicode_tree(self.root, show_status=True))
             if self._on_tick is not None:
                 self._on_tick(self.root)
+            for observer in self._observers:
+                observer.on_tick(self.runner)
             if status == Status.SUCCESS:
                 return self._finish(MissionOutcome.SUCCEEDED, ReasonCode.SUCCEEDED, start_s)
             if status == Status.FAILURE:
@@ -437,7 +458,10 @@ class Executive:
             self.services.robot.send_velocity(ZERO_TWIST)
         duration_s = self.clock.now() - start_s
         self.events.record("mission_end", detail={"outcome": outcome.value, "reason": reason.value})
-        return MissionResult(outcome, reason, duration_s, self.runner.node_stats(), self.runner.ticks)
+        result = MissionResult(outcome, reason, duration_s, self.runner.node_stats(), self.runner.ticks)
+        for observer in self._observers:
+            observer.on_end(self.runner, result)
+        return result
 
 
 # --------------------------------------------------------------------------- missions
@@ -727,17 +751,21 @@ def run_mission(
     show_tree: Callable[[str], None] | None = None,
     on_tick: Callable[[Behaviour], None] | None = None,
     install_sigint: bool = False,
+    observers: Sequence[TickObserver] = (),
+    tap_services: Callable[[Services], Services] | None = None,
 ) -> MissionResult:
     """Build the mission's tree on ``backend`` and run it to the end.
 
     A backend with an ``executor`` attribute runs the leaves' long jobs there (the simulator
     runs them inline, so that simulated time waits for them); otherwise the shared thread pool does.
+    ``tap_services`` may wrap the services the leaves get (a recorder that logs what they send);
+    ``observers`` watch each tick.
     """
     events = events if events is not None else EventLog(backend.clock)
     context = LeafContext(
         clock=backend.clock,
         config=mission.config,
-        services=backend.services,
+        services=tap_services(backend.services) if tap_services is not None else backend.services,
         events=events.leaf_sink,
         executor=getattr(backend, "executor", None),
     )
@@ -750,6 +778,7 @@ def run_mission(
         wait_until=backend.wait_until,
         show_tree=show_tree,
         on_tick=on_tick,
+        observers=observers,
     )
     previous = None
     if install_sigint:
@@ -803,6 +832,27 @@ def cli_main(argv: Sequence[str]) -> int:
         "--show-tree", action="store_true", help="print a unicode snapshot of the tree each tick"
     )
     parser.add_argument("--quiet", action="store_true", help="no live progress line")
+    parser.add_argument(
+        "--monitor",
+        nargs="?",
+        type=int,
+        const=-1,
+        default=None,
+        metavar="PORT",
+        help="serve the Groot2 live monitor on PORT (default 1667) and PORT+1 (docs/observability.md)",
+    )
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        type=int,
+        const=-1,
+        default=None,
+        metavar="PORT",
+        help="serve the run to Foxglove over WebSocket on PORT (default 8765)",
+    )
+    parser.add_argument(
+        "--no-logs", action="store_true", help="write no tree.btlog and run.mcap (events.jsonl only)"
+    )
     args = parser.parse_args(list(argv))
     try:
         mission = load_mission(args.mission)
@@ -828,8 +878,18 @@ def cli_main(argv: Sequence[str]) -> int:
         return EXIT_BAD_MISSION
     from m4bt import report
 
+    from m4bt.observe import session
+
+    try:
+        watch = session.open_watchers(mission, backend, monitor_port=args.monitor, live_port=args.live)
+    except session.PortInUseError as error:
+        backend.close()
+        print(f"m4bt run: {error}", file=sys.stderr)
+        return EXIT_BAD_MISSION
     out = args.output if args.output is not None else report.new_run_folder(Path("runs"), mission.file.stem)
     events = EventLog.to_file(backend.clock, out / report.EVENTS_FILE)
+    logs = None if args.no_logs else session.open_logs(out, mission, backend)
+    observers = [*(logs.observers if logs is not None else []), *watch.observers]
     progress = (
         None
         if args.quiet or args.show_tree
@@ -843,13 +903,18 @@ def cli_main(argv: Sequence[str]) -> int:
             show_tree=print if args.show_tree else None,
             on_tick=progress.update if progress is not None else None,
             install_sigint=True,
+            observers=observers,
+            tap_services=logs.tap if logs is not None else None,
         )
     finally:
         events.close()
+        watch.close()
         if progress is not None:
             progress.finish()
     try:
         record = backend.run_record() if isinstance(backend, report.RecordingBackend) else None
+        if logs is not None:
+            logs.close(record)
         summary = report.write_run_folder(
             out, mission.file, result, events.events, record, mission.config.report
         )

@@ -1,0 +1,67 @@
+"""What ``m4bt run`` (and ``m4bt ros executive``) opens to watch a run: its logs and live monitors."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from m4bt.executive import Backend, Mission, TickObserver
+from m4bt.observe.groot2 import Groot2Monitor, PortInUseError
+from m4bt.observe.observer import RunLogs
+
+__all__ = ["PortInUseError", "Watchers", "open_logs", "open_watchers"]
+
+
+def open_logs(folder: Path, mission: Mission, backend: Backend) -> RunLogs:
+    """``tree.btlog`` and ``run.mcap`` in ``folder``, stamped from now (Unix time)."""
+    return RunLogs(
+        folder, backend.services, backend.clock, mission.config.observe, time.time_ns(), mission.file.stem
+    )
+
+
+@dataclass
+class Watchers:
+    """The live monitors of one run (none when not asked for)."""
+
+    observers: list[TickObserver] = field(default_factory=list)
+    closers: list[Any] = field(default_factory=list)
+
+    def close(self) -> None:
+        for monitor in self.closers:
+            monitor.close()
+
+
+def open_watchers(
+    mission: Mission, backend: Backend, *, monitor_port: int | None, live_port: int | None
+) -> Watchers:
+    """Bind the Groot2 monitor and the Foxglove live view when asked (a port of -1: the default).
+
+    :class:`PortInUseError` when a port is taken; what was opened before is closed again.
+    """
+    config = mission.config.observe
+    watchers = Watchers()
+    try:
+        if monitor_port is not None:
+            port = config.groot2_port if monitor_port < 0 else monitor_port
+            monitor = Groot2Monitor(port, backend.clock, config, time.time_ns() // 1000)
+            print(
+                f"m4bt: Groot2 monitor on {config.monitor_host}:{monitor.port} (PUB {monitor.port + 1})",
+                file=sys.stderr,
+            )
+            watchers.observers.append(monitor)
+            watchers.closers.append(monitor)
+        if live_port is not None:
+            from m4bt.observe.live import FoxgloveLive
+
+            port = config.foxglove_port if live_port < 0 else live_port
+            live = FoxgloveLive(port, backend.services, backend.clock, config, time.time_ns())
+            print(f"m4bt: Foxglove live view on ws://{config.monitor_host}:{live.port}", file=sys.stderr)
+            watchers.observers.append(live)
+            watchers.closers.append(live)
+    except PortInUseError:
+        watchers.close()
+        raise
+    return watchers
