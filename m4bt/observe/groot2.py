@@ -10,7 +10,8 @@ first frame echoes it followed by the tree's 16-byte UUID, the second frame carr
 - ``S`` (status): 3 bytes per node, uid (uint16) and status (0 idle, 1 running, 2 success,
   3 failure; 10 + the previous status once a node went idle again);
 - ``B`` (blackboard, second frame ``MainTree``, names separated by ``;``): MessagePack of
-  ``{"MainTree": {key: value}}`` for the keys the tree declares;
+  ``{"MainTree": {key: value}}`` for the keys the tree declares (an empty name list, which BT.CPP
+  answers with ``{}``, gets every blackboard: there is one);
 - ``r`` / ``t``: recording of transitions (``start`` answers the start time in Unix µs) and
   9-byte transition records (6 bytes µs since that start, uid, status);
 - ``D`` (hooks dump) answers ``[]``, ``A`` and ``X`` have nothing to do. Breakpoints and node
@@ -217,7 +218,7 @@ class Groot2Monitor:
                 return _error("must be 2 parts message")
             names = frames[1].decode("utf-8", errors="replace").split(";")
             dump: dict[str, Any] = {}
-            if TREE_ID in names:
+            if TREE_ID in names or names == [""]:
                 values = self._blackboard
                 dump[TREE_ID] = {key: to_json(value) for key, value in values.items()}
             return [header, msgpack.packb(dump, use_bin_type=True)]
