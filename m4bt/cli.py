@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "validate": ("m4bt.tree.commands", "validate_main", "check tree and mission files"),
     "show": ("m4bt.tree.commands", "show_main", "render a tree as ascii, unicode, dot, svg or png"),
     "schema": ("m4bt.tree.commands", "schema_main", "write the JSON Schema of the tree format"),
+    "replay": ("m4bt.observe.replay", "cli_main", "replay a run folder: report.png, the state at T, ROS 2"),
     "bench": ("benchmarks", "main", "run a benchmark suite and print JSON figures"),
     "train": ("m4bt.perception.training", "cli_main", "train the traversability CNN"),
     "drive": ("m4bt.hardware.drive", "cli_main", "run the Dynamixel ground drive alone"),

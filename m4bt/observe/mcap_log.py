@@ -56,6 +56,8 @@ from m4bt.types import CostGrid, PlanResult, Pose2D, Twist2D
 
 MCAP_FILE = "run.mcap"
 METADATA_NAME = "m4bt"
+RESULT_METADATA = "m4bt_result"
+"""Metadata written at the end: the mission result as JSON (``MissionResult.to_json``)."""
 RECORD_ATTACHMENT = "run_record.npz"
 FORMAT = "m4bt-run-mcap-1"
 """The ``format`` of the metadata record; another value is a run of another version."""
@@ -116,14 +118,14 @@ class McapRunLog:
         clock: Clock,
         config: ObserveConfig,
         start_unix_ns: int,
-        mission_name: str = "",
+        mission_file: str = "",
     ) -> None:
         self.path = path
         self.services = services
         self.clock = clock
         self.config = config
         self.start_unix_ns = start_unix_ns
-        self.mission_name = mission_name
+        self.mission_file = mission_file
         self._file: IO[bytes] = path.open("wb")
         self._writer = Writer(
             self._file, chunk_size=config.mcap_chunk_bytes, compression=CompressionType.ZSTD
@@ -272,7 +274,7 @@ class McapRunLog:
             {
                 "format": FORMAT,
                 "m4bt_version": __version__,
-                "mission": self.mission_name,
+                "mission": self.mission_file,
                 "start_unix_ns": str(self.start_unix_ns),
                 "start_clock_s": repr(self.start_clock_s),
             },
@@ -296,6 +298,9 @@ class McapRunLog:
         self._record_trajectory(self.services.robot.pose(), now_s)
         self._record_tree(runner, now_s, halted=True)
         self._record_events(runner)
+        with self._lock:
+            if not self._closed:
+                self._writer.add_metadata(RESULT_METADATA, {"result": json.dumps(result.to_json())})
         self.flush()
 
     def close(self, record: RunRecord | None = None) -> None:

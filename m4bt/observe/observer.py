@@ -66,11 +66,11 @@ class RunLogs:
         clock: Clock,
         config: ObserveConfig,
         start_unix_ns: int,
-        mission_name: str = "",
+        mission_file: str = "",
     ) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         self.btlog = BtlogObserver(folder / BTLOG_FILE, clock, start_unix_ns // 1000)
-        self.mcap = McapRunLog(folder / MCAP_FILE, services, clock, config, start_unix_ns, mission_name)
+        self.mcap = McapRunLog(folder / MCAP_FILE, services, clock, config, start_unix_ns, mission_file)
 
     @property
     def observers(self) -> list[TickObserver]:

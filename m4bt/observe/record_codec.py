@@ -91,6 +91,11 @@ def _decode(hint: Any, data: Any, arrays: Any, where: str) -> Any:
     return data
 
 
+def decode_json(hint: Any, data: Any) -> Any:
+    """A value of type ``hint`` (a dataclass, say) from the JSON data :func:`_encode` gives, no arrays."""
+    return _decode(hint, data, {}, hint.__name__ if isinstance(hint, type) else "value")
+
+
 def decode_record(data: bytes) -> RunRecord:
     """The record written by :func:`encode_record`; :class:`RecordDecodeError` if it is not one."""
     try:

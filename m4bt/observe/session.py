@@ -18,7 +18,7 @@ __all__ = ["PortInUseError", "Watchers", "open_logs", "open_watchers"]
 def open_logs(folder: Path, mission: Mission, backend: Backend) -> RunLogs:
     """``tree.btlog`` and ``run.mcap`` in ``folder``, stamped from now (Unix time)."""
     return RunLogs(
-        folder, backend.services, backend.clock, mission.config.observe, time.time_ns(), mission.file.stem
+        folder, backend.services, backend.clock, mission.config.observe, time.time_ns(), str(mission.file)
     )
 
 

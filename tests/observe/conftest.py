@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
+from m4bt.executive import cli_main
+
 ROOT = Path(__file__).parents[2]
 
 CORRIDOR = """\
@@ -28,3 +32,12 @@ def corridor_mission(folder: Path, limit_s: float = 60.0) -> Path:
     path = folder / "corridor.yaml"
     path.write_text(CORRIDOR.format(tree=ROOT / "trees" / "default.yaml", limit=limit_s))
     return path
+
+
+@pytest.fixture(scope="session")
+def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The run folder of ``m4bt run`` on the corridor mission (it succeeds)."""
+    folder = tmp_path_factory.mktemp("run")
+    mission = corridor_mission(folder / "mission")
+    assert cli_main([str(mission), "--out", str(folder / "out"), "--quiet"]) == 0
+    return folder / "out"

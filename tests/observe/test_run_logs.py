@@ -10,24 +10,14 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import corridor_mission
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from m4bt.executive import cli_main
 from m4bt.observe.btlog import BtlogError, read_btlog
 from m4bt.observe.btxml import PY_TREES_STATUS, STATUS_NAMES
 from m4bt.observe.mcap_log import FORMAT, METADATA_NAME, RECORD_ATTACHMENT
 from m4bt.observe.msgdefs import schema_text
 from m4bt.observe.record_codec import decode_record
-
-
-@pytest.fixture(scope="module")
-def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("run")
-    mission = corridor_mission(folder / "mission")
-    assert cli_main([str(mission), "--out", str(folder / "out"), "--quiet"]) == 0
-    return folder / "out"
 
 
 def events_of(folder: Path) -> list[dict[str, Any]]:
