@@ -877,7 +877,6 @@ def cli_main(argv: Sequence[str]) -> int:
             print(problem, file=sys.stderr)
         return EXIT_BAD_MISSION
     from m4bt import report
-
     from m4bt.observe import session
 
     try:
@@ -888,7 +887,7 @@ def cli_main(argv: Sequence[str]) -> int:
         return EXIT_BAD_MISSION
     out = args.output if args.output is not None else report.new_run_folder(Path("runs"), mission.file.stem)
     events = EventLog.to_file(backend.clock, out / report.EVENTS_FILE)
-    logs = None if args.no_logs else session.open_logs(out, mission, backend)
+    logs = session.open_logs(None if args.no_logs else out, mission, backend, watch)
     observers = [*(logs.observers if logs is not None else []), *watch.observers]
     progress = (
         None

@@ -34,15 +34,17 @@ import json
 import math
 import struct
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import IO, Any, cast
+from typing import IO, Any, Protocol, cast
 
 import numpy as np
 import numpy.typing as npt
+from mcap.well_known import SchemaEncoding
 from mcap.writer import CompressionType
-from mcap_ros2.writer import Writer
+from mcap.writer import Writer as McapWriter
+from mcap_ros2._dynamic import serialize_dynamic
 
 from m4bt import __version__
 from m4bt.behaviours.services import GroundPlannerService, PerceptionService, Services
@@ -71,6 +73,23 @@ TYPES = (
     "std_msgs/String",
     "tf2_msgs/TFMessage",
 )
+
+TOPICS: dict[str, str] = {
+    "/m4bt/costmap": "nav_msgs/OccupancyGrid",
+    "/m4bt/traversability": "nav_msgs/OccupancyGrid",
+    "/m4bt/elevation": "sensor_msgs/PointCloud2",
+    "/m4bt/path": "nav_msgs/Path",
+    "/m4bt/trajectory": "nav_msgs/Path",
+    "/odom": "nav_msgs/Odometry",
+    "/tf": "tf2_msgs/TFMessage",
+    "/m4bt/cloud": "sensor_msgs/PointCloud2",
+    "/cmd_vel": "geometry_msgs/Twist",
+    "/m4bt/mode": "std_msgs/String",
+    "/m4bt/events": "std_msgs/String",
+    "/m4bt/blackboard": "std_msgs/String",
+    "/m4bt/tree": "std_msgs/String",
+}
+"""Every topic of the log and its ROS 2 type."""
 
 FLOAT32 = 7
 """``sensor_msgs/PointField.FLOAT32``."""
@@ -108,17 +127,33 @@ def cloud_message(
     }
 
 
+class MessageSink(Protocol):
+    """Another receiver of the encoded messages (the Foxglove live view)."""
+
+    def active(self, topic: str) -> bool:
+        """Whether anyone takes ``topic`` now (a message nobody takes is not even encoded)."""
+        ...
+
+    def add(self, topic: str, type_name: str, data: bytes, log_time_ns: int) -> None:
+        """One CDR-encoded message of ``type_name`` on ``topic``."""
+        ...
+
+
 class McapRunLog:
-    """Writes ``run.mcap`` while a mission runs; see the module docstring for the topics."""
+    """Writes ``run.mcap`` while a mission runs (see the module docstring for the topics).
+
+    ``path`` None writes no file: the messages go to ``sinks`` only (``--live`` with ``--no-logs``).
+    """
 
     def __init__(
         self,
-        path: Path,
+        path: Path | None,
         services: Services,
         clock: Clock,
         config: ObserveConfig,
         start_unix_ns: int,
         mission_file: str = "",
+        sinks: Sequence[MessageSink] = (),
     ) -> None:
         self.path = path
         self.services = services
@@ -126,12 +161,22 @@ class McapRunLog:
         self.config = config
         self.start_unix_ns = start_unix_ns
         self.mission_file = mission_file
-        self._file: IO[bytes] = path.open("wb")
-        self._writer = Writer(
-            self._file, chunk_size=config.mcap_chunk_bytes, compression=CompressionType.ZSTD
-        )
-        self._schemas = {name: self._writer.register_msgdef(name, schema_text(name)) for name in TYPES}
-        self._grid_encoder: Callable[[dict[str, Any]], bytes] | None = None
+        self.sinks = list(sinks)
+        self._file: IO[bytes] | None = None
+        self._writer: McapWriter | None = None
+        self._channels: dict[str, int] = {}
+        self._schema_ids: dict[str, int] = {}
+        if path is not None:
+            self._file = path.open("wb")
+            self._writer = McapWriter(
+                self._file, chunk_size=config.mcap_chunk_bytes, compression=CompressionType.ZSTD
+            )
+            self._writer.start(profile="ros2", library=f"m4bt {__version__}")
+            for name in TYPES:
+                self._schema_ids[name] = self._writer.register_schema(
+                    name, SchemaEncoding.ROS2, schema_text(name).encode()
+                )
+        self._encoders: dict[str, Callable[[dict[str, Any]], bytes]] = {}
         self._lock = threading.Lock()
         self.start_clock_s = clock.now()
         self._next_event = 0
@@ -157,14 +202,37 @@ class McapRunLog:
             "frame_id": frame_id,
         }
 
-    def write(self, topic: str, type_name: str, message: dict[str, Any], clock_s: float) -> None:
+    def _encoder(self, type_name: str) -> Callable[[dict[str, Any]], bytes]:
+        encoder = self._encoders.get(type_name)
+        if encoder is None:
+            encoder = serialize_dynamic(type_name, schema_text(type_name))[type_name]
+            self._encoders[type_name] = encoder
+        return encoder
+
+    def _emit(self, topic: str, type_name: str, encode: Callable[[], bytes], clock_s: float) -> None:
+        """Encode (only when someone takes it) and hand one message to the file and the sinks."""
         with self._lock:
             if self._closed:
                 return
-            self._writer.write_message(
-                topic, self._schemas[type_name], message, log_time=self.unix_ns(clock_s)
-            )
+            takers = [sink for sink in self.sinks if sink.active(topic)]
+            if self._writer is None and not takers:
+                return
+            data = encode()
+            stamp_ns = self.unix_ns(clock_s)
+            if self._writer is not None:
+                channel = self._channels.get(topic)
+                if channel is None:
+                    channel = self._writer.register_channel(topic, "cdr", self._schema_ids[type_name])
+                    self._channels[topic] = channel
+                self._writer.add_message(
+                    channel, log_time=stamp_ns, publish_time=stamp_ns, data=data, sequence=0
+                )
+            for sink in takers:
+                sink.add(topic, type_name, data, stamp_ns)
             self.messages += 1
+
+    def write(self, topic: str, type_name: str, message: dict[str, Any], clock_s: float) -> None:
+        self._emit(topic, type_name, lambda: self._encoder(type_name)(message), clock_s)
 
     def write_text(self, topic: str, text: str, clock_s: float) -> None:
         self.write(topic, "std_msgs/String", {"data": text}, clock_s)
@@ -188,34 +256,17 @@ class McapRunLog:
             },
             "data": [],
         }
-        schema = self._schemas["nav_msgs/OccupancyGrid"]
-        with self._lock:
-            if self._closed:
-                return
-            if self._grid_encoder is None:
-                from mcap_ros2._dynamic import serialize_dynamic
 
-                self._grid_encoder = serialize_dynamic(schema.name, schema.data.decode())[schema.name]
-            empty = self._grid_encoder(message)
-            data = (
-                empty[:-4] + struct.pack("<I", values.size) + np.ascontiguousarray(values, np.int8).tobytes()
-            )
-            channel = self._channel(topic, schema.id)
-            stamp = self.unix_ns(clock_s)
-            self._writer._writer.add_message(
-                channel, log_time=stamp, publish_time=stamp, data=data, sequence=0
-            )
-            self.messages += 1
+        def encode() -> bytes:
+            empty = self._encoder("nav_msgs/OccupancyGrid")(message)
+            cells = np.ascontiguousarray(values, dtype=np.int8).tobytes()
+            return empty[:-4] + struct.pack("<I", values.size) + cells
 
-    def _channel(self, topic: str, schema_id: int) -> int:
-        channels = self._writer._channel_ids
-        if topic not in channels:
-            channels[topic] = self._writer._writer.register_channel(topic, "cdr", schema_id)
-        return channels[topic]
+        self._emit(topic, "nav_msgs/OccupancyGrid", encode, clock_s)
 
     def flush(self) -> None:
         with self._lock:
-            if not self._closed:
+            if not self._closed and self._file is not None:
                 self._file.flush()
 
     # ----------------------------------------------------------------- what the leaves send
@@ -269,7 +320,13 @@ class McapRunLog:
     # ----------------------------------------------------------------- TickObserver
 
     def on_start(self, runner: TreeRunner) -> None:
-        self._writer.add_metadata(
+        with self._lock:
+            if self._writer is not None:
+                self._add_start_metadata(self._writer)
+        self._record_events(runner)
+
+    def _add_start_metadata(self, writer: McapWriter) -> None:
+        writer.add_metadata(
             METADATA_NAME,
             {
                 "format": FORMAT,
@@ -279,7 +336,6 @@ class McapRunLog:
                 "start_clock_s": repr(self.start_clock_s),
             },
         )
-        self._record_events(runner)
 
     def on_tick(self, runner: TreeRunner) -> None:
         now_s = self.clock.now()
@@ -299,7 +355,7 @@ class McapRunLog:
         self._record_tree(runner, now_s, halted=True)
         self._record_events(runner)
         with self._lock:
-            if not self._closed:
+            if not self._closed and self._writer is not None:
                 self._writer.add_metadata(RESULT_METADATA, {"result": json.dumps(result.to_json())})
         self.flush()
 
@@ -310,6 +366,9 @@ class McapRunLog:
         with self._lock:
             if self._closed:
                 return
+            self._closed = True
+            if self._writer is None or self._file is None:
+                return
             if record is not None:
                 now_ns = self.unix_ns(self.clock.now())
                 self._writer.add_attachment(
@@ -317,7 +376,6 @@ class McapRunLog:
                 )
             self._writer.finish()
             self._file.close()
-            self._closed = True
 
     # ----------------------------------------------------------------- per tick
 

@@ -7,6 +7,7 @@ observers and the service tap of :class:`~m4bt.observe.mcap_log.McapRunLog`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 from m4bt.behaviours.services import Services
@@ -15,7 +16,7 @@ from m4bt.config import ObserveConfig
 from m4bt.executive import MissionResult, TickObserver, TreeRunner
 from m4bt.observe.btlog import BtlogWriter
 from m4bt.observe.btxml import PY_TREES_STATUS, TreeIndex
-from m4bt.observe.mcap_log import MCAP_FILE, McapRunLog
+from m4bt.observe.mcap_log import MCAP_FILE, McapRunLog, MessageSink
 from m4bt.report import RunRecord
 
 BTLOG_FILE = "tree.btlog"
@@ -57,24 +58,29 @@ class BtlogObserver:
 
 
 class RunLogs:
-    """``tree.btlog`` and ``run.mcap`` of one run in ``folder``."""
+    """``tree.btlog`` and ``run.mcap`` of one run in ``folder`` (none when it is None), and the
+    live ``sinks`` that get the messages of ``run.mcap`` too."""
 
     def __init__(
         self,
-        folder: Path,
+        folder: Path | None,
         services: Services,
         clock: Clock,
         config: ObserveConfig,
         start_unix_ns: int,
         mission_file: str = "",
+        sinks: Sequence[MessageSink] = (),
     ) -> None:
-        folder.mkdir(parents=True, exist_ok=True)
-        self.btlog = BtlogObserver(folder / BTLOG_FILE, clock, start_unix_ns // 1000)
-        self.mcap = McapRunLog(folder / MCAP_FILE, services, clock, config, start_unix_ns, mission_file)
+        self.btlog: BtlogObserver | None = None
+        if folder is not None:
+            folder.mkdir(parents=True, exist_ok=True)
+            self.btlog = BtlogObserver(folder / BTLOG_FILE, clock, start_unix_ns // 1000)
+        mcap_path = folder / MCAP_FILE if folder is not None else None
+        self.mcap = McapRunLog(mcap_path, services, clock, config, start_unix_ns, mission_file, sinks)
 
     @property
     def observers(self) -> list[TickObserver]:
-        return [self.btlog, self.mcap]
+        return [self.btlog, self.mcap] if self.btlog is not None else [self.mcap]
 
     def tap(self, services: Services) -> Services:
         return self.mcap.tap(services)

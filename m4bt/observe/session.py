@@ -10,15 +10,25 @@ from typing import Any
 
 from m4bt.executive import Backend, Mission, TickObserver
 from m4bt.observe.groot2 import Groot2Monitor, PortInUseError
+from m4bt.observe.mcap_log import MessageSink
 from m4bt.observe.observer import RunLogs
 
 __all__ = ["PortInUseError", "Watchers", "open_logs", "open_watchers"]
 
 
-def open_logs(folder: Path, mission: Mission, backend: Backend) -> RunLogs:
-    """``tree.btlog`` and ``run.mcap`` in ``folder``, stamped from now (Unix time)."""
+def open_logs(folder: Path | None, mission: Mission, backend: Backend, watchers: Watchers) -> RunLogs | None:
+    """``tree.btlog`` and ``run.mcap`` in ``folder`` (None: no files), stamped from now (Unix time),
+    their messages also sent to the live view of ``watchers``; None when there is nothing to write."""
+    if folder is None and not watchers.sinks:
+        return None
     return RunLogs(
-        folder, backend.services, backend.clock, mission.config.observe, time.time_ns(), str(mission.file)
+        folder,
+        backend.services,
+        backend.clock,
+        mission.config.observe,
+        time.time_ns(),
+        str(mission.file),
+        watchers.sinks,
     )
 
 
@@ -27,6 +37,7 @@ class Watchers:
     """The live monitors of one run (none when not asked for)."""
 
     observers: list[TickObserver] = field(default_factory=list)
+    sinks: list[MessageSink] = field(default_factory=list)
     closers: list[Any] = field(default_factory=list)
 
     def close(self) -> None:
@@ -57,9 +68,9 @@ def open_watchers(
             from m4bt.observe.live import FoxgloveLive
 
             port = config.foxglove_port if live_port < 0 else live_port
-            live = FoxgloveLive(port, backend.services, backend.clock, config, time.time_ns())
+            live = FoxgloveLive(port, config.monitor_host)
             print(f"m4bt: Foxglove live view on ws://{config.monitor_host}:{live.port}", file=sys.stderr)
-            watchers.observers.append(live)
+            watchers.sinks.append(live)
             watchers.closers.append(live)
     except PortInUseError:
         watchers.close()
