@@ -880,14 +880,14 @@ def cli_main(argv: Sequence[str]) -> int:
     from m4bt.observe import session
 
     try:
-        watch = session.open_watchers(mission, backend, monitor_port=args.monitor, live_port=args.live)
+        watch = session.open_watchers(mission, backend.clock, monitor_port=args.monitor, live_port=args.live)
     except session.PortInUseError as error:
         backend.close()
         print(f"m4bt run: {error}", file=sys.stderr)
         return EXIT_BAD_MISSION
     out = args.output if args.output is not None else report.new_run_folder(Path("runs"), mission.file.stem)
     events = EventLog.to_file(backend.clock, out / report.EVENTS_FILE)
-    logs = session.open_logs(None if args.no_logs else out, mission, backend, watch)
+    logs = session.open_logs(None if args.no_logs else out, mission, backend.services, backend.clock, watch)
     observers = [*(logs.observers if logs is not None else []), *watch.observers]
     progress = (
         None

@@ -286,14 +286,23 @@ def cli_main(argv: Sequence[str]) -> int:
     )
     parser.add_argument("--ros", action="store_true", help="publish the recorded topics over ROS 2")
     parser.add_argument("--rate", type=float, default=1.0, help="with --ros: playback speed (1 = real time)")
-    args = parser.parse_args(list(argv))
+    parser.add_argument(
+        "--wait-subscriber-s",
+        type=float,
+        default=1.0,
+        help="with --ros: wait this long for a first subscriber before publishing (default 1 s)",
+    )
+    own = list(argv)
+    if "--ros-args" in own:
+        own = own[: own.index("--ros-args")]
+    args = parser.parse_args(own)
     try:
         log = read_run(args.folder)
         print(describe_end(log), file=sys.stderr)
         if args.ros:
             from m4bt.ros.replay import publish_run
 
-            publish_run(log, rate=args.rate)
+            publish_run(log, rate=args.rate, wait_subscriber_s=args.wait_subscriber_s)
         elif args.at is not None:
             state = state_at(log, args.at, tree_order(args.folder))
             if args.json:

@@ -8,7 +8,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from m4bt.executive import Backend, Mission, TickObserver
+from m4bt.behaviours.services import Services
+from m4bt.clock import Clock
+from m4bt.executive import Mission, TickObserver
 from m4bt.observe.groot2 import Groot2Monitor, PortInUseError
 from m4bt.observe.mcap_log import MessageSink
 from m4bt.observe.observer import RunLogs
@@ -16,15 +18,17 @@ from m4bt.observe.observer import RunLogs
 __all__ = ["PortInUseError", "Watchers", "open_logs", "open_watchers"]
 
 
-def open_logs(folder: Path | None, mission: Mission, backend: Backend, watchers: Watchers) -> RunLogs | None:
+def open_logs(
+    folder: Path | None, mission: Mission, services: Services, clock: Clock, watchers: Watchers
+) -> RunLogs | None:
     """``tree.btlog`` and ``run.mcap`` in ``folder`` (None: no files), stamped from now (Unix time),
     their messages also sent to the live view of ``watchers``; None when there is nothing to write."""
     if folder is None and not watchers.sinks:
         return None
     return RunLogs(
         folder,
-        backend.services,
-        backend.clock,
+        services,
+        clock,
         mission.config.observe,
         time.time_ns(),
         str(mission.file),
@@ -46,7 +50,7 @@ class Watchers:
 
 
 def open_watchers(
-    mission: Mission, backend: Backend, *, monitor_port: int | None, live_port: int | None
+    mission: Mission, clock: Clock, *, monitor_port: int | None, live_port: int | None
 ) -> Watchers:
     """Bind the Groot2 monitor and the Foxglove live view when asked (a port of -1: the default).
 
@@ -57,7 +61,7 @@ def open_watchers(
     try:
         if monitor_port is not None:
             port = config.groot2_port if monitor_port < 0 else monitor_port
-            monitor = Groot2Monitor(port, backend.clock, config, time.time_ns() // 1000)
+            monitor = Groot2Monitor(port, clock, config, time.time_ns() // 1000)
             print(
                 f"m4bt: Groot2 monitor on {config.monitor_host}:{monitor.port} (PUB {monitor.port + 1})",
                 file=sys.stderr,

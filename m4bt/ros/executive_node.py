@@ -44,6 +44,7 @@ from m4bt.executive import (
     load_mission,
     to_json,
 )
+from m4bt.observe.session import PortInUseError, Watchers, open_logs, open_watchers
 from m4bt.ros import topics
 from m4bt.ros.backend import RosBackend
 from m4bt.ros.conversions import pose_stamped_to_pose2d
@@ -63,8 +64,11 @@ EXIT_SUCCEEDED, EXIT_MISSION_DID_NOT_SUCCEED, EXIT_BAD_MISSION = 0, 1, 2
 class ExecutiveNode:
     """Runs missions on a :class:`RosBackend` and publishes what the tree does (see the module docstring)."""
 
-    def __init__(self, backend: RosBackend, events_folder: Path | None = None) -> None:
+    def __init__(
+        self, backend: RosBackend, events_folder: Path | None = None, watchers: Watchers | None = None
+    ) -> None:
         self.backend = backend
+        self._watchers = watchers if watchers is not None else Watchers()
         node = backend.runtime.node
         config = backend.config
         self._events_folder = events_folder
@@ -108,8 +112,13 @@ class ExecutiveNode:
             if self._events_folder is not None
             else EventLog(backend.clock)
         )
+        run_folder = self._events_folder / f"run-{self.runs + 1}" if self._events_folder is not None else None
+        logs = open_logs(run_folder, mission, backend.services, backend.clock, self._watchers)
         context = LeafContext(
-            clock=backend.clock, config=mission.config, services=backend.services, events=events.leaf_sink
+            clock=backend.clock,
+            config=mission.config,
+            services=logs.tap(backend.services) if logs is not None else backend.services,
+            events=events.leaf_sink,
         )
         tree = build_tree(mission, context)
         runner = TreeRunner(tree.root, events, tree.blackboard_keys, {GOALS_KEY: goals})
@@ -119,6 +128,7 @@ class ExecutiveNode:
             config=mission.config,
             services=backend.services,
             wait_until=self._between_ticks,
+            observers=[*(logs.observers if logs is not None else []), *self._watchers.observers],
         )
         self._executive, self._runner = executive, runner
         self.runs += 1
@@ -128,6 +138,8 @@ class ExecutiveNode:
         finally:
             self._executive = None
             events.close()
+            if logs is not None:
+                logs.close()
         self._publish_tree(runner)
         self._publish_mode()
         self.results.append(result)
@@ -222,7 +234,21 @@ def main(argv: list[str]) -> int:
         help="exit when the first mission ends (status 0 if it succeeded, else 1), instead of waiting "
         "for more goals",
     )
-    parser.add_argument("--out", type=Path, default=None, help="folder for each run's events-N.jsonl")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for each run's events-N.jsonl and run-N/ (tree.btlog, run.mcap: m4bt replay DIR/run-N)",
+    )
+    parser.add_argument(
+        "--monitor",
+        nargs="?",
+        type=int,
+        const=-1,
+        default=None,
+        metavar="PORT",
+        help="serve the Groot2 live monitor on PORT (default 1667) and PORT+1",
+    )
     args = parser.parse_args(own)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.mission is None:
@@ -242,8 +268,15 @@ def main(argv: list[str]) -> int:
         print(f"m4bt ros executive: {error}", file=sys.stderr)
         return EXIT_BAD_MISSION
     try:
-        return _serve(ExecutiveNode(backend, args.out), mission, stop, args)
+        watchers = open_watchers(mission, backend.clock, monitor_port=args.monitor, live_port=None)
+    except PortInUseError as error:
+        backend.close()
+        print(f"m4bt ros executive: {error}", file=sys.stderr)
+        return EXIT_BAD_MISSION
+    try:
+        return _serve(ExecutiveNode(backend, args.out, watchers), mission, stop, args)
     finally:
+        watchers.close()
         backend.close()
 
 
