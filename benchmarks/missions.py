@@ -14,6 +14,10 @@ Figures (one JSON object with ``--json``), over the generated worlds unless name
 - ``lethal_contacts``: contacts with impassable ground summed over our runs (all worlds).
 - ``realtime_factor``: median of sim time / wall time over our runs (all worlds), at the
   fidelity in ``fidelity`` (every 20,000-point scan fused at 10 Hz, ...).
+- ``realtime_factor_logging``: the same median over our runs, each run a second time right
+  after the first with ``tree.btlog`` and ``run.mcap`` written (as ``m4bt run`` does);
+  ``logging_realtime_ratio`` is the median of the per-run ratios (the issue asks >= 0.9).
+  ``--no-logging`` skips the second runs.
 - ``terrain_cost_reduction_pct`` / ``distance_increase_pct``: ours against the baseline,
   summed over the worlds where both succeeded (terrain cost of the driven ground path on the
   world's reference costmap; distance driven plus flown).
@@ -90,6 +94,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-shipped", action="store_true", help="skip the shipped missions")
     parser.add_argument("--no-baseline", action="store_true", help="run our planner only")
     parser.add_argument(
+        "--no-logging",
+        action="store_true",
+        help="skip the second run of each of ours with tree.btlog and run.mcap (realtime_factor_logging)",
+    )
+    parser.add_argument(
         "--reports",
         type=Path,
         default=None,
@@ -164,19 +173,36 @@ def baseline(mission: Mission) -> Mission:
     return dataclasses.replace(mission, config=apply_overrides(mission.config, BASELINE_CONFIG))
 
 
-def run_one(mission: Mission, world: str, planner: str, reports: Path | None = None) -> dict[str, Any]:
+def run_one(
+    mission: Mission, world: str, planner: str, reports: Path | None = None, logs_folder: Path | None = None
+) -> dict[str, Any]:
     """Run ``mission`` to its end on the simulator; its figures as one ``runs`` entry.
 
-    With ``reports``, the run's folder is written to ``reports/<world>-<planner>``.
+    With ``reports``, the run's folder is written to ``reports/<world>-<planner>``. With
+    ``logs_folder``, the run writes ``tree.btlog`` and ``run.mcap`` there, as ``m4bt run`` does.
     """
+    from m4bt.observe.observer import RunLogs
     from m4bt.sim.backend import create_backend  # torch and numba: only when a run starts
 
     backend = create_backend(mission)
     folder = reports / f"{world}-{planner}" if reports is not None else None
     events = EventLog.to_file(backend.clock, folder / EVENTS_FILE) if folder else EventLog(backend.clock)
-    result = run_mission(mission, backend, events=events)
+    logs = (
+        RunLogs(logs_folder, backend.services, backend.clock, mission.config.observe, time.time_ns())
+        if logs_folder is not None
+        else None
+    )
+    result = run_mission(
+        mission,
+        backend,
+        events=events,
+        observers=logs.observers if logs is not None else (),
+        tap_services=logs.tap if logs is not None else None,
+    )
     events.close()
     record = backend.run_record()
+    if logs is not None:
+        logs.close(record)
     backend.close()
     if folder is not None:
         summary = write_run_folder(folder, mission.file, result, events.events, record, mission.config.report)
@@ -248,12 +274,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             path.write_text(yaml.safe_dump(generated_mission(seed), sort_keys=False), encoding="utf-8")
             mission = load_mission(path)
             runs.append(run_one(mission, f"generated_{seed:03d}", "ours", args.reports))
+            if not args.no_logging:
+                runs[-1]["realtime_factor_logging"] = logged_realtime_factor(mission, f"generated_{seed:03d}")
             if not args.no_baseline:
                 runs.append(run_one(baseline(mission), f"generated_{seed:03d}", "baseline", args.reports))
     if not args.no_shipped:
         for name in SHIPPED_MISSIONS:
             mission = load_mission(ROOT / "missions" / f"{name}.yaml")
             runs.append(run_one(mission, name, "ours", args.reports))
+            if not args.no_logging:
+                runs[-1]["realtime_factor_logging"] = logged_realtime_factor(mission, name)
             if not args.no_baseline:
                 runs.append(run_one(baseline(mission), name, "baseline", args.reports))
     generated = [run for run in runs if run["world"].startswith("generated_")]
@@ -277,6 +307,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         ),
         "realtime_factor_min": round(min((run["realtime_factor"] for run in ours_all), default=0.0), 3),
     }
+    logged = [run for run in ours_all if "realtime_factor_logging" in run]
+    if logged:
+        figures["realtime_factor_logging"] = round(
+            statistics.median(run["realtime_factor_logging"] for run in logged), 3
+        )
+        figures["logging_realtime_ratio"] = round(
+            statistics.median(run["realtime_factor_logging"] / run["realtime_factor"] for run in logged), 3
+        )
     figures |= comparison(ours, base)
     figures |= {
         "energy_j": energy_totals(ours_all),
@@ -291,6 +329,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "runs": runs,
     }
     return figures
+
+
+def logged_realtime_factor(mission: Mission, world: str) -> float:
+    """The realtime factor of ``mission`` run again, right after, with ``tree.btlog`` and ``run.mcap``."""
+    with tempfile.TemporaryDirectory(prefix="m4bt-bench-logs-") as folder:
+        return float(run_one(mission, world, "ours", logs_folder=Path(folder))["realtime_factor"])
 
 
 def _share(runs: list[dict[str, Any]]) -> float:
