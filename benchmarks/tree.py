@@ -80,7 +80,7 @@ def _tick_samples_us(ticks: int, record: bool) -> list[float]:
     return samples
 
 
-def _monitor_overhead(ticks: int, block: int = 100) -> tuple[float, int]:
+def _monitor_overhead(ticks: int) -> tuple[float, int]:
     """(median monitored tick - median plain tick in µs, requests answered), a client polling."""
     import struct
     import threading
@@ -123,8 +123,9 @@ def _monitor_overhead(ticks: int, block: int = 100) -> tuple[float, int]:
     client.start()
     plain: list[float] = []
     monitored: list[float] = []
+    block = max(1, min(100, ticks // 10))
     try:
-        for index in range(2 * (ticks // block)):
+        for index in range(2 * max(1, ticks // block)):
             with_monitor = index % 2 == 1
             for _ in range(block):
                 start = time.perf_counter()
