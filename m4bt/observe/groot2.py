@@ -18,7 +18,9 @@ first frame echoes it followed by the tree's 16-byte UUID, the second frame carr
   replacement (``I``, ``R``, ``U``) are refused: m4bt's monitor only watches.
 
 A bad request gets a two-frame ``error`` reply, as BT.CPP gives. Any request is the heartbeat:
-while one came in the last ``groot2_heartbeat_timeout_s`` the client counts as connected.
+while one came in the last ``groot2_heartbeat_timeout_s`` the client counts as connected, and
+only then does a tick copy the blackboard for it (BT.CPP uses the heartbeat to drop the hooks
+of a client gone; m4bt has no hooks).
 
 The tick thread never waits on the server: after each tick it swaps in a new status buffer
 and a shallow copy of the watched blackboard values (both only read by the server thread);
@@ -160,7 +162,8 @@ class Groot2Monitor:
         self._next_event = len(events)
         storage = py_trees.blackboard.Blackboard.storage
         self._status_snapshot = bytes(self._status)
-        self._blackboard = {key: storage[key] for key in self._watched if key in storage}
+        if self.client_connected or not self._blackboard:
+            self._blackboard = {key: storage[key] for key in self._watched if key in storage}
 
     def on_end(self, runner: TreeRunner, result: MissionResult) -> None:
         self.on_tick(runner)

@@ -3,6 +3,7 @@ written here from BT.CPP's groot2_protocol.h, ``btview`` from PyPI, and clients 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import struct
@@ -245,5 +246,23 @@ def test_port_zero_picks_two_free_ports(tmp_path: Path) -> None:
         with pytest.raises(zmq.ZMQError):
             probe.bind(f"tcp://127.0.0.1:{monitor.port + 1}")
         context.destroy(linger=0)
+    finally:
+        monitor.close()
+
+
+def test_any_request_is_the_heartbeat(tmp_path: Path) -> None:
+    mission = load_mission(corridor_mission(tmp_path))
+    backend = create_backend(mission)
+    config = dataclasses.replace(mission.config.observe, groot2_heartbeat_timeout_s=0.3)
+    monitor = Groot2Monitor(0, backend.clock, config, 0)
+    try:
+        assert not monitor.client_connected
+        client = Client(monitor.port)
+        reply = client.raw([struct.pack("<BBI", 2, ord("T"), 1)])
+        assert reply == [b"error", b"the tree has not started yet"]
+        assert monitor.client_connected
+        time.sleep(0.5)
+        assert not monitor.client_connected
+        client.close()
     finally:
         monitor.close()
