@@ -133,3 +133,8 @@ def test_a_folder_of_another_version_is_refused(
     assert "format 'm4bt-run-mcap-0' (m4bt 0.0.1)" in error and "Traceback" not in error
     (old / "run.mcap").write_bytes(b"garbage, not an mcap file at all")
     assert cli_main([str(old)]) == 2
+
+
+def test_a_bad_rate_is_refused(run_folder: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli_main([str(run_folder), "--ros", "--rate", "0"]) == 2
+    assert "--rate must be above 0" in capsys.readouterr().err
