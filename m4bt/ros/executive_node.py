@@ -249,6 +249,15 @@ def main(argv: list[str]) -> int:
         metavar="PORT",
         help="serve the Groot2 live monitor on PORT (default 1667) and PORT+1",
     )
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        type=int,
+        const=-1,
+        default=None,
+        metavar="PORT",
+        help="serve the runs to Foxglove over WebSocket on PORT (default 8765)",
+    )
     args = parser.parse_args(own)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.mission is None:
@@ -268,7 +277,7 @@ def main(argv: list[str]) -> int:
         print(f"m4bt ros executive: {error}", file=sys.stderr)
         return EXIT_BAD_MISSION
     try:
-        watchers = open_watchers(mission, backend.clock, monitor_port=args.monitor, live_port=None)
+        watchers = open_watchers(mission, backend.clock, monitor_port=args.monitor, live_port=args.live)
     except PortInUseError as error:
         backend.close()
         print(f"m4bt ros executive: {error}", file=sys.stderr)

@@ -1,17 +1,23 @@
-"""``m4bt ros executive --monitor`` and ``--out``: the Groot2 monitor serves the ROS executive's
-tree, each run leaves ``run-N/`` with ``tree.btlog`` and ``run.mcap``, and a taken port exits 2."""
+"""``m4bt ros executive --monitor``, ``--live`` and ``--out``: the Groot2 monitor serves the ROS
+executive's tree, Foxglove gets its topics, each run leaves ``run-N/`` with ``tree.btlog`` and
+``run.mcap``, and a taken port exits 2."""
 
 from __future__ import annotations
 
+import json
 import struct
 import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
+import websocket
 import zmq
 from conftest import REPO_ROOT, child_environment
+from mcap.records import Schema
+from mcap_ros2.decoder import DecoderFactory
 
 from m4bt.executive import MissionResult, load_mission
 from m4bt.observe.btlog import read_btlog
@@ -26,9 +32,15 @@ MISSION = Path(__file__).resolve().parent / "missions" / "ros_executive.yaml"
 def test_the_ros_executive_is_monitored_and_logs_each_run(tmp_path: Path) -> None:
     mission = load_mission(MISSION)
     backend = RosBackend(mission)
-    watchers = open_watchers(mission, backend.clock, monitor_port=0, live_port=None)
+    watchers = open_watchers(mission, backend.clock, monitor_port=0, live_port=0)
     try:
         (monitor,) = watchers.observers
+        (live,) = watchers.sinks
+        viewer = websocket.create_connection(
+            f"ws://127.0.0.1:{live.port}",  # type: ignore[attr-defined]
+            subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
+            timeout=10,
+        )
         node = ExecutiveNode(backend, tmp_path, watchers)
         results: list[MissionResult] = []
         thread = threading.Thread(target=lambda: results.append(node.run(((4.0, 5.0),))), daemon=True)
@@ -48,7 +60,9 @@ def test_the_ros_executive_is_monitored_and_logs_each_run(tmp_path: Path) -> Non
         status = client.recv_multipart()[1]
         assert len(status) % 3 == 0 and status[2] in (1, 2, 3)  # the root (uid 1) has been ticked
         context.destroy(linger=0)
-        time.sleep(1.0)
+        odometry = live_odometry(viewer)
+        assert odometry.header.frame_id == "map"
+        viewer.close()
         node.cancel()
         thread.join(timeout=30)
     finally:
@@ -62,6 +76,25 @@ def test_the_ros_executive_is_monitored_and_logs_each_run(tmp_path: Path) -> Non
     assert log.cut_at_byte is None and "/odom" in {m.topic for m in log.messages}
     state = state_at(log, log.end_clock_s - 0.01)
     assert state["tick"] > 0 and state["tree"]
+
+
+def live_odometry(viewer: websocket.WebSocket) -> Any:
+    """Subscribe to /odom on the Foxglove server and decode the first message."""
+    channel: dict[str, Any] = {}
+    while not channel:
+        frame = viewer.recv()
+        if isinstance(frame, str) and json.loads(frame).get("op") == "advertise":
+            channel = next((c for c in json.loads(frame)["channels"] if c["topic"] == "/odom"), {})
+    viewer.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel["id"]}]}))
+    while True:
+        frame = viewer.recv()
+        if isinstance(frame, bytes) and frame[0] == 0x01:
+            schema = Schema(
+                id=1, name=channel["schemaName"], encoding="ros2msg", data=channel["schema"].encode()
+            )
+            decoder = DecoderFactory().decoder_for("cdr", schema)
+            assert decoder is not None
+            return decoder(frame[13:])
 
 
 def test_a_taken_monitor_port_exits_2(tmp_path: Path) -> None:
