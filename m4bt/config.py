@@ -56,6 +56,31 @@ class DetectorConfig:
 
 
 @dataclass(frozen=True)
+class RecoveryConfig:
+    """Ground recoveries tried before a controller abort counts (the default tree's GroundRecovery,
+    like Nav2's recovery branch): clear the map round the robot, back up, turn to face the goal,
+    replan. [!] The thesis switches to aerial at once on a controller abort; ``max_attempts`` 0
+    keeps that behaviour (the abort reaches the detectors directly)."""
+
+    max_attempts: int = 2
+    """Recoveries per goal (and per detector reset) before a controller abort reaches the
+    ControllerAborted and RetryLoop detectors."""
+    time_budget_s: float = 30.0
+    """Recoveries are allowed only within this time (s) from the first one for the goal."""
+    clear_radius_m: float = 1.0
+    """The map within this distance (m) of the robot is forgotten and observed afresh."""
+    backup_distance_m: float = 0.3
+    """Reverse this far (m), where the footprint stays clear of obstacles (less where it would not)."""
+    backup_speed_mps: float = 0.1
+    motion_timeout_s: float = 8.0
+    """A recovery move that has not finished in this time (s) ends (the robot is stopped)."""
+    turn_rate_rad_s: float = 0.6
+    """Yaw rate (rad/s) of the turn on the spot towards the goal."""
+    face_goal_tolerance_rad: float = 0.2
+    """The turn ends within this angle (rad) of the goal's bearing."""
+
+
+@dataclass(frozen=True)
 class ModeConfig:
     """Ground-versus-aerial decision (thesis, Multimodal decision).
 
@@ -69,6 +94,12 @@ class ModeConfig:
     """Back to ground only when C_ground < gamma * C_aerial."""
     impassable_cost: int = 80
     """Impassable: the maximum costmap value along the path exceeds this (0..100)."""
+    unknown_ground_cost: int = -1
+    """Cost (0..100) of unseen cells in the ground energy that the decision compares with flight;
+    -1: the planner's ``unknown_cost``, the plan's own energy (the thesis's rule). The simulated
+    missions use 0: unseen ground is judged as free floor, the least it can cost, so the robot
+    flies only when even that loses to flying; the planner still prefers seen ground, and what
+    the unseen ground turns out to be reaches the detectors (NO_PATH, STUCK)."""
 
 
 @dataclass(frozen=True)
@@ -111,6 +142,10 @@ class PlannerConfig:
     """Search time budget; beyond it the result is TIMEOUT."""
     replan_rate_hz: float = 5.0
     """Replanning rate of the ComputeGroundPath leaf."""
+    incremental_replanning: bool = True
+    """A planner asked again for the same goal on a grid of the same geometry repairs its last
+    search (D* Lite, ``m4bt/planning/dstar_lite.py``) instead of searching anew: the same cost,
+    exactly. False runs a fresh A* every time."""
     replan_hysteresis: float = 0.05
     """Keep the current path unless a new one is cheaper by more than this fraction."""
     goal_snap_radius_m: float = 0.0
@@ -129,6 +164,11 @@ class PlannerConfig:
     """Cost the search gives a cell next to an impassable one (below ``lethal_cost``)."""
     inflation_decay_per_m: float = 8.0
     """The inflation cost falls as exp(-this * (d - one cell)) with the distance d (m)."""
+    footprint_search: bool = False
+    """Plan with the robot's footprint (``m4bt.planning.footprint.FootprintSearch``): cells whose
+    centre lies within the padded half-width (0.285 m) of the controller's obstacle estimate are
+    impassable for the search, so that every path can be followed by a controller that checks
+    the rectangle (False: the thesis's point planner; the simulated missions use True)."""
 
 
 @dataclass(frozen=True)
@@ -146,8 +186,28 @@ class ControllerConfig:
     """Linear acceleration limit of the dynamic window (not given by the thesis)."""
     max_yaw_accel_rad_s2: float = 2.0
     """Angular acceleration limit of the dynamic window (not given by the thesis)."""
-    min_obstacle_clearance_m: float = 0.2
-    """A trajectory passing closer than this to an impassable cell is invalid."""
+    footprint_padding_m: float = 0.02
+    """Added on every side of the robot's rectangle when trajectories are checked against the
+    obstacle estimate (``m4bt.planning.footprint``; Nav2's footprint_padding is 0.01 m)."""
+    min_check_distance_m: float = 0.15
+    """Each arc is checked for collisions over at least this much travel of the footprint's corners
+    (a slow arc over a longer time than ``sim_time_s``), so that creeping towards an obstacle is
+    no valid way to wait."""
+    rotate_to_heading_angle_rad: float = 0.785
+    """Rotation shim (Nav2's RotationShimController angular_dist_threshold): when the path's
+    direction differs from the heading by more than this, the robot turns on the spot first."""
+    rotate_to_heading_lookahead_m: float = 0.5
+    """The path's direction for the rotation shim: towards the path point this far along the path
+    from the point nearest to the robot (Nav2's forward_sampling_distance)."""
+    slowdown_distance_m: float = 0.4
+    """Within this distance of the obstacle estimate (footprint to obstacle), the highest speed
+    falls in proportion to the distance ..."""
+    slowdown_min_speed_mps: float = 0.08
+    """... but not below this speed."""
+    backup_speed_mps: float = 0.1
+    """Speed of a short reverse when no forward arc and no rotation on the spot is safe."""
+    backup_distance_m: float = 0.3
+    """Longest reverse (m) before the robot must have moved forward again."""
     lookahead_m: float = 2.0
     """Length of the global path ahead of the robot that the critics look at."""
     goal_tolerance_m: float = 0.25
@@ -325,6 +385,11 @@ class TraversabilityConfig:
     weights_path: str = ""
     """Trained weights (``torch.load(..., weights_only=True)``); empty: the file shipped in
     ``m4bt/data``."""
+    runtime: str = "auto"
+    """What runs the dense network: 'torch', 'onnxruntime' (CPU only, one thread: the same graph
+    built from the weights, run by ONNX Runtime, faster than torch on one thread here), or
+    'auto' (onnxruntime on CPU when perception runs one intra-op thread, else torch). Both give
+    the same result to float rounding."""
     capability: CapabilityConfig = field(default_factory=CapabilityConfig)
     training: TraversabilityTrainingConfig = field(default_factory=TraversabilityTrainingConfig)
 
@@ -374,9 +439,14 @@ class PerceptionConfig:
     """Least time (scan stamps) between two traversability + costmap refreshes; 0 refreshes
     on every accepted scan (the thesis runs the CNN at the map rate). Every scan is fused."""
     torch_threads: int = 0
-    """Torch intra-op threads, set for the whole process when the pipeline starts; 0 leaves
-    torch's default (one per core). On a small, busy CPU 1 can be much faster: small ops
-    split over threads wait for descheduled ones."""
+    """Intra-op threads of the traversability network (torch's, set for the whole process when
+    the pipeline starts, and ONNX Runtime's); 0 picks half the CPUs this process may run on, at
+    least 1 (1 on two cores): perception runs beside other processes, and on a busy core a
+    thread that is descheduled makes every other thread of the operation wait for it."""
+    incremental_traversability: bool = True
+    """Run the traversability model only where the map changed since its last run (the cells
+    whose inputs reach a changed cell) and keep its earlier values elsewhere: the same result
+    as a full run, see ``docs/perception.md``. False runs it on the whole map every time."""
 
 
 @dataclass(frozen=True)
@@ -465,6 +535,9 @@ class MorphologyConfig:
     """Tries of each start-up transaction before a joint servo counts as missing."""
     poll_period_s: float = 0.05
     """How often a transform in progress reads the joints' Moving flag and Present Position."""
+    wheel_settle_s: float = 0.5
+    """A transform asked while the wheels still turn (just stopped) waits this long for them to come to
+    rest before it is refused (TRANSFORM_REFUSED); not in the thesis."""
     joint_model_number: int = 1120
     """Model Number expected on every joint servo (XM540-W270 assumed)."""
     joint_velocity_unit_rpm: float = 0.229
@@ -656,6 +729,14 @@ class RosConfig:
     cloud_pose_tolerance_s: float = 0.05
     """A scan is paired with the LIO pose whose stamp is nearest to its own, if within this (s);
     FAST-LIO stamps both with the scan's time."""
+    robot_request_retry_s: float = 1.0
+    """A transform or flight request without feedback is sent again after this (DDS discovery is not
+    symmetric: the first copy can be lost); the robot side carries each request out once."""
+    flight_status_period_s: float = 0.5
+    """How often ``m4bt ros flight`` publishes its status (``/m4bt/flight/status``, JSON)."""
+    flight_status_timeout_s: float = 3.0
+    """A flight request whose flight node has sent no status for this long fails (FLIGHT_LINK_LOST):
+    the node died in flight, and the autopilot's own failsafe lands."""
 
 
 @dataclass(frozen=True)
@@ -679,6 +760,83 @@ class DxlEmulatorConfig:
     """Present Input Voltage reported by every servo."""
     temperature_c: int = 30
     """Present Temperature reported by every servo."""
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """The flight bridge to a MAVLink autopilot (``m4bt ros flight``; ``docs/hardware.md``, Flight).
+
+    The thesis left flight to future work: none of these figures comes from it. The local-frame
+    origin, geofence and battery threshold are placeholders to be set per robot and site.
+    """
+
+    connection: str = "udpin:127.0.0.1:14550"
+    """pymavlink connection: ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT``, or a serial device path."""
+    baud_rate: int = 921600
+    """Serial baud rate (ignored for UDP)."""
+    autopilot_system_id: int = 1
+    """MAVLink system id of the autopilot; messages from other systems are ignored and counted."""
+    own_system_id: int = 245
+    """MAVLink system id that the bridge sends as (an onboard computer's)."""
+    heartbeat_timeout_s: float = 3.0
+    """No autopilot heartbeat within this, before a flight: FLIGHT_NO_HEARTBEAT."""
+    link_timeout_s: float = 2.0
+    """No message from the autopilot for this long in flight: FLIGHT_LINK_LOST."""
+    command_timeout_s: float = 2.0
+    """A mode change or arming not confirmed (ACK and heartbeat) within this has failed."""
+    command_retry_s: float = 0.5
+    """A COMMAND_LONG without COMMAND_ACK is sent again after this (a lost or corrupted packet)."""
+    takeoff_timeout_s: float = 15.0
+    """Take-off to the clearance not reached within this: landed, FLIGHT_FAILED."""
+    landing_timeout_s: float = 30.0
+    """EXTENDED_SYS_STATE not ON_GROUND within this after the land command: FLIGHT_FAILED."""
+    cruise_timeout_margin_s: float = 20.0
+    """The cruise may take distance / ``energy.flight_speed_mps`` plus this before it has failed."""
+    setpoint_rate_hz: float = 10.0
+    """SET_POSITION_TARGET_LOCAL_NED stream rate (PX4 offboard needs more than 2 Hz)."""
+    clearance_m: float = 1.0
+    """Take-off and cruise height above the take-off point, m."""
+    arrival_tolerance_m: float = 0.3
+    """Horizontal distance to the target under which the cruise has arrived, m."""
+    guided_mode: int = 4
+    """Custom mode of position control from the bridge (ArduCopter GUIDED = 4)."""
+    land_mode: int = 9
+    """Custom mode that lands in place (ArduCopter LAND = 9)."""
+    local_origin_x_m: float = 0.0
+    """Map-frame x of the autopilot's local NED origin, m (placeholder: set per site)."""
+    local_origin_y_m: float = 0.0
+    """Map-frame y of the autopilot's local NED origin, m (placeholder)."""
+    local_north_yaw_rad: float = math.pi / 2
+    """Map-frame (ENU) heading of local north, rad: pi/2 when map x is east and map y is north."""
+    geofence_radius_m: float = 30.0
+    """Targets farther than this from the local origin are refused (FLIGHT_GEOFENCE), m (placeholder)."""
+    low_battery_percent: float = 20.0
+    """Below this battery_remaining a flight is refused, or lands at once in the air (FLIGHT_LOW_BATTERY)."""
+
+
+@dataclass(frozen=True)
+class MavlinkEmulatorConfig:
+    """The MAVLink autopilot emulator (``m4bt mavlink-emulator``): an ArduCopter-like point mass for tests.
+
+    Its speed and power are ``energy.flight_speed_mps`` and ``energy.flight_power_w``; nothing here
+    comes from the thesis.
+    """
+
+    vertical_speed_mps: float = 0.5
+    """Climb and descent speed of the point mass."""
+    battery_capacity_j: float = 360_000.0
+    """Usable battery energy (100 Wh), J."""
+    battery_voltage_v: float = 14.8
+    """Pack voltage reported in BATTERY_STATUS (4S)."""
+    low_battery_remaining_percent: int = 10
+    """battery_remaining after the LOW_BATTERY fault."""
+    gcs_failsafe_s: float = 5.0
+    """In the air, no heartbeat from the bridge for this long: the emulator lands by itself (LAND), as
+    ArduCopter's GCS failsafe (FS_GCS_TIMEOUT, 5 s by default)."""
+    auto_disarm_s: float = 2.0
+    """Landed in LAND mode for this long: the emulator disarms by itself (ArduCopter's DISARM_DELAY)."""
+    physics_rate_hz: float = 50.0
+    """Point-mass integration and receive rate."""
 
 
 @dataclass(frozen=True)
@@ -739,6 +897,7 @@ class M4Config:
 
     executive: ExecutiveConfig = field(default_factory=ExecutiveConfig)
     detectors: DetectorConfig = field(default_factory=DetectorConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     modes: ModeConfig = field(default_factory=ModeConfig)
     energy: EnergyConfig = field(default_factory=EnergyConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -752,6 +911,8 @@ class M4Config:
     sim: SimConfig = field(default_factory=SimConfig)
     ros: RosConfig = field(default_factory=RosConfig)
     dxl_emulator: DxlEmulatorConfig = field(default_factory=DxlEmulatorConfig)
+    flight: FlightConfig = field(default_factory=FlightConfig)
+    mavlink_emulator: MavlinkEmulatorConfig = field(default_factory=MavlinkEmulatorConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
     observe: ObserveConfig = field(default_factory=ObserveConfig)

@@ -31,6 +31,17 @@ def _future_succeeded(future: Future[bool]) -> bool:
     return not future.cancelled() and future.exception() is None and future.result() is True
 
 
+def _failure_reason(future: Future[bool], default: ReasonCode) -> ReasonCode:
+    """The reason code that a failed future's exception carries (its ``reason``), else ``default``.
+
+    A transform refused while the wheels move or a flight failsafe (``m4bt.hardware.flight``)
+    so reaches the mission result under its own code.
+    """
+    error = None if future.cancelled() else future.exception()
+    reason = getattr(error, "reason", None)
+    return reason if isinstance(reason, ReasonCode) and reason is not ReasonCode.CANCELED else default
+
+
 @behaviour(
     "TransformTo",
     params={"mode": ParamSpec(str, doc="target locomotion mode", choices=tuple(m.value for m in Mode))},
@@ -40,7 +51,8 @@ class TransformTo(Leaf):
     """Fold the appendages into ``mode``; SUCCESS when done (at once if already in it).
 
     Fails with TRANSFORM_TIMEOUT when the robot reports failure (the future resolves
-    False or raises) or when ``morphology.transform_timeout_s`` of clock time has passed.
+    False or raises; an exception's own reason code, e.g. TRANSFORM_REFUSED, is kept) or
+    when ``morphology.transform_timeout_s`` of clock time has passed.
     Halting cancels the transform future.
     """
 
@@ -62,7 +74,7 @@ class TransformTo(Leaf):
             self.write("robot_mode", self.target)
             return Status.SUCCESS
         if future.done():
-            return self.fail(ReasonCode.TRANSFORM_TIMEOUT)
+            return self.fail(_failure_reason(future, ReasonCode.TRANSFORM_TIMEOUT))
         if self.elapsed(self._started_s, self.config.morphology.transform_timeout_s):
             future.cancel()
             return self.fail(ReasonCode.TRANSFORM_TIMEOUT)
@@ -100,7 +112,9 @@ class FlyTo(Leaf):
             return self.fail(ReasonCode.FLIGHT_FAILED)
         if not future.done():
             return Status.RUNNING
-        return Status.SUCCESS if _future_succeeded(future) else self.fail(ReasonCode.FLIGHT_FAILED)
+        if _future_succeeded(future):
+            return Status.SUCCESS
+        return self.fail(_failure_reason(future, ReasonCode.FLIGHT_FAILED))
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID and self._future is not None:
@@ -130,9 +144,10 @@ class ResetDetectors(Leaf):
 class AerialCheaper(Leaf):
     """SUCCESS when the mode selector prefers flying over the latest ground plan (AERIAL_CHEAPER).
 
-    Compares the energy of the newest found plan to the current goal with the energy of
-    flying from that plan's start to the goal, under the selector's gamma-hysteresis rule
-    for the robot's current mode. FAILURE when there is no such plan since the last reset.
+    Compares the ground energy of the newest found plan to the current goal (as the selector
+    judges it, ``modes.unknown_ground_cost``) with the energy of flying from that plan's start to
+    the goal, under the selector's gamma-hysteresis rule for the robot's current mode. FAILURE
+    when there is no such plan since the last reset.
     """
 
     def update(self) -> Status:
@@ -147,9 +162,10 @@ class AerialCheaper(Leaf):
             or plan.stamp_s <= reset_s
         ):
             return Status.FAILURE
-        services = self.services
-        aerial_j = services.mode_selector.aerial_energy_j(plan.start_xy, plan.goal_xy)
-        if services.mode_selector.prefer_aerial(services.robot.mode(), plan.result.energy_j, aerial_j):
+        selector = self.services.mode_selector
+        aerial_j = selector.aerial_energy_j(plan.start_xy, plan.goal_xy)
+        ground_j = selector.ground_energy_j(plan.result, plan.grid)
+        if selector.prefer_aerial(self.services.robot.mode(), ground_j, aerial_j):
             self.reason = ReasonCode.AERIAL_CHEAPER
             self.write("switch_reason", ReasonCode.AERIAL_CHEAPER)
             return Status.SUCCESS

@@ -163,6 +163,8 @@ class ElevationMap:
         self._layers = torch.full((3, n, n), math.nan, dtype=torch.float32, device=self.device)
         # Scan stamps need float64 (epoch seconds lose whole minutes in float32).
         self._last_update = torch.full((n, n), math.nan, dtype=torch.float64, device=self.device)
+        # Cells whose elevation or known state changed since the last take_changed().
+        self._changed = torch.ones((n, n), dtype=torch.bool, device=self.device)
         # World index of the lower-left cell: cell (r, c) is world cell (row0 + r, col0 + c).
         self._col0 = -(n // 2)
         self._row0 = -(n // 2)
@@ -236,6 +238,33 @@ class ElevationMap:
                 f"not {tuple(traversability.shape)}"
             )
         self._layers[2].copy_(traversability)
+
+    def clear_within(self, x_m: float, y_m: float, radius_m: float) -> int:
+        """Forget the cells whose centre lies within ``radius_m`` of (x_m, y_m) (world metres): they
+        become unknown and are observed afresh. Returns the number of cells cleared."""
+        origin_x, origin_y = self.grid_origin
+        centres = (
+            torch.arange(self.cells, device=self.device, dtype=torch.float64) + 0.5
+        ) * self.resolution_m
+        dx = centres + origin_x - x_m
+        dy = centres + origin_y - y_m
+        inside = (dy[:, None] ** 2 + dx[None, :] ** 2) <= radius_m**2
+        self._layers[:, inside] = math.nan
+        self._last_update[inside] = math.nan
+        self._changed |= inside
+        return int(inside.sum())
+
+    def take_changed(self) -> torch.Tensor:
+        """Cells (H, W) bool whose elevation or known state changed since the last call (all at
+        first), in the current cell frame, and start a new record.
+
+        A shift of the map marks the cells next to the side that left the map (their
+        neighbourhood lost cells); the cells that come into view are unknown as before (outside
+        the map counts as unknown), so they are not marked.
+        """
+        changed = self._changed.clone()
+        self._changed.zero_()
+        return changed
 
     def snapshot(self) -> ElevationLayers:
         """Copies of all layers as numpy arrays with the map's geometry."""
@@ -337,6 +366,7 @@ class ElevationMap:
         window[0][under_t] = 0.0
         window[1][under_t] = self.config.robot_ground_variance_m2
         self._last_update[r0:r1, c0:c1][under_t] = stamp_s
+        self._changed[r0:r1, c0:c1][under_t] = True
 
     def _count(self, stats: ScanStats) -> ScanStats:
         self.totals = self.totals + stats
@@ -355,18 +385,19 @@ class ElevationMap:
         if abs(shift_cols) >= n or abs(shift_rows) >= n:
             self._layers.fill_(math.nan)
             self._last_update.fill_(math.nan)
+            self._changed.fill_(True)
             return 1
-        for layers in (self._layers, self._last_update):
+        for layers in (self._layers, self._last_update, self._changed):
             if layers.device.type == "cpu":
                 # numpy on CPU: torch would split this copy over threads, and on a busy machine a
                 # descheduled thread costs a whole time slice (milliseconds instead of microseconds).
                 view = layers.numpy()
                 rolled_np = np.roll(view, (-shift_rows, -shift_cols), axis=(-2, -1))
-                _clear_entering_cells(rolled_np, shift_rows, shift_cols)
+                _after_shift(rolled_np, shift_rows, shift_cols)
                 view[...] = rolled_np
             else:
                 rolled = torch.roll(layers, shifts=(-shift_rows, -shift_cols), dims=(-2, -1))
-                _clear_entering_cells(rolled, shift_rows, shift_cols)
+                _after_shift(rolled, shift_rows, shift_cols)
                 layers.copy_(rolled)
         return 1
 
@@ -422,6 +453,7 @@ class ElevationMap:
             scratch.weighted_height_sum,
             scratch.outlier_count,
             scratch.touched,
+            self._changed.view(-1).numpy(),
         )
         return tuple(int(c) for c in counts)
 
@@ -483,6 +515,7 @@ class ElevationMap:
         elevation.copy_(new_h.float())
         variance.copy_(new_var.float())
         self._last_update.view(-1).masked_fill_(touched, stamp_s)
+        self._changed.view(-1).logical_or_(fused)
         counts = torch.stack(
             [
                 (~finite).sum(),
@@ -498,7 +531,7 @@ class ElevationMap:
 
 
 def _clear_entering_cells(
-    layers: torch.Tensor | npt.NDArray[np.floating], shift_rows: int, shift_cols: int
+    layers: torch.Tensor | npt.NDArray[np.generic], shift_rows: int, shift_cols: int
 ) -> None:
     """Set to NaN the rows and columns that a roll by (-shift_rows, -shift_cols) wrapped around."""
     if shift_cols > 0:
@@ -509,6 +542,28 @@ def _clear_entering_cells(
         layers[..., -shift_rows:, :] = math.nan
     elif shift_rows < 0:
         layers[..., :-shift_rows, :] = math.nan
+
+
+def _after_shift(layers: torch.Tensor | npt.NDArray[np.generic], shift_rows: int, shift_cols: int) -> None:
+    """Fix up layers rolled by (-shift_rows, -shift_cols): float layers get NaN in the cells that
+    came into view; the bool change record gets those cells unmarked and the cells along the
+    side that left the map marked (their neighbourhood lost cells)."""
+    is_bool = layers.dtype == torch.bool if isinstance(layers, torch.Tensor) else layers.dtype == np.bool_
+    if not is_bool:
+        _clear_entering_cells(layers, shift_rows, shift_cols)
+        return
+    if shift_cols > 0:
+        layers[:, -shift_cols:] = False
+        layers[:, :shift_cols] = True
+    elif shift_cols < 0:
+        layers[:, :-shift_cols] = False
+        layers[:, shift_cols:] = True
+    if shift_rows > 0:
+        layers[-shift_rows:, :] = False
+        layers[:shift_rows, :] = True
+    elif shift_rows < 0:
+        layers[:-shift_rows, :] = False
+        layers[shift_rows:, :] = True
 
 
 def _voxel_filter(
@@ -564,8 +619,11 @@ def _fuse_scan_kernel(
     weighted_height_sum: npt.NDArray[np.float64],
     outlier_count: npt.NDArray[np.int64],
     touched: npt.NDArray[np.int64],
+    changed: npt.NDArray[np.bool_],
 ) -> npt.NDArray[np.int64]:
     """One pass over the points (filter, gate against the prior, accumulate), then one over touched cells.
+
+    ``changed`` is set where a cell's elevation was written.
 
     Returns counts: non-finite, too close, out of map, height band, outliers, fused, cells updated.
     """
@@ -624,6 +682,7 @@ def _fuse_scan_kernel(
                 height = (prior_h * prior_precision + weighted_height_sum[cell]) / precision
             elevation[cell] = height
             variance[cell] = 1.0 / precision + outlier_variance * outlier_count[cell]
+            changed[cell] = True
         else:
             variance[cell] = np.float64(variance[cell]) + outlier_variance * outlier_count[cell]
         last_update[cell] = stamp

@@ -43,11 +43,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812 - the usual torch alias
 from torch import nn
 
 from m4bt.config import TraversabilityConfig
+
+RUNTIMES = ("auto", "torch", "onnxruntime")
+ONNX_OPSET = 17
 
 WEIGHTS_FORMAT = "m4bt-traversability/1"
 SHIPPED_WEIGHTS = "traversability_cnn.pt"
@@ -160,6 +164,118 @@ class TraversabilityNet(nn.Module):
         return logits
 
 
+class OnnxDense:
+    """:meth:`TraversabilityNet.dense` followed by the sigmoid, as an ONNX Runtime session on CPU.
+
+    The graph is built directly from the network's weights (no export step): the same
+    convolutions, dilations and poolings, with any canvas size. ``threads`` is ONNX Runtime's
+    intra-op thread count: keep it at 1. With 2 (onnxruntime 1.32, this CPU, under heavy load)
+    4 of about 25 sessions gave a wrong value at one cell of the test map (0.002 off), which one
+    thread never did; the bench still times 2 threads.
+    """
+
+    def __init__(self, net: TraversabilityNet, threads: int = 1) -> None:
+        import onnxruntime  # imported here: only this runtime needs it
+
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
+        self.session = onnxruntime.InferenceSession(
+            _dense_graph(net), options, providers=["CPUExecutionProvider"]
+        )
+
+    def __call__(self, canvas: torch.Tensor) -> torch.Tensor:
+        """T (h, w) of a canvas (1, 2, h + read - 1, w + read - 1) on CPU."""
+        inputs = {"canvas": np.ascontiguousarray(canvas.numpy())}
+        (traversability,) = self.session.run(["traversability"], inputs)
+        return torch.from_numpy(traversability[0, 0])
+
+
+def _dense_graph(net: TraversabilityNet) -> bytes:
+    """The serialised ONNX model of ``net``'s dense form with a sigmoid output."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    pool = net.pool
+    side = net.geometry.features
+    weights: dict[str, torch.Tensor | None] = {
+        "w1": net.conv1_weight(),
+        "b1": net.conv1.bias,
+        "w2": net.conv2.weight,
+        "b2": net.conv2.bias,
+        "w3": net.conv3.weight,
+        "b3": net.conv3.bias,
+        "w4": net.fc1.weight.reshape(net.fc1.out_features, -1, side, side),
+        "b4": net.fc1.bias,
+        "w5": net.fc2.weight[:, :, None, None],
+        "b5": net.fc2.bias,
+        "w6": net.out.weight[:, :, None, None],
+        "b6": net.out.bias,
+    }
+    initializers = []
+    for name, tensor in weights.items():
+        if tensor is None:
+            raise ValueError(f"the network has no {name} (every layer has a bias)")
+        array = tensor.detach().to("cpu", torch.float32).contiguous().numpy()
+        initializers.append(numpy_helper.from_array(array, name))
+    nodes = []
+    x = "canvas"
+    for layer in (1, 2, 3):
+        dilation = pool ** (layer - 1)
+        nodes.append(
+            helper.make_node(
+                "Conv", [x, f"w{layer}", f"b{layer}"], [f"conv{layer}"], dilations=[dilation, dilation]
+            )
+        )
+        nodes.append(
+            helper.make_node(
+                "MaxPool",
+                [f"conv{layer}"],
+                [f"pool{layer}"],
+                kernel_shape=[pool, pool],
+                strides=[1, 1],
+                dilations=[dilation, dilation],
+            )
+        )
+        nodes.append(helper.make_node("Relu", [f"pool{layer}"], [f"relu{layer}"]))
+        x = f"relu{layer}"
+    fc_dilation = pool**3
+    nodes.append(helper.make_node("Conv", [x, "w4", "b4"], ["fc1"], dilations=[fc_dilation, fc_dilation]))
+    nodes.append(helper.make_node("Relu", ["fc1"], ["relu4"]))
+    nodes.append(helper.make_node("Conv", ["relu4", "w5", "b5"], ["fc2"]))
+    nodes.append(helper.make_node("Relu", ["fc2"], ["relu5"]))
+    nodes.append(helper.make_node("Conv", ["relu5", "w6", "b6"], ["logit"]))
+    nodes.append(helper.make_node("Sigmoid", ["logit"], ["traversability"]))
+    graph = helper.make_graph(
+        nodes,
+        "traversability_dense",
+        [helper.make_tensor_value_info("canvas", TensorProto.FLOAT, [1, INPUT_CHANNELS, "rows", "cols"])],
+        [helper.make_tensor_value_info("traversability", TensorProto.FLOAT, [1, 1, "out_rows", "out_cols"])],
+        initializer=initializers,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", ONNX_OPSET)])
+    serialised: bytes = model.SerializeToString()
+    return serialised
+
+
+def resolve_runtime(runtime: str, device: torch.device) -> str:
+    """'torch' or 'onnxruntime' for ``runtime`` ('auto': onnxruntime on CPU when installed)."""
+    if runtime not in RUNTIMES:
+        raise ValueError(f"traversability.runtime must be one of {RUNTIMES}, not {runtime!r}")
+    if runtime == "onnxruntime" and device.type != "cpu":
+        raise ValueError(f"traversability.runtime 'onnxruntime' runs on CPU only, not on {device}")
+    if runtime == "auto":
+        if device.type != "cpu":
+            return "torch"
+        try:
+            import onnx  # noqa: F401 - only whether it is there
+            import onnxruntime  # noqa: F401
+        except ImportError:
+            return "torch"
+        return "onnxruntime"
+    return runtime
+
+
 @dataclass(frozen=True)
 class PreparedMap:
     """A map made ready for the network (see the module docstring, "Unknown cells").
@@ -213,7 +329,7 @@ def prepare_map(
     # Still unfilled (far from every known cell): the map's mean, i.e. 0 after the reference.
     filled = torch.where(pending, torch.zeros_like(filled), filled)
     canvas = torch.stack([filled / config.height_scale_m, mask])
-    known_in_patch = _window_sum(mask, geometry.patch, 0)[:rows, :cols].round()
+    known_in_patch = _window_sum(mask, geometry.patch, 0)[:rows, :cols].round_()
     usable = known & (known_in_patch >= config.min_known_fraction * geometry.patch**2)
     return PreparedMap(canvas, usable, reference, nonfinite_known)
 
@@ -222,7 +338,21 @@ def _window_sum(x: torch.Tensor, window: int, before: int) -> torch.Tensor:
     """Sum of ``x`` (H, W) over the ``window`` x ``window`` square that starts ``before`` cells above
     and left of each cell (zero outside), in float64 from a summed-area table; shape (H, W)."""
     rows, cols = x.shape
-    padded = F.pad(x.to(torch.float64), (before, window - 1 - before, before, window - 1 - before))
+    after = window - 1 - before
+    if x.device.type == "cpu":
+        # numpy on CPU: the same float64 sums, without torch's per-operation cost on small maps
+        # (on a busy machine torch's pad and cumsum took milliseconds each here).
+        padded_np = np.pad(x.detach().to(torch.float64).numpy(), ((before, after), (before, after)))
+        table_np = np.zeros((padded_np.shape[0] + 1, padded_np.shape[1] + 1))
+        np.cumsum(padded_np, axis=0, out=table_np[1:, 1:])
+        np.cumsum(table_np[1:, 1:], axis=1, out=table_np[1:, 1:])
+        return torch.from_numpy(
+            table_np[window : window + rows, window : window + cols]
+            - table_np[:rows, window : window + cols]
+            - table_np[window : window + rows, :cols]
+            + table_np[:rows, :cols]
+        )
+    padded = F.pad(x.to(torch.float64), (before, after, before, after))
     table = F.pad(padded.cumsum(0).cumsum(1), (1, 0, 1, 0))
     return (
         table[window : window + rows, window : window + cols]
@@ -300,7 +430,10 @@ class TraversabilityEstimator:
 
     ``weights`` defaults to ``config.weights_path`` or, if that is empty, the shipped file.
     The network runs in eval mode without gradients on ``device`` (default: CUDA when
-    available, else CPU); give it the map's device, so that no layer is copied.
+    available, else CPU); give it the map's device, so that no layer is copied. ``runtime``
+    overrides ``config.runtime`` (what runs the dense network, see :func:`resolve_runtime` and
+    :meth:`_dense`). The reference
+    :meth:`infer_patches` always runs in torch.
     """
 
     def __init__(
@@ -308,6 +441,7 @@ class TraversabilityEstimator:
         config: TraversabilityConfig,
         device: torch.device | str | None = None,
         weights: str | Path | None = None,
+        runtime: str | None = None,
     ) -> None:
         self.config = config
         self.device = resolve_device(device)
@@ -319,6 +453,14 @@ class TraversabilityEstimator:
         if self.device.type == "cpu":
             self.net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.geometry = self.net.geometry
+        requested = config.runtime if runtime is None else runtime
+        self.runtime = resolve_runtime(requested, self.device)
+        """What runs the dense network: 'torch' or 'onnxruntime' (see :meth:`_dense`)."""
+        self._auto_runtime = requested == "auto"
+        self._onnx: OnnxDense | None = None
+        """Built at the first inference."""
+        self.last_evaluated_cells = 0
+        """Cells the network evaluated in the last :meth:`infer` (the box around the cells to compute)."""
         self.nonfinite_known_total = 0
         """Cells marked known whose elevation was NaN or inf, over all calls (treated as unknown)."""
 
@@ -328,29 +470,96 @@ class TraversabilityEstimator:
         return prepared
 
     @torch.no_grad()
-    def infer(self, elevation: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def infer(
+        self,
+        elevation: torch.Tensor,
+        valid: torch.Tensor,
+        changed: torch.Tensor | None = None,
+        previous: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """T (H, W) float32 of the map, all cells at once (dense, a trous); NaN where unusable.
 
         ``elevation`` (H, W) is in metres, NaN where unknown; ``valid`` (H, W) bool marks known
         cells. The result is on the estimator's device.
+
+        Incremental use: ``changed`` (H, W) bool marks the cells whose elevation or known state
+        differs from the map that gave ``previous`` (this estimator's result on it, in the same
+        cell frame). Then only the cells whose inputs can have changed (:meth:`reach_cells` around
+        a changed cell) go through the network and the others keep ``previous``: the same result
+        as a full inference up to float rounding. Give both or neither.
         """
+        if (changed is None) != (previous is None):
+            raise ValueError("changed and previous go together: give both or neither")
         prepared = self._prepare(elevation, valid)
         usable = prepared.usable
-        result = torch.full(usable.shape, math.nan, dtype=torch.float32, device=self.device)
-        used_rows, used_cols = usable.any(dim=1).nonzero(), usable.any(dim=0).nonzero()
+        if changed is not None and previous is not None:
+            if changed.shape != usable.shape or previous.shape != usable.shape:
+                raise ValueError(
+                    f"changed and previous must have the map's shape {tuple(usable.shape)}, found "
+                    f"{tuple(changed.shape)} and {tuple(previous.shape)}"
+                )
+            affected = self._affected(changed.to(self.device, torch.bool))
+            result = torch.where(usable & ~affected, previous.to(self.device, torch.float32), math.nan)
+            evaluate = usable & affected
+        else:
+            result = torch.full(usable.shape, math.nan, dtype=torch.float32, device=self.device)
+            evaluate = usable
+        self.last_evaluated_cells = 0
+        used_rows, used_cols = evaluate.any(dim=1).nonzero(), evaluate.any(dim=0).nonzero()
         if used_rows.numel() == 0:
             return result
-        # Only the bounding box of the usable cells goes through the network (a partly seen map
-        # costs less); output cell (i, j) of a canvas cut at (r0, c0) is map cell (r0 + i, c0 + j).
+        # Only the bounding box of the cells to evaluate goes through the network (a partly seen
+        # or partly changed map costs less); output cell (i, j) of a canvas cut at (r0, c0) is map
+        # cell (r0 + i, c0 + j).
         r0, r1 = int(used_rows[0]), int(used_rows[-1]) + 1
         c0, c1 = int(used_cols[0]), int(used_cols[-1]) + 1
+        self.last_evaluated_cells = (r1 - r0) * (c1 - c0)
         span = self.geometry.read - 1
         canvas = prepared.canvas[:, r0 : r1 + span, c0 : c1 + span][None]
+        traversability = self._dense(canvas)
+        box = result[r0:r1, c0:c1]
+        result[r0:r1, c0:c1] = torch.where(evaluate[r0:r1, c0:c1], traversability, box)
+        return result
+
+    def _dense(self, canvas: torch.Tensor) -> torch.Tensor:
+        """T (h, w) of a canvas (1, 2, h + read - 1, w + read - 1) by the chosen runtime.
+
+        ONNX Runtime runs single-threaded (see :class:`OnnxDense`). So with 'auto', the first
+        inference keeps it only when torch has one intra-op thread (what the pipeline sets on two
+        cores); with more, torch's threads run the network instead.
+        """
+        if self.runtime == "onnxruntime" and self._onnx is None:
+            if self._auto_runtime and torch.get_num_threads() > 1:
+                self.runtime = "torch"
+            else:
+                self._onnx = OnnxDense(self.net)
+        if self._onnx is not None:
+            return self._onnx(canvas)
         if self.device.type == "cpu":
             canvas = canvas.contiguous(memory_format=torch.channels_last)
-        traversability = torch.sigmoid(self.net.dense(canvas)[0])
-        result[r0:r1, c0:c1] = torch.where(usable[r0:r1, c0:c1], traversability, result[r0:r1, c0:c1])
-        return result
+        return torch.sigmoid(self.net.dense(canvas)[0])
+
+    def reach_cells(self) -> tuple[int, int]:
+        """How far a cell's inputs reach: (before, after) in cells, the same along rows and columns.
+
+        T of cell i depends on cells i - before .. i + after only: the 46 cells the network
+        reads, each of which, when unknown, is filled from the largest fill window around it;
+        and the 48 x 48 patch whose known count decides whether the cell is usable. The map's
+        mean height, which every height is taken relative to, does not count: a constant
+        offset never reaches the network (see the module docstring).
+        """
+        geometry = self.geometry
+        fill = max(self.config.fill_windows_cells, default=1)
+        before = geometry.centre + fill // 2
+        read_after = geometry.read - 1 - geometry.centre + fill - 1 - fill // 2
+        after = max(read_after, geometry.patch - 1 - geometry.centre)
+        return before, after
+
+    def _affected(self, changed: torch.Tensor) -> torch.Tensor:
+        """Cells (H, W) whose result can differ because a cell in ``changed`` (H, W) changed."""
+        before, after = self.reach_cells()
+        # Cell i is affected when a changed cell lies in i - before .. i + after.
+        return _window_sum(changed.to(torch.float32), before + after + 1, before) > 0.5
 
     @torch.no_grad()
     def infer_patches(

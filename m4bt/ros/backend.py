@@ -40,6 +40,7 @@ from m4bt.hardware.estimation import StateEstimator
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.planning.astar import GroundPlanner
 from m4bt.planning.controller import LocalController
+from m4bt.planning.footprint import FootprintSearch
 from m4bt.planning.modes import ModeSelector
 from m4bt.planning.replanning import PathKeeper
 from m4bt.ros import topics
@@ -58,6 +59,7 @@ from m4bt.ros.qos import command_qos, latched_qos, sensor_qos, state_qos
 from m4bt.ros.robot_commands import RobotCommandClient
 from m4bt.ros.runtime import RosRuntime
 from m4bt.ros.scans import LioScans
+from m4bt.ros.tf import map_to_odom, planar_transform, tf_publisher
 from m4bt.types import CostGrid, Mode, PlanResult, Pose2D, Twist2D
 
 PERCEPTION_SOURCES = ("remote", "in_process")
@@ -102,6 +104,9 @@ class RosRobot:
         self.external_driver: Callable[[], bool] = lambda: False
         """While this returns True another node commands the wheels (Nav2): commands are not sent."""
         self._cmd_vel = node.create_publisher(Twist, topics.CMD_VEL, command_qos(config.ros))
+        self._tf = tf_publisher(node, config.ros)
+        """map -> odom on ``/tf`` at each LIO pose, with tf2_msgs (:mod:`m4bt.ros.tf`)."""
+        self._odom_pose: Pose2D | None = None
         node.create_subscription(Odometry, topics.LIO_ODOMETRY, self._on_lio, sensor_qos(config.ros))
         node.create_subscription(Odometry, topics.ODOM, self._on_wheels, state_qos(config.ros))
         if receive_clouds:
@@ -113,12 +118,19 @@ class RosRobot:
         if pose is not None:
             self._measured = True
             self.estimator.add_lio_pose(self._scans.pose_stamp_s, pose)
+            if self._tf is not None and self._odom_pose is not None:
+                ros = self._config.ros
+                correction = map_to_odom(pose, self._odom_pose)
+                self._tf.publish(
+                    planar_transform(ros.map_frame, ros.odom_frame, msg.header.stamp, correction)
+                )
 
     def _on_wheels(self, msg: Odometry) -> None:
         odometry = odometry_to_2d(msg, self.drops, self._config.ros.quaternion_norm_tolerance)
         if odometry is None:
             return
         self._measured = True
+        self._odom_pose = odometry.pose
         self.estimator.add_wheel_odometry(odometry.stamp_s, odometry.twist.v_mps, odometry.twist.w_rad_s)
 
     # -- the Robot protocol ---------------------------------------------------------------
@@ -148,6 +160,13 @@ class RosRobot:
     def fly_to(self, x: float, y: float) -> Future[bool]:
         return self._commands.fly_to(x, y)
 
+    def measured_flight_energy_j(self) -> float | None:
+        """Energy the flights have drawn so far, as the flight node measures it (BATTERY_STATUS), J.
+
+        None without a flight node (the simulator, or none heard yet): the energy model stands.
+        """
+        return self._commands.measured_flight_energy_j()
+
 
 class RemoteCostmap:
     """The PerceptionService of an executive whose perception runs in another node: ``/m4bt/costmap``.
@@ -160,6 +179,7 @@ class RemoteCostmap:
     def __init__(self, runtime: RosRuntime, config: M4Config, clock: RosClock) -> None:
         node = runtime.node
         self._grid = world_costmap(config)
+        self._initial_cost = config.costmap.initial_cost
         self._tolerance = config.ros.quaternion_norm_tolerance
         self.drops = DropCounter(
             f"{node.get_name()} {topics.COSTMAP}", clock, config.ros.drop_warning_period_s
@@ -182,10 +202,26 @@ class RemoteCostmap:
     def costmap(self) -> CostGrid:
         return self._grid
 
+    def clear_around(self, x_m: float, y_m: float, radius_m: float) -> None:
+        """Clear this executive's copy within ``radius_m`` of (x_m, y_m) to the initial cost. The
+        perception node owns the map: its next ``/m4bt/costmap`` (2 Hz) replaces the copy, so the
+        clearing lasts until then (the recovery's replan runs on the cleared copy)."""
+        grid = self._grid
+        res = grid.resolution_m
+        rows, cols = grid.shape
+        centre_x = grid.origin_x_m + (np.arange(cols) + 0.5) * res
+        centre_y = grid.origin_y_m + (np.arange(rows) + 0.5) * res
+        inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
+        data = np.array(grid.data, copy=True)
+        data[inside] = self._initial_cost
+        self._grid = CostGrid(data, res, grid.origin_x_m, grid.origin_y_m)
+
 
 class PathKeepingPlanner:
     """The A* planner behind :class:`PathKeeper`, publishing the path it chooses on ``/m4bt/path``.
 
+    With ``planner.footprint_search`` each request plans on the grid made the search's (the
+    robot's footprint, :class:`~m4bt.planning.footprint.FootprintSearch`), as on the simulator.
     The path being followed is kept unless a new one is clearly better (docs/planning.md);
     each chosen path that differs from the one before is published (latched, so a late RViz
     gets it). ``plan`` runs in the leaves' worker thread; rclpy's ``publish`` is thread-safe.
@@ -194,6 +230,9 @@ class PathKeepingPlanner:
     def __init__(self, runtime: RosRuntime, config: M4Config) -> None:
         self._planner = GroundPlanner(config.planner, config.energy)
         self._keeper = PathKeeper(config.planner, config.energy)
+        self._footprint_search = (
+            FootprintSearch.from_config(config) if config.planner.footprint_search else None
+        )
         self._frame = config.ros.map_frame
         self._clock = RosClock(runtime.node.get_clock())
         self._publisher = runtime.node.create_publisher(Path, topics.PATH, latched_qos())
@@ -203,6 +242,8 @@ class PathKeepingPlanner:
         self.paths_published = 0
 
     def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
+        if self._footprint_search is not None:
+            grid = self._footprint_search.apply(grid, start_xy)
         fresh = self._planner.plan(grid, start_xy, goal_xy)
         current = self._current if goal_xy == self._current_goal else None
         chosen = self._keeper.choose(current, fresh, grid)
@@ -281,7 +322,7 @@ class RosBackend:
             self.robot.external_driver = nav2.driving
             self.controller = nav2
         else:
-            self.controller = LocalController(config.controller, config.drive, config.planner)
+            self.controller = LocalController.from_config(config)
         self.planner = PathKeepingPlanner(self.runtime, config)
         self.services = Services(
             robot=self.robot,

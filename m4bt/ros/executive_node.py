@@ -121,7 +121,7 @@ class ExecutiveNode:
             events=events.leaf_sink,
         )
         tree = build_tree(mission, context)
-        runner = TreeRunner(tree.root, events, tree.blackboard_keys, {GOALS_KEY: goals})
+        runner = TreeRunner(tree.root, events, tree.blackboard_keys, tree.initial_values({GOALS_KEY: goals}))
         executive = Executive(
             runner,
             clock=backend.clock,
@@ -132,6 +132,7 @@ class ExecutiveNode:
         )
         self._executive, self._runner = executive, runner
         self.runs += 1
+        energy_before_j = backend.robot.measured_flight_energy_j()
         backend.restart_ticking()
         try:
             result = executive.run()
@@ -145,6 +146,10 @@ class ExecutiveNode:
         self.results.append(result)
         preempted = result.reason == ReasonCode.CANCELED and self.pending_goals is not None
         document = result.to_json() | {"run": self.runs, "goals": [list(goal) for goal in goals]}
+        energy_after_j = backend.robot.measured_flight_energy_j()
+        if energy_after_j is not None:  # a flight node reports what the battery gave (BATTERY_STATUS)
+            document["energy_j"] = {"aerial": round(energy_after_j - (energy_before_j or 0.0), 1)}
+            document["energy_source"] = {"aerial": "measured (BATTERY_STATUS)"}
         self._result_publisher.publish(String(data=json.dumps(document | {"preempted": preempted})))
         return result
 
@@ -264,7 +269,12 @@ def main(argv: list[str]) -> int:
         parser.error("--mission is required: the tree and parameters come from a mission file")
     try:
         mission = load_mission(args.mission)
-        problems = validate_file(mission.tree_file, parameters=mission.parameters, supplied_keys=[GOALS_KEY])
+        problems = validate_file(
+            mission.tree_file,
+            parameters=mission.parameters,
+            supplied_keys=[GOALS_KEY],
+            trees_root=mission.trees_root,
+        )
         if problems:
             raise TreeLoadError(problems)
     except TreeLoadError as error:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
-from m4bt.behaviours.detectors import NoPathMonitor, RetryLoopMonitor, SpinMonitor, StuckMonitor
+from m4bt.behaviours.detectors import NoPathMonitor, PathProgress, RetryLoopMonitor, SpinMonitor, StuckMonitor
 from m4bt.config import DetectorConfig
 
 CONFIG = DetectorConfig()
@@ -164,3 +165,80 @@ def test_thresholds_come_from_the_config() -> None:
     assert RetryLoopMonitor.from_config(config).aborts == 3
     monitor = SpinMonitor.from_config(config)
     assert feed_spin(monitor, 0.0, 1.2, v=0.0, w=0.5)
+
+
+def test_a_commanded_turn_on_the_spot_is_no_spin() -> None:
+    """The controller turns the robot round on the spot (a goal behind it): the measured yaw rate
+    is the commanded one, so no sighting counts, however long it turns."""
+    monitor = SpinMonitor.from_config(CONFIG)
+    for i in range(60):
+        assert not monitor.observe(i * 0.1, 0.0, 0.8, commanded_w_rad_s=0.8)
+    assert monitor.sightings == 0
+
+
+@pytest.mark.parametrize("commanded_w", [0.0, -0.5])
+def test_a_yaw_without_or_against_the_command_is_a_spin(commanded_w: float) -> None:
+    monitor = SpinMonitor.from_config(CONFIG)
+    fired = False
+    for i in range(26):
+        fired = monitor.observe(i * 0.1, 0.0, 0.5, commanded_w_rad_s=commanded_w)
+    assert fired
+
+
+def test_following_a_detour_is_progress_even_when_the_goal_stays_as_far() -> None:
+    """Round rubble on a detour: the straight distance to the goal barely changes for 20 s, but the
+    path left shrinks at 0.2 m/s, so the robot is never stuck."""
+    monitor = StuckMonitor.from_config(CONFIG)
+    for i in range(200):
+        assert not monitor.observe(i * 0.1, (5.0, 0.0), 4.0 + 0.01 * math.sin(i / 7), 8.0 - 0.02 * i)
+
+
+def test_a_stall_on_the_path_fires_within_the_window() -> None:
+    monitor = StuckMonitor.from_config(CONFIG)
+    fired_at = None
+    for i in range(150):
+        t = i * 0.1
+        if monitor.observe(t, (5.0, 0.0), 4.0, 6.0 + 0.01 * math.sin(t)) and fired_at is None:
+            fired_at = t
+    assert fired_at is not None and fired_at <= CONFIG.stuck_window_s + 1e-9
+
+
+def test_a_path_that_grows_longer_is_no_progress() -> None:
+    """Replans that lengthen the path while the robot stands: the path left grows, the distance stays."""
+    monitor = StuckMonitor.from_config(CONFIG)
+    fired = False
+    for i in range(120):
+        fired = monitor.observe(i * 0.1, (5.0, 0.0), 4.0, 6.0 + 0.01 * i)
+    assert fired
+
+
+def test_progress_along_a_new_path_back_from_a_dead_end() -> None:
+    """The robot drives 1 m east into a dead end, then a new path leads it back west and round:
+    each step counts on the path followed then, so the way back is progress as well."""
+    progress = PathProgress()
+    east = np.array([[0.0, 0.0], [5.0, 0.0]])
+    back = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 3.0], [5.0, 3.0]])
+    for x in np.linspace(0.0, 1.0, 11):
+        progress.advance((x, 0.0), east)
+    assert progress.moved_m == pytest.approx(1.0)
+    for x in np.linspace(1.0, 0.4, 7):
+        progress.advance((x, 0.0), back)
+    assert progress.moved_m == pytest.approx(1.6)
+    monitor = StuckMonitor.from_config(CONFIG)
+    moved = 0.0
+    for i in range(150):  # the straight distance and the path left stay; the robot moves along
+        moved += 0.02
+        assert not monitor.observe(i * 0.1, (5.0, 0.0), 5.0, 6.0, moved)
+
+
+def test_back_and_forth_on_one_path_adds_up_to_nothing() -> None:
+    progress = PathProgress()
+    path = np.array([[0.0, 0.0], [5.0, 0.0]])
+    monitor = StuckMonitor.from_config(CONFIG)
+    fired = False
+    for i in range(150):
+        x = 1.0 + 0.3 * math.sin(i / 5)
+        moved = progress.advance((x, 0.0), path)
+        fired = monitor.observe(i * 0.1, (5.0, 0.0), 5.0 - x, 5.0 - x, moved)
+    assert progress.moved_m == pytest.approx(0.3 * math.sin(149 / 5))  # only the net displacement
+    assert fired

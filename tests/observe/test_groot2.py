@@ -18,7 +18,7 @@ from typing import Any
 import msgpack
 import pytest
 import zmq
-from conftest import corridor_mission
+from observe_missions import corridor_mission
 
 from m4bt.executive import EventLog, MissionOutcome, MissionResult, cli_main, load_mission, run_mission
 from m4bt.observe.groot2 import Groot2Monitor

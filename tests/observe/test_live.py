@@ -13,9 +13,9 @@ from typing import Any
 
 import pytest
 import websocket
-from conftest import ROOT, corridor_mission
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
+from observe_missions import ROOT, corridor_mission
 
 from m4bt.executive import cli_main, load_mission, run_mission
 from m4bt.observe.live import FoxgloveLive, layout

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import ROOT, corridor_mission
 from matplotlib.image import imread
 from mcap.writer import Writer
+from observe_missions import ROOT, corridor_mission
 
 from m4bt.observe.btlog import read_btlog
 from m4bt.observe.replay import cli_main, read_run
