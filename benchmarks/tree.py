@@ -10,6 +10,11 @@ leaves (after one warm-up load; imports excluded); ``load_xml_ms`` the same for 
 converted to BehaviorTree.CPP XML. ``script_eval_us`` is the median time of one evaluation of
 a condition with three comparisons, ``&&`` and ``||`` (per condition, in microseconds).
 ``tick_p99_us`` shows scheduling noise.
+
+``monitor_tick_overhead_us`` is what the Groot2 live monitor adds to a tick while a client
+polls it (statuses at 50 Hz, the blackboard at 10 Hz, as a protocol client in a thread): the
+median tick with the monitor's ``on_tick`` minus the median without, over interleaved blocks
+of ticks so that both see the same load. ``monitor_requests`` counts the requests answered.
 """
 
 from __future__ import annotations
@@ -111,6 +116,67 @@ def _tick_samples_us(ticks: int, record: bool, tree_file: Path = TREE) -> list[f
     return samples
 
 
+def _monitor_overhead(ticks: int) -> tuple[float, int]:
+    """(median monitored tick - median plain tick in µs, requests answered), a client polling."""
+    import struct
+    import threading
+
+    import zmq
+
+    from m4bt.config import ObserveConfig
+    from m4bt.observe.groot2 import Groot2Monitor
+
+    py_trees.blackboard.Blackboard.clear()
+    clock = ManualClock()
+    override, _ = substitution(driving_scripts())
+    tree = load_tree(
+        TREE, context=LeafContext(clock=clock), clock=clock, leaf_override=override, supplied_keys=[GOALS_KEY]
+    )
+    runner = TreeRunner(tree.root, EventLog(clock), tree.blackboard_keys, {GOALS_KEY: GOALS})
+    runner.start()
+    monitor = Groot2Monitor(0, clock, ObserveConfig(), 0)
+    monitor.on_start(runner)
+    polling = threading.Event()
+    polling.set()
+
+    def poll() -> None:
+        context = zmq.Context()
+        socket = context.socket(zmq.REQ)
+        socket.setsockopt(zmq.RCVTIMEO, 2000)
+        socket.connect(f"tcp://127.0.0.1:{monitor.port}")
+        count = 0
+        while polling.is_set():
+            count += 1
+            socket.send_multipart([struct.pack("<BBI", 2, ord("S"), count)])
+            socket.recv_multipart()
+            if count % 5 == 0:
+                socket.send_multipart([struct.pack("<BBI", 2, ord("B"), count), b"MainTree"])
+                socket.recv_multipart()
+            time.sleep(0.02)
+        context.destroy(linger=0)
+
+    client = threading.Thread(target=poll, daemon=True)
+    client.start()
+    plain: list[float] = []
+    monitored: list[float] = []
+    block = max(1, min(100, ticks // 10))
+    try:
+        for index in range(2 * max(1, ticks // block)):
+            with_monitor = index % 2 == 1
+            for _ in range(block):
+                start = time.perf_counter()
+                runner.tick()
+                if with_monitor:
+                    monitor.on_tick(runner)
+                (monitored if with_monitor else plain).append((time.perf_counter() - start) * 1e6)
+                clock.advance(0.1)
+    finally:
+        polling.clear()
+        client.join(timeout=5)
+        monitor.close()
+    return statistics.median(monitored) - statistics.median(plain), monitor.requests
+
+
 def script_eval_samples_us(evaluations: int) -> list[float]:
     """Per-evaluation times of a typical condition, in batches of 100 (timer resolution)."""
     condition = compile_script("battery > 0.2 && mode == GROUND || retries < 3", allow_assignment=False)
@@ -137,7 +203,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         recorded = _tick_samples_us(args.ticks, record=True)
         bare = _tick_samples_us(args.ticks, record=False)
         conditioned = _tick_samples_us(args.ticks, record=True, tree_file=conditioned_tree(Path(folder)))
+    overhead_us, requests = _monitor_overhead(args.ticks)
     return {
+        "monitor_tick_overhead_us": round(overhead_us, 1),
+        "monitor_requests": requests,
         "tick_us": round(statistics.median(recorded), 1),
         "tick_p99_us": round(statistics.quantiles(recorded, n=100)[98], 1),
         "tick_bare_us": round(statistics.median(bare), 1),
