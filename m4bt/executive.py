@@ -596,7 +596,8 @@ def load_mission(path: str | Path) -> Mission:
     if not isinstance(plugins, YamlList):
         errors.append(_error(data.value_loc("plugins"), "'plugins' must be a list", expected="[module, ...]"))
         plugins = YamlList(data.loc)
-    errors += import_plugins(plugins, [plugins.item_loc(i) for i in range(len(plugins))])
+    locations = [plugins.item_loc(i) for i in range(len(plugins))]
+    errors += import_plugins(plugins, locations, mission_path.parent)
     if "time_limit_s" in data:
         limit = data["time_limit_s"]
         if isinstance(limit, bool) or not isinstance(limit, int | float) or not limit > 0:

@@ -278,7 +278,7 @@ class Builder:
                     found=str(key),
                     suggestions=_suggest(key, TREE_FILE_KEYS),
                 )
-        self.import_file_plugins(data)
+        self.import_file_plugins(data, path.parent)
         source = _SourceFile(
             path=resolved,
             data=data,
@@ -289,7 +289,7 @@ class Builder:
         self.files[resolved] = source
         return source
 
-    def import_file_plugins(self, data: YamlMap) -> None:
+    def import_file_plugins(self, data: YamlMap, folder: Path) -> None:
         if "plugins" not in data:
             return
         modules = data["plugins"]
@@ -298,7 +298,8 @@ class Builder:
                 data.value_loc("plugins"), "'plugins' must be a list", expected="a list of module names"
             )
             return
-        self.errors.extend(import_plugins(modules, [modules.item_loc(i) for i in range(len(modules))]))
+        locations = [modules.item_loc(i) for i in range(len(modules))]
+        self.errors.extend(import_plugins(modules, locations, folder))
         self.plugins.extend(name for name in modules if isinstance(name, str) and name not in self.plugins)
 
     def input_declarations(self, data: YamlMap) -> dict[str, str]:

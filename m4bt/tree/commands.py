@@ -174,11 +174,11 @@ def schema_main(argv: list[str]) -> int:
         action="append",
         default=[],
         metavar="MODULE",
-        help="also include this plugin's behaviours",
+        help="also include this plugin's behaviours (an installed plugin, or NAME.py in this folder)",
     )
     args = parser.parse_args(argv)
     importlib.import_module("m4bt.behaviours")
-    errors = import_plugins(args.plugin, Location("--plugin", 1, 1))
+    errors = import_plugins(args.plugin, Location("--plugin", 1, 1), Path.cwd())
     if errors:
         for error in errors:
             print(error, file=sys.stderr)

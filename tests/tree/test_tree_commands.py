@@ -90,21 +90,22 @@ BAD_FILES = {
 
 @pytest.fixture
 def files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
-    """The tree files, with the test plugin importable; its behaviours leave the registry after."""
-    (tmp_path / "m4bt_cli_test_plugin.py").write_text(PLUGIN)
+    """The tree files, with the test plugin beside them; its behaviours leave the registry after."""
     trees = tmp_path / "trees"
     write(trees, "good.yaml", GOOD_TREE)
+    (trees / "m4bt_cli_test_plugin.py").write_text(PLUGIN)
     for name, text in BAD_FILES.items():
         (trees / name).write_text(text)
-    monkeypatch.syspath_prepend(str(tmp_path))
     importlib.import_module("m4bt.behaviours")  # the built-ins belong in the registry that stays
     monkeypatch.setattr(DEFAULT_REGISTRY, "_specs", dict(DEFAULT_REGISTRY._specs))
     yield trees
-    sys.modules.pop("m4bt_cli_test_plugin", None)
+    for key in [key for key in sys.modules if key.startswith("m4bt_plugin:")]:
+        del sys.modules[key]
 
 
-def run_m4bt(*args: str, plugin_dir: Path, cwd: Path) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONPATH": f"{WORKTREE}{os.pathsep}{plugin_dir}"}
+def run_m4bt(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """``python -m m4bt ARGS`` in ``cwd``; only the worktree on the path (plugins are found beside trees)."""
+    env = {**os.environ, "PYTHONPATH": str(WORKTREE)}
     return subprocess.run(
         [sys.executable, "-m", "m4bt", *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=120
     )
@@ -112,7 +113,7 @@ def run_m4bt(*args: str, plugin_dir: Path, cwd: Path) -> subprocess.CompletedPro
 
 def test_validate_reports_every_bad_file_without_a_traceback(files: Path) -> None:
     names = sorted(BAD_FILES)
-    result = run_m4bt("validate", "good.yaml", *names, plugin_dir=files.parent, cwd=files)
+    result = run_m4bt("validate", "good.yaml", *names, cwd=files)
     assert result.returncode == 1
     assert "Traceback" not in result.stderr + result.stdout
     assert "good.yaml: ok" in result.stdout
