@@ -179,6 +179,15 @@ def _local_frame(
     return cos_yaw * dx + sin_yaw * dy, -sin_yaw * dx + cos_yaw * dy
 
 
+def _window(x: FloatArray, y: FloatArray, centre_x: float, centre_y: float, reach_m: float) -> tuple[slice, slice]:
+    """The rows and columns of the grid (``x``, ``y`` from :meth:`Terrain.cell_centres` meshed) whose
+    cell centres lie within ``reach_m`` of the centre along x and along y: what a small shape can touch."""
+    columns, rows = x[0, :], y[:, 0]
+    first_column, end_column = np.searchsorted(columns, (centre_x - reach_m, centre_x + reach_m), side="left")
+    first_row, end_row = np.searchsorted(rows, (centre_y - reach_m, centre_y + reach_m), side="left")
+    return slice(int(first_row), int(end_row) + 1), slice(int(first_column), int(end_column) + 1)
+
+
 def _wave_sum(
     u: FloatArray, v: FloatArray, wavelength_m: float, rng: np.random.Generator, waves: int, spread_rad: float
 ) -> FloatArray:
@@ -333,11 +342,13 @@ class Rubble:
         for k in range(self.count):
             centre_x = self.x + distance[k] * math.cos(bearing[k])
             centre_y = self.y + distance[k] * math.sin(bearing[k])
-            u, v = _local_frame(x, y, centre_x, centre_y, yaws[k])
+            # A stone touches only the cells within its longer semi-axis: paint that window alone.
+            rows, cols = _window(x, y, centre_x, centre_y, float(semi_axes[k].max()))
+            u, v = _local_frame(x[rows, cols], y[rows, cols], centre_x, centre_y, yaws[k])
             radial = (u / semi_axes[k, 0]) ** 2 + (v / semi_axes[k, 1]) ** 2
             inside = radial < 1.0
             cap = self.base_m + tops[k] * np.sqrt(np.clip(1.0 - radial, 0.0, None))
-            _raise_to(height, material, inside, cap, Material.RUBBLE)
+            _raise_to(height[rows, cols], material[rows, cols], inside, cap, Material.RUBBLE)
 
 
 @dataclass(frozen=True)

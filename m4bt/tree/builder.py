@@ -31,6 +31,7 @@ from m4bt.tree.grammar import (
     ArgSpec,
 )
 from m4bt.tree.model import LeafOverride, LeafRequest, LoadedTree, NodeInfo
+from m4bt.tree.names import skeleton
 from m4bt.tree.plugins import import_plugins
 from m4bt.tree.registry import BehaviourSpec, Registry, UnknownBehaviourError
 from m4bt.tree.yaml_source import YamlList, YamlMap, display_path, load_yaml_file
@@ -612,6 +613,7 @@ class Builder:
         """Build sibling nodes with unique names; None if any failed."""
         names: list[str] = []
         explicit: dict[str, Location] = {}
+        seen_as: dict[str, str] = {}  # skeleton -> the name written first
         for item, loc in zip(items, locs, strict=True):
             kind = (
                 next((key for key in item if key in NODE_KINDS), None) if isinstance(item, YamlMap) else None
@@ -627,6 +629,15 @@ class Builder:
                         f"duplicate node name '{written}' (first at line {explicit[written].line})",
                         parent_path,
                         expected="names unique among siblings",
+                    )
+                elif seen_as.setdefault(skeleton(written), written) != written:
+                    first = seen_as[skeleton(written)]
+                    self.error(
+                        loc,
+                        f"node name {ascii(written)} looks the same as its sibling {ascii(first)} "
+                        f"(line {explicit[first].line}): they differ only by invisible or look-alike characters",
+                        parent_path,
+                        expected="sibling names that a reader can tell apart",
                     )
                 explicit.setdefault(written, loc)
                 names.append(written)

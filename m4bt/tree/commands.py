@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
+from m4bt.tree.names import escaped
 from m4bt.tree.loader import import_plugins, load_tree, placeholder_leaf, validate_file
 from m4bt.tree.registry import DEFAULT_REGISTRY
 from m4bt.tree.render import GRAPH_FORMATS, TEXT_FORMATS, RenderError, dot_tree, graphviz, text_tree
@@ -100,7 +101,7 @@ def validate_main(argv: list[str]) -> int:
             failed += 1
             error_count += len(errors)
         elif not args.quiet:
-            print(f"{display_path(path)}: ok")
+            print(escaped(f"{display_path(path)}: ok"))
     if failed:
         print(f"{error_count} error(s) in {failed} of {len(args.files)} file(s)", file=sys.stderr)
         return EXIT_INVALID

@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+from m4bt.tree.names import escaped
+
 
 @dataclass(frozen=True)
 class Location:
@@ -76,7 +78,7 @@ class TreeError:
             hints.append(f"did you mean {' or '.join(self.suggestions)}?")
         if hints:
             text += f" ({'; '.join(hints)})"
-        return text
+        return escaped(text)  # a name with a newline or a control character cannot forge a line
 
 
 class TreeLoadError(Exception):

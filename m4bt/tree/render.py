@@ -10,6 +10,7 @@ import shutil
 import subprocess
 
 from m4bt.tree.loader import LoadedTree, NodeInfo
+from m4bt.tree.names import escaped
 
 TEXT_FORMATS = ("ascii", "unicode")
 GRAPH_FORMATS = ("dot", "svg", "png")
@@ -65,7 +66,8 @@ def text_tree(tree: LoadedTree, *, style: str = "unicode") -> str:
     def walk(path: str, prefix: str, connector: str, child_prefix: str) -> None:
         info = tree.nodes[path]
         description = describe(info)
-        lines.append(f"{prefix}{connector}{info.name}" + (f"  [{description}]" if description else ""))
+        line = f"{prefix}{connector}{info.name}" + (f"  [{description}]" if description else "")
+        lines.append(escaped(line))  # a name with a newline cannot forge a line
         children = [tree.path_of(child) for child in info.behaviour.children]
         for index, child in enumerate(children):
             final = index == len(children) - 1
@@ -91,7 +93,8 @@ def dot_tree(tree: LoadedTree) -> str:
         shape, colour = _DOT_SHAPES.get(info.kind, _DECORATOR_SHAPE)
         style = "filled,rounded" if info.kind == "behaviour" else "filled"
         description = describe(info)
-        label = (f"{info.name}\\n{description}" if description else info.name).replace('"', '\\"')
+        name = escaped(info.name).replace("\\", "\\\\")
+        label = (f"{name}\\n{description}" if description else name).replace('"', '\\"')
         lines.append(
             f'  {ids[path]} [label="{label}", shape={shape}, fillcolor="{colour}", style="{style}"];'
         )

@@ -15,6 +15,24 @@ from typing import Any
 import yaml
 
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
+from m4bt.tree.names import bounded_repr
+
+MAX_FILE_BYTES = 1024 * 1024
+"""The largest tree, mission or world file that is read, in bytes (the shipped ones are a few kB)."""
+MAX_NESTING_DEPTH = 64
+"""The deepest nesting of mappings and sequences in a file, in levels."""
+MAX_ALIAS_EXPANSION_NODES = 10_000
+"""How many values anchors and aliases (``&a``, ``*a``) may add to a file when expanded."""
+MAX_INTEGER_DIGITS = 30
+"""The most digits an integer in a file may have (Python refuses 4300; no parameter needs 30)."""
+
+
+class YamlLimitError(yaml.YAMLError):
+    """A file goes beyond one of the limits above; ``where`` is where."""
+
+    def __init__(self, where: Location, message: str, expected: str) -> None:
+        super().__init__(message)
+        self.error = TreeError.at(where, message, expected=expected)
 
 
 class YamlMap(dict[Any, Any]):
@@ -63,9 +81,74 @@ class LineLoader(yaml.SafeLoader):
         super().__init__(stream)
         self.display_name = display_name
         self.errors: list[TreeError] = []
+        self.depth = 0
+        self.first_alias: yaml.Mark | None = None
 
     def location(self, node: yaml.Node) -> Location:
-        return Location(self.display_name, node.start_mark.line + 1, node.start_mark.column + 1)
+        return self.mark_location(node.start_mark)
+
+    def mark_location(self, mark: yaml.Mark) -> Location:
+        return Location(self.display_name, mark.line + 1, mark.column + 1)
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node | None:
+        """Compose as PyYAML does, refusing nesting deeper than :data:`MAX_NESTING_DEPTH`."""
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent) and self.first_alias is None:
+            self.first_alias = event.start_mark
+        self.depth += 1
+        try:
+            if self.depth > MAX_NESTING_DEPTH:
+                raise YamlLimitError(
+                    self.mark_location(event.start_mark),
+                    f"nested deeper than {MAX_NESTING_DEPTH} levels",
+                    expected=f"at most {MAX_NESTING_DEPTH} levels of nested mappings and lists",
+                )
+            return super().compose_node(parent, index)  # type: ignore[no-untyped-call]
+        finally:
+            self.depth -= 1
+
+    def get_single_data(self) -> Any:
+        """The document's data, after checking what its aliases would expand to."""
+        node = self.get_single_node()
+        if node is None:
+            return None
+        self._check_alias_expansion(node)
+        return self.construct_document(node)
+
+    def _check_alias_expansion(self, root: yaml.Node) -> None:
+        """Refuse a file whose aliases, expanded, add more than :data:`MAX_ALIAS_EXPANSION_NODES`."""
+        if self.first_alias is None:
+            return
+        expanded: dict[int, int] = {}
+
+        def size(node: yaml.Node) -> int:  # the depth is bounded by MAX_NESTING_DEPTH
+            if id(node) not in expanded:
+                total = 1
+                if isinstance(node, yaml.SequenceNode):
+                    total += sum(size(item) for item in node.value)
+                elif isinstance(node, yaml.MappingNode):
+                    total += sum(size(key) + size(value) for key, value in node.value)
+                expanded[id(node)] = total
+            return expanded[id(node)]
+
+        added = size(root) - len(expanded)
+        if added > MAX_ALIAS_EXPANSION_NODES:
+            raise YamlLimitError(
+                self.mark_location(self.first_alias),
+                f"aliases expand this file by more than {MAX_ALIAS_EXPANSION_NODES} values",
+                expected=f"anchors and aliases that add at most {MAX_ALIAS_EXPANSION_NODES} values",
+            )
+
+    def construct_bounded_int(self, node: yaml.ScalarNode) -> Any:
+        """An integer, refused beyond :data:`MAX_INTEGER_DIGITS` digits."""
+        digits = sum(char.isalnum() for char in str(node.value))
+        if digits > MAX_INTEGER_DIGITS:
+            raise YamlLimitError(
+                self.location(node),
+                f"an integer of {digits} digits",
+                expected=f"an integer of at most {MAX_INTEGER_DIGITS} digits",
+            )
+        return self.construct_yaml_int(node)
 
     def construct_located_mapping(self, node: yaml.MappingNode) -> YamlMap:
         self._check_duplicate_keys(node)
@@ -78,7 +161,9 @@ class LineLoader(yaml.SafeLoader):
             except TypeError:
                 self.errors.append(
                     TreeError.at(
-                        self.location(key_node), "a mapping key must be a plain scalar", found=repr(key)
+                        self.location(key_node),
+                        "a mapping key must be a plain scalar",
+                        found=bounded_repr(key),
                     )
                 )
                 continue
@@ -105,9 +190,9 @@ class LineLoader(yaml.SafeLoader):
                 self.errors.append(
                     TreeError.at(
                         self.location(key_node),
-                        f"duplicate key '{key}' (first at line {first_line})",
+                        f"duplicate key {bounded_repr(key)} (first at line {first_line})",
                         expected="each key once per mapping (YAML would silently keep only the last)",
-                        found=str(key),
+                        found=bounded_repr(key),
                     )
                 )
             else:
@@ -116,6 +201,7 @@ class LineLoader(yaml.SafeLoader):
 
 LineLoader.add_constructor("tag:yaml.org,2002:map", LineLoader.construct_located_mapping)
 LineLoader.add_constructor("tag:yaml.org,2002:seq", LineLoader.construct_located_sequence)
+LineLoader.add_constructor("tag:yaml.org,2002:int", LineLoader.construct_bounded_int)
 
 
 def _first_tab_in_indentation(text: str, display_name: str) -> TreeError | None:
@@ -144,6 +230,8 @@ def parse_yaml(text: str, display_name: str) -> tuple[Any, list[TreeError]]:
     loader = LineLoader(text, display_name)
     try:
         data = loader.get_single_data()
+    except YamlLimitError as error:
+        return None, [error.error]
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         where = Location(display_name, mark.line + 1, mark.column + 1) if mark else Location(display_name)
@@ -171,7 +259,19 @@ def load_yaml_file(path: Path, *, what: str = "tree file") -> YamlMap:
     """
     display_name = display_path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as stream:
+            content = stream.read(MAX_FILE_BYTES + 1)  # never more, whatever the file is
+        if len(content) > MAX_FILE_BYTES:
+            raise TreeLoadError(
+                [
+                    TreeError.at(
+                        Location(display_name),
+                        f"{what} too large: more than {MAX_FILE_BYTES} bytes",
+                        expected=f"at most {MAX_FILE_BYTES} bytes",
+                    )
+                ]
+            )
+        text = content.decode("utf-8")
     except FileNotFoundError:
         raise TreeLoadError([TreeError.at(Location(display_name), f"{what} not found")]) from None
     except (OSError, UnicodeDecodeError) as error:

@@ -105,9 +105,7 @@ def test_a_plugin_that_raises_or_exits_gives_an_error_and_checking_goes_on(tmp_p
     result = validate("a.yaml", "b.yaml", "good.yaml", cwd=tmp_path)
     assert result.returncode == 1
     assert "Traceback" not in result.stderr
-    assert (
-        "a.yaml:1:11: plugin 'raises' failed to import: ValueError: no service here" in result.stderr
-    )
+    assert "a.yaml:1:11: plugin 'raises' failed to import: ValueError: no service here" in result.stderr
     assert "b.yaml:1:11: plugin 'exits' called sys.exit(3) while imported" in result.stderr
     assert "good.yaml: ok" in result.stdout
 
