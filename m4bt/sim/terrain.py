@@ -179,7 +179,9 @@ def _local_frame(
     return cos_yaw * dx + sin_yaw * dy, -sin_yaw * dx + cos_yaw * dy
 
 
-def _window(x: FloatArray, y: FloatArray, centre_x: float, centre_y: float, reach_m: float) -> tuple[slice, slice]:
+def _window(
+    x: FloatArray, y: FloatArray, centre_x: float, centre_y: float, reach_m: float
+) -> tuple[slice, slice]:
     """The rows and columns of the grid (``x``, ``y`` from :meth:`Terrain.cell_centres` meshed) whose
     cell centres lie within ``reach_m`` of the centre along x and along y: what a small shape can touch."""
     columns, rows = x[0, :], y[:, 0]

@@ -634,8 +634,9 @@ class Builder:
                     first = seen_as[skeleton(written)]
                     self.error(
                         loc,
-                        f"node name {ascii(written)} looks the same as its sibling {ascii(first)} "
-                        f"(line {explicit[first].line}): they differ only by invisible or look-alike characters",
+                        f"node name {written!a} looks the same as its sibling {first!a} "
+                        f"(line {explicit[first].line}): they differ only by invisible or look-alike "
+                        "characters",
                         parent_path,
                         expected="sibling names that a reader can tell apart",
                     )

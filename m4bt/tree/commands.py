@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
-from m4bt.tree.names import escaped
 from m4bt.tree.loader import import_plugins, load_tree, placeholder_leaf, validate_file
+from m4bt.tree.names import escaped
 from m4bt.tree.registry import DEFAULT_REGISTRY
 from m4bt.tree.render import GRAPH_FORMATS, TEXT_FORMATS, RenderError, dot_tree, graphviz, text_tree
 from m4bt.tree.schema import tree_schema

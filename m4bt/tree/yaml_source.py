@@ -82,7 +82,7 @@ class LineLoader(yaml.SafeLoader):
         self.display_name = display_name
         self.errors: list[TreeError] = []
         self.depth = 0
-        self.first_alias: yaml.Mark | None = None
+        self.first_alias: Any = None  # the yaml.Mark of the first alias
 
     def location(self, node: yaml.Node) -> Location:
         return self.mark_location(node.start_mark)
@@ -103,7 +103,7 @@ class LineLoader(yaml.SafeLoader):
                     f"nested deeper than {MAX_NESTING_DEPTH} levels",
                     expected=f"at most {MAX_NESTING_DEPTH} levels of nested mappings and lists",
                 )
-            return super().compose_node(parent, index)  # type: ignore[no-untyped-call]
+            return super().compose_node(parent, index)
         finally:
             self.depth -= 1
 
