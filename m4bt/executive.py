@@ -53,6 +53,7 @@ from m4bt.tree import (
     load_yaml_file,
     validate_file,
 )
+from m4bt.tree.names import bounded_repr
 from m4bt.types import ZERO_TWIST, ReasonCode
 
 # --------------------------------------------------------------------------- results
@@ -453,6 +454,8 @@ MISSION_KEYS: dict[str, str] = {
     "world": "the simulated world (sim backend): size, features, start; see docs/simulator.md",
     "doc": "free text, kept for readers",
 }
+MAX_GOALS = 10_000
+"""The most goals a mission file may list."""
 GOALS_KEY = "/goals"
 """The blackboard key that holds the goals not yet started (the tree declares it as an input)."""
 DEFAULT_BACKEND = "sim"
@@ -526,7 +529,11 @@ def _goal_errors(data: YamlMap) -> tuple[tuple[Point2D, ...], list[TreeError]]:
     expected = "goals: a non-empty list of [x, y] in metres"
     if not isinstance(goals, YamlList) or not goals:
         where = data.value_loc("goals") if "goals" in data else data.loc
-        return (), [_error(where, "a mission needs goals", expected=expected, found=repr(goals))]
+        return (), [_error(where, "a mission needs goals", expected=expected, found=bounded_repr(goals))]
+    if len(goals) > MAX_GOALS:
+        return (), [
+            _error(data.value_loc("goals"), f"{len(goals)} goals", expected=f"at most {MAX_GOALS} goals")
+        ]
     parsed: list[Point2D] = []
     errors = []
     for index, goal in enumerate(goals):
@@ -541,7 +548,7 @@ def _goal_errors(data: YamlMap) -> tuple[tuple[Point2D, ...], list[TreeError]]:
                     goals.item_loc(index),
                     f"goal {index + 1} is not [x, y]",
                     expected="[x, y]",
-                    found=repr(goal),
+                    found=bounded_repr(goal),
                 )
             )
             continue
@@ -563,9 +570,9 @@ def load_mission(path: str | Path) -> Mission:
             errors.append(
                 _error(
                     data.key_loc(key),
-                    f"unknown mission key '{key}'",
+                    f"unknown mission key {bounded_repr(key)}",
                     expected="one of " + ", ".join(MISSION_KEYS),
-                    found=str(key),
+                    found=bounded_repr(key),
                     suggestions=difflib.get_close_matches(str(key), MISSION_KEYS, n=3, cutoff=0.6),
                 )
             )
@@ -574,7 +581,9 @@ def load_mission(path: str | Path) -> Mission:
     if not isinstance(tree, str) or not tree:
         where = data.value_loc("tree") if "tree" in data else data.loc
         errors.append(
-            _error(where, "a mission needs 'tree: <tree file>'", expected="a file name", found=repr(tree))
+            _error(
+                where, "a mission needs 'tree: <tree file>'", expected="a file name", found=bounded_repr(tree)
+            )
         )
     else:
         tree_file = mission_path.parent / tree
@@ -618,9 +627,9 @@ def load_mission(path: str | Path) -> Mission:
         errors.append(
             _error(
                 data.value_loc("backend"),
-                f"unknown backend {backend!r}",
+                f"unknown backend {bounded_repr(backend)}",
                 expected="one of " + ", ".join(BACKENDS),
-                found=repr(backend),
+                found=bounded_repr(backend),
                 suggestions=difflib.get_close_matches(str(backend), BACKENDS, n=3, cutoff=0.6),
             )
         )

@@ -61,12 +61,32 @@ from m4bt.sim.terrain import (
     TerrainError,
 )
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
+from m4bt.tree.names import bounded_repr
 from m4bt.tree.yaml_source import YamlList, YamlMap, load_yaml_file
 from m4bt.types import Pose2D
 
 DEFAULT_RESOLUTION_M = 0.02
 """Height-field cell side when a world file gives none: half an elevation-map cell, so that
 edges stay sharp in the simulated scans."""
+
+MAX_WORLD_CELLS = 16_000_000
+"""The most height-field cells a world file may ask for (80 m x 80 m at 0.02 m; about 1 GB while
+the world is built); the shipped worlds have under 400,000."""
+MAX_WORLD_FEATURES = 10_000
+"""The most features a world may list, and the most that ``generate:`` may draw."""
+MAX_FEATURE_PARTS = 100_000
+"""The largest ``count`` of one feature (stones of a rubble field, steps of a staircase)."""
+GENERATE_COUNT_FIELDS = ("boxes", "tables", "walls", "cloths", "rubble", "ramps", "planks", "steps", "gaps")
+"""The ``generate:`` fields that count features to draw."""
+POSITIVE_SIZE_FIELDS = frozenset(
+    {
+        "length_m", "width_m", "height_m", "radius_m", "stone_size_m", "rise_m", "run_m",
+        "thickness_m", "depth_m", "wavelength_m", "wrinkle_wavelength_m", "top_run_m",
+    }
+)  # fmt: skip
+"""Feature fields that are sizes and must be > 0 (a zero or negative one would draw nothing)."""
+NON_NEGATIVE_SIZE_FIELDS = frozenset({"top_length_m", "amplitude_m", "wrinkle_amplitude_m"})
+"""Feature fields that are sizes and may be 0 but not negative."""
 
 
 # --------------------------------------------------------------------------- errors
@@ -110,13 +130,15 @@ def _own_loc(value: Any, fallback: Location) -> Location:
 
 def _number(value: Any, where: Location, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise WorldError.at(where, f"{what} must be a finite number, found {value!r}")
+        raise WorldError.at(where, f"{what} must be a finite number, found {bounded_repr(value)}")
     return float(value)
 
 
 def _pair(value: Any, where: Location, what: str) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
-        raise WorldError.at(where, f"{what} must be a list of two numbers [x, y], found {value!r}")
+        raise WorldError.at(
+            where, f"{what} must be a list of two numbers [x, y], found {bounded_repr(value)}"
+        )
     return (
         _number(value[0], _loc_of(value, 0, where), what),
         _number(value[1], _loc_of(value, 1, where), what),
@@ -125,7 +147,9 @@ def _pair(value: Any, where: Location, what: str) -> tuple[float, float]:
 
 def _mapping(value: Any, where: Location, what: str) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
-        raise WorldError.at(where, f"{what} must be a mapping, found {type(value).__name__} {value!r}")
+        raise WorldError.at(
+            where, f"{what} must be a mapping, found {type(value).__name__} {bounded_repr(value)}"
+        )
     return value
 
 
@@ -136,7 +160,7 @@ def _unknown_keys(
     return [
         TreeError.at(
             _key_loc(data, key, where),
-            f"{what} has no key {key!r}",
+            f"{what} has no key {bounded_repr(key)}",
             expected="one of " + ", ".join(known),
             suggestions=difflib.get_close_matches(str(key), known, n=3, cutoff=0.6),
         )
@@ -240,7 +264,7 @@ def feature_from_yaml(entry: Any, where: Location) -> Feature:
     if not isinstance(kind, str) or kind not in FEATURE_TYPES:
         raise WorldError.at(
             _loc_of(data, "type", where),
-            f"unknown feature type {kind!r} (known: {', '.join(FEATURE_TYPES)})",
+            f"unknown feature type {bounded_repr(kind)} (known: {', '.join(FEATURE_TYPES)})",
             suggestions=difflib.get_close_matches(str(kind), FEATURE_TYPES, n=3, cutoff=0.6),
         )
     cls = FEATURE_TYPES[kind]
@@ -254,19 +278,34 @@ def feature_from_yaml(entry: Any, where: Location) -> Feature:
         if key not in fields:
             raise WorldError.at(
                 _key_loc(data, key, where),
-                f"feature {kind!r} has no field {key!r}",
+                f"feature {bounded_repr(kind)} has no field {bounded_repr(key)}",
                 expected="one of " + ", ".join(fields),
                 suggestions=difflib.get_close_matches(str(key), fields, n=3, cutoff=0.6),
             )
         if hints[key] is int:
             if isinstance(value, bool) or not isinstance(value, int):
-                raise WorldError.at(value_where, f"{kind}.{key} must be an integer, found {value!r}")
+                raise WorldError.at(
+                    value_where, f"{kind}.{key} must be an integer, found {bounded_repr(value)}"
+                )
+            if key == "count" and not 1 <= value <= MAX_FEATURE_PARTS:
+                raise WorldError.at(
+                    value_where,
+                    f"{kind}.count must be between 1 and {MAX_FEATURE_PARTS}, found {value}",
+                )
             values[key] = value
         else:
             values[key] = _number(value, value_where, f"{kind}.{key}")
+            if key in POSITIVE_SIZE_FIELDS and not values[key] > 0.0:
+                raise WorldError.at(
+                    value_where, f"{kind}.{key} must be a positive size in metres, found {values[key]:g}"
+                )
+            if key in NON_NEGATIVE_SIZE_FIELDS and values[key] < 0.0:
+                raise WorldError.at(
+                    value_where, f"{kind}.{key} must be a size >= 0 in metres, found {values[key]:g}"
+                )
     missing = [name for name, f in fields.items() if f.default is dataclasses.MISSING and name not in values]
     if missing:
-        raise WorldError.at(where, f"feature {kind!r} needs {', '.join(missing)}")
+        raise WorldError.at(where, f"feature {bounded_repr(kind)} needs {', '.join(missing)}")
     feature: Feature = cls(**values)
     return feature
 
@@ -409,7 +448,11 @@ def recipe_from_yaml(data: Any, where: Location) -> WorldRecipe:
         if hint is int:
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise WorldError.at(
-                    value_where, f"generate.{key} must be a whole number >= 0, found {value!r}"
+                    value_where, f"generate.{key} must be a whole number >= 0, found {bounded_repr(value)}"
+                )
+            if key != "seed" and value > MAX_WORLD_FEATURES:
+                raise WorldError.at(
+                    value_where, f"generate.{key} must be at most {MAX_WORLD_FEATURES}, found {value}"
                 )
             values[key] = value
         elif hint is float:
@@ -417,7 +460,7 @@ def recipe_from_yaml(data: Any, where: Location) -> WorldRecipe:
         elif key == "keep_clear":
             if not isinstance(value, list):
                 raise WorldError.at(
-                    value_where, f"generate.keep_clear must be a list of [x, y], found {value!r}"
+                    value_where, f"generate.keep_clear must be a list of [x, y], found {bounded_repr(value)}"
                 )
             values[key] = tuple(
                 _pair(point, _loc_of(value, i, value_where), "a keep_clear point")
@@ -428,6 +471,11 @@ def recipe_from_yaml(data: Any, where: Location) -> WorldRecipe:
             if low > high:
                 raise WorldError.at(value_where, f"generate.{key} must be [low, high] with low <= high")
             values[key] = (low, high)
+    drawn = sum(values.get(key, getattr(WorldRecipe, key)) for key in GENERATE_COUNT_FIELDS)
+    if drawn > MAX_WORLD_FEATURES:
+        raise WorldError.at(
+            where, f"'generate' asks for {drawn} features", expected=f"at most {MAX_WORLD_FEATURES} in all"
+        )
     return WorldRecipe(**values)
 
 
@@ -729,7 +777,7 @@ def _start_from_yaml(value: Any, where: Location) -> Pose2D:
     _check_keys(data, ["x", "y", "yaw_rad"], where, "'start'")
     for key in ("x", "y"):
         if key not in data:
-            raise WorldError.at(where, f"'start' needs {key!r}")
+            raise WorldError.at(where, f"'start' needs {bounded_repr(key)}")
     return Pose2D(
         _number(data["x"], _loc_of(data, "x", where), "start.x"),
         _number(data["y"], _loc_of(data, "y", where), "start.y"),
@@ -744,7 +792,7 @@ def _preset_from_yaml(data: Mapping[str, Any], where: Location, file_name: str) 
     if not isinstance(preset, str) or preset not in PRESETS:
         raise WorldError.at(
             _loc_of(data, "preset", where),
-            f"unknown world preset {preset!r}",
+            f"unknown world preset {bounded_repr(preset)}",
             expected="one of " + ", ".join(PRESETS),
             suggestions=difflib.get_close_matches(str(preset), PRESETS, n=3, cutoff=0.6),
         )
@@ -775,6 +823,12 @@ def _features_from_yaml(data: Mapping[str, Any], where: Location, problems: _Pro
     entries_where = _loc_of(data, "features", where)
     if not isinstance(entries, list):
         raise WorldError.at(entries_where, f"'features' must be a list, found {type(entries).__name__}")
+    if len(entries) > MAX_WORLD_FEATURES:
+        raise WorldError.at(
+            entries_where,
+            f"'features' lists {len(entries)} features",
+            expected=f"at most {MAX_WORLD_FEATURES}",
+        )
     features = []
     for i, entry in enumerate(entries):
         try:
@@ -805,6 +859,18 @@ def world_spec_from_yaml(data: Any, file_name: str = "world") -> tuple[WorldSpec
     if "resolution_m" in data and size_m[0] > 0:
         resolution = problems.check(lambda: _resolution_from_yaml(data, where, size_m))
         spec = dataclasses.replace(spec, resolution_m=resolution or spec.resolution_m)
+    resolution_m = spec.resolution_m
+    cells = (spec.size_m[0] / resolution_m) * (spec.size_m[1] / resolution_m)
+    if cells > MAX_WORLD_CELLS:
+        key = "resolution_m" if "resolution_m" in data else "size_m"
+        problems.errors.append(
+            TreeError.at(
+                _loc_of(data, key, where),
+                f"this world needs {cells:.3g} height-field cells "
+                f"({spec.size_m[0]:g} m x {spec.size_m[1]:g} m at {resolution_m:g} m)",
+                expected=f"at most {MAX_WORLD_CELLS} cells: a smaller world or a coarser resolution_m",
+            )
+        )
     if "origin_m" in data:
         origin = problems.check(lambda: _pair(data["origin_m"], _loc_of(data, "origin_m", where), "origin_m"))
         spec = dataclasses.replace(spec, origin_m=origin or spec.origin_m)

@@ -62,7 +62,8 @@ def bounded_repr(value: Any) -> str:
 
 def skeleton(name: str) -> str:
     """What a reader sees of ``name``: compatibility-normalised, invisible characters dropped,
-    look-alike letters merged (Cyrillic and Greek letters that look Latin)."""
+    spaces at the ends dropped and runs of spaces merged, look-alike letters merged (Cyrillic and
+    Greek letters that look Latin)."""
     folded = unicodedata.normalize("NFKC", name)
     visible = "".join(char for char in folded if _is_visible(char) and not unicodedata.combining(char))
-    return visible.translate(_LOOK_ALIKES)
+    return " ".join(visible.split()).translate(_LOOK_ALIKES)  # runs of spaces read as one
