@@ -7,7 +7,7 @@ the ``start_xy`` and ``goal_xy``, the ``terrain_weight`` to plan with, optionall
 100 lethal), a ``name``, and optionally a soft border: ``edge_m`` wide, of cost ``edge_cost``
 (the gradient that the traversability network leaves around an object). A cell takes the
 highest cost of every shape and border whose area holds its centre, so the order of the
-shapes does not matter. Files are read with ``yaml.safe_load``; a bad file raises
+shapes does not matter. Files are read with the safe, bounded loader of tree files; a bad file raises
 :class:`ScenarioError` naming the file and the key.
 """
 
@@ -20,12 +20,16 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import yaml
 
 from m4bt.config import EnergyConfig, PlannerConfig
 from m4bt.planning.astar import GroundPlanner
 from m4bt.planning.energy import COST_MAX
+from m4bt.tree.errors import TreeLoadError
+from m4bt.tree.yaml_source import load_yaml_file
 from m4bt.types import CostGrid, PlanResult
+
+MAX_SCENARIO_CELLS = 16_000_000
+"""The largest costmap a scenario file may paint, in cells."""
 
 
 class ScenarioError(ValueError):
@@ -159,11 +163,9 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and paint the scenario file ``path``; raises ScenarioError for a malformed file."""
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise ScenarioError(f"{path}: not valid YAML: {error}") from error
-    if not isinstance(raw, dict):
-        raise ScenarioError(f"{path}: expected a mapping at the top level")
+        raw = load_yaml_file(path, what="scenario file")  # safe, and within the size and alias limits
+    except TreeLoadError as error:
+        raise ScenarioError(str(error)) from None
     where = str(path)
     resolution = _number(_require(raw, "resolution_m", where), f"{where}: resolution_m")
     width, height = _pair(_require(raw, "size_m", where), f"{where}: size_m")
@@ -175,6 +177,10 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{where}: shapes: expected a list")
     shapes = tuple(_shape(s, f"{where}: shapes[{i}]") for i, s in enumerate(shapes_raw))
     grid_shape = (round(height / resolution), round(width / resolution))
+    if grid_shape[0] * grid_shape[1] > MAX_SCENARIO_CELLS:
+        raise ScenarioError(
+            f"{where}: a {grid_shape[1]} x {grid_shape[0]} grid: at most {MAX_SCENARIO_CELLS} cells"
+        )
     floor_cost = _cost(raw.get("floor_cost", 0), f"{where}: floor_cost")
     data = paint(grid_shape, resolution, origin, floor_cost, shapes)
     thesis_raw = raw.get("thesis", {})

@@ -66,7 +66,7 @@ shapes:
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[1, 2]", "mapping at the top level"),
+        ("[1, 2]", "must be a mapping"),
         ("resolution_m: 0.1\nsize_m: [1, 1]\norigin_xy: [0, 0]\nshapes: []\ngoal_xy: [0, 0]", "'start_xy'"),
         ("resolution_m: 0.1\nsize_m: [1, 1]\norigin_xy: [0, 0]\nshapes: [{kind: blob, cost: 1}]", "kind"),
         (
@@ -80,7 +80,16 @@ shapes:
             "unknown key 'colour'",
         ),
         ("resolution_m: -1\nsize_m: [1, 1]\norigin_xy: [0, 0]\nshapes: []", "positive"),
-        ("a: [unclosed", "not valid YAML"),
+        ("a: [unclosed", "YAML syntax error"),
+        (
+            "resolution_m: 0.0001\nsize_m: [1000, 1000]\norigin_xy: [0, 0]\nshapes: []",
+            "at most 16000000 cells",
+        ),
+        (
+            "a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
+            "c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b, *b]\nd: [*c, *c, *c, *c, *c, *c, *c, *c, *c, *c]",
+            "aliases",
+        ),
     ],
 )
 def test_bad_scenario_file_names_the_problem(tmp_path: Path, text: str, message: str) -> None:
