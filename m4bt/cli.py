@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import importlib
 import sys
+import traceback
 from collections.abc import Callable, Sequence
+
+from m4bt.exits import EXIT_BAD_INPUT, EXIT_INTERNAL_ERROR, EXIT_INTERRUPTED, bad_input_errors
 
 # command -> (module, function, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -48,8 +51,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"m4bt: unknown command '{name}'\n\n{_usage()}", file=sys.stderr)
         return 2
     module_name, function_name, _ = COMMANDS[name]
-    command: Callable[[list[str]], int] = getattr(importlib.import_module(module_name), function_name)
-    return command(rest)
+    try:
+        command: Callable[[list[str]], int] = getattr(importlib.import_module(module_name), function_name)
+        return command(rest)
+    except KeyboardInterrupt:
+        print(f"\nm4bt {name}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as error:
+        if isinstance(error, bad_input_errors()):  # the input is wrong, not m4bt: no traceback
+            print(f"m4bt {name}: {error}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        traceback.print_exc()
+        print(f"m4bt {name}: internal error (a bug; please report the traceback above)", file=sys.stderr)
+        return EXIT_INTERNAL_ERROR
 
 
 if __name__ == "__main__":

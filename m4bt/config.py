@@ -725,7 +725,7 @@ class M4Config:
 
 
 class ConfigError(ValueError):
-    """An override names an unknown parameter or gives a value of the wrong type."""
+    """An override names an unknown parameter, or gives a value of the wrong type or out of range."""
 
 
 def apply_overrides(config: Any, overrides: Mapping[str, Any], path: str = "") -> Any:
@@ -747,8 +747,24 @@ def apply_overrides(config: Any, overrides: Mapping[str, Any], path: str = "") -
         if dataclasses.is_dataclass(current):
             changes[key] = apply_overrides(current, value, dotted)
         else:
-            changes[key] = _coerce(hints[key], value, dotted)
+            changes[key] = _check_range(str(key), _coerce(hints[key], value, dotted), dotted)
     return dataclasses.replace(config, **changes)
+
+
+def _check_range(name: str, value: Any, dotted: str) -> Any:
+    """The ranges that a field's unit implies: every float finite; rates (``_hz``), resolutions and
+    cell counts (``_cells``) positive; durations (``_s``) not negative. Returns ``value``."""
+    numbers = value if isinstance(value, tuple) else (value,)
+    for number in numbers:
+        if isinstance(number, float) and not math.isfinite(number):
+            raise ConfigError(f"'{dotted}': expected a finite number, found {number}")
+        if not isinstance(number, int | float) or isinstance(number, bool):
+            continue
+        if (name.endswith(("_hz", "resolution_m", "_cells"))) and not number > 0:
+            raise ConfigError(f"'{dotted}': expected a positive value, found {number}")
+        if name.endswith("_s") and number < 0:
+            raise ConfigError(f"'{dotted}': expected a duration >= 0 s, found {number}")
+    return value
 
 
 def _coerce(hint: Any, value: Any, dotted: str) -> Any:

@@ -40,6 +40,7 @@ from m4bt.behaviours.services import LeafContext, Services
 from m4bt.behaviours.signals import Point2D
 from m4bt.clock import Clock
 from m4bt.config import ConfigError, M4Config, apply_overrides
+from m4bt.exits import bad_input_errors
 from m4bt.tree import (
     LeafOverride,
     LoadedTree,
@@ -835,6 +836,9 @@ def cli_main(argv: Sequence[str]) -> int:
     except TreeLoadError as error:
         for problem in error.errors:
             print(problem, file=sys.stderr)
+        return EXIT_BAD_MISSION
+    except bad_input_errors() as error:  # a bad weights file or configuration value: no traceback
+        print(f"m4bt run: {error}", file=sys.stderr)
         return EXIT_BAD_MISSION
     from m4bt import report
 

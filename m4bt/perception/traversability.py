@@ -278,7 +278,11 @@ def load_weights(net: TraversabilityNet, config: TraversabilityConfig, path: Pat
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises several kinds for a damaged or foreign file
-        raise WeightsError(f"cannot read traversability weights {path}: {error}") from error
+        # torch's own message suggests weights_only=False, which would run code from the file: not shown
+        raise WeightsError(
+            f"cannot read traversability weights {path}: a damaged file, or not a torch weights file "
+            f"({type(error).__name__})"
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != WEIGHTS_FORMAT:
         raise WeightsError(f"{path} is not an m4bt traversability weights file ({WEIGHTS_FORMAT})")
     expected = architecture_of(config)
@@ -286,12 +290,22 @@ def load_weights(net: TraversabilityNet, config: TraversabilityConfig, path: Pat
         raise WeightsError(
             f"{path} was trained for {payload.get('architecture')}, but the configuration asks for {expected}"
         )
-    state = {name: tensor.to(torch.float32) for name, tensor in payload["state_dict"].items()}
+    saved = payload.get("state_dict")
+    if not isinstance(saved, dict) or not all(
+        isinstance(name, str) and isinstance(tensor, torch.Tensor) for name, tensor in saved.items()
+    ):
+        raise WeightsError(f"{path} has no state_dict of named tensors")
+    state = {name: tensor.to(torch.float32) for name, tensor in saved.items()}
+    broken = [name for name, tensor in state.items() if not bool(torch.isfinite(tensor).all())]
+    if broken:
+        raise WeightsError(f"{path} holds NaN or infinite weights (in {', '.join(broken[:3])})")
     try:
         net.load_state_dict(state)
     except RuntimeError as error:
         raise WeightsError(f"{path} does not fit the network: {error}") from error
-    info: dict[str, Any] = payload.get("info", {})
+    info = payload.get("info", {})
+    if not isinstance(info, dict):
+        raise WeightsError(f"{path} has an 'info' that is not a mapping")
     return info
 
 

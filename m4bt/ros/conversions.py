@@ -199,7 +199,7 @@ def occupancy_grid_to_costgrid(
     Both use the same layout (row-major from the cell (0, 0) whose lower-left corner is the
     origin), so the cells are copied as they are. The origin must be finite and not
     rotated (identity orientation within ``norm_tolerance``), the resolution positive, the
-    data exactly ``width * height`` cells of -1..100. The message's float32 resolution comes
+    grid at least 1 x 1, the data exactly ``width * height`` cells of -1..100. The message's float32 resolution comes
     back as its shortest decimal (0.1, not 0.10000000149).
     """
     info = msg.info
@@ -220,6 +220,9 @@ def occupancy_grid_to_costgrid(
         )
         return None
     width, height = info.width, info.height
+    if width == 0 or height == 0:
+        drops.drop(DropReason.EMPTY_GRID, f"{width} x {height} cells")
+        return None
     if len(msg.data) != width * height:
         drops.drop(DropReason.GRID_SIZE_MISMATCH, f"{len(msg.data)} cells for {width} x {height}")
         return None

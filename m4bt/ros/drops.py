@@ -24,6 +24,8 @@ class DropReason(enum.StrEnum):
     """PointCloud2 data whose length is not ``row_step * height`` with ``row_step >= width * point_step``."""
     GRID_SIZE_MISMATCH = "grid_size_mismatch"
     """OccupancyGrid data whose length is not ``width * height``."""
+    EMPTY_GRID = "empty_grid"
+    """An OccupancyGrid of width or height 0 (no cell to plan on)."""
     BAD_GRID_RESOLUTION = "bad_grid_resolution"
     """An OccupancyGrid resolution that is not a positive finite number."""
     BAD_GRID_ORIGIN = "bad_grid_origin"

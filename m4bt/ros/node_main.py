@@ -19,6 +19,7 @@ from types import FrameType
 from typing import TYPE_CHECKING, cast
 
 from m4bt.config import ConfigError, M4Config
+from m4bt.exits import bad_input_errors
 from m4bt.ros.environment import DdsScope, dds_environment
 from m4bt.tree import TreeLoadError
 
@@ -133,7 +134,11 @@ def run_node(
         except ConfigError as error:
             print(f"{prog}: {error}", file=sys.stderr)
             return EXIT_BAD_CONFIG
-        status = serve(ros, config, stop)
+        try:
+            status = serve(ros, config, stop)
+        except bad_input_errors() as error:  # e.g. a weights file that does not load: no traceback
+            print(f"{prog}: {error}", file=sys.stderr)
+            return EXIT_BAD_CONFIG
     if status == 0:
         print(json.dumps({"event": "stopped"}), flush=True)
     return status

@@ -268,6 +268,8 @@ def test_occupancy_grid_rows_are_y_from_the_lower_left_origin(drops: DropCounter
         ("rotated_origin", DropReason.BAD_GRID_ORIGIN),
         ("cost_101", DropReason.COST_OUT_OF_RANGE),
         ("cost_minus_2", DropReason.COST_OUT_OF_RANGE),
+        ("zero_by_zero", DropReason.EMPTY_GRID),
+        ("zero_height", DropReason.EMPTY_GRID),
     ],
 )
 def test_malformed_occupancy_grid_is_dropped_and_counted(
@@ -288,6 +290,10 @@ def test_malformed_occupancy_grid_is_dropped_and_counted(
         msg.info.origin.orientation.z, msg.info.origin.orientation.w = math.sin(0.2), math.cos(0.2)
     elif damage == "cost_101":
         msg.data[17] = 101
+    elif damage == "zero_by_zero":
+        msg.info.width, msg.info.height, msg.data = 0, 0, []
+    elif damage == "zero_height":
+        msg.info.height, msg.data = 0, []
     else:
         msg.data[17] = -2
     assert occupancy_grid_to_costgrid(msg, drops) is None
