@@ -42,12 +42,13 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from benchmarks.common import median_ms
-from m4bt.config import ControllerConfig, CostmapConfig, DriveConfig, EnergyConfig, PlannerConfig
+from m4bt.config import ControllerConfig, CostmapConfig, DriveConfig, EnergyConfig, M4Config, PlannerConfig
 from m4bt.planning.astar import GroundPlanner
 from m4bt.planning.controller import LocalController
 from m4bt.planning.energy import cell_codes, cost_table, drive_energy_per_m
 from m4bt.planning.scenario import PlannerComparison, Scenario, compare_planners, load_scenario
 from m4bt.types import CostGrid, Pose2D, Twist2D
+from m4bt.warmup import warm_up_kernels
 
 DATA_DIR = Path(__file__).parent / "data"
 SCENARIO_FILES = ("planning_scenario1.yaml", "planning_scenario2.yaml")
@@ -307,6 +308,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     energy = EnergyConfig()
     compile_cold_s, compile_cached_s = first_call_seconds()
     grid = bench_costmap(args.seed)
+    warm_up_kernels(M4Config())  # compile before timing: the first plan would spend its budget compiling
     ground = GroundPlanner(planner, energy)
     cross = ground.plan(grid, *CROSS_CASE)
     short = ground.plan(grid, *SHORT_CASE)

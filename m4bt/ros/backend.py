@@ -59,6 +59,7 @@ from m4bt.ros.robot_commands import RobotCommandClient
 from m4bt.ros.runtime import RosRuntime
 from m4bt.ros.scans import LioScans
 from m4bt.types import CostGrid, Mode, PlanResult, Pose2D, Twist2D
+from m4bt.warmup import warm_up_kernels
 
 PERCEPTION_SOURCES = ("remote", "in_process")
 CONTROLLERS = ("builtin", "nav2")
@@ -262,6 +263,7 @@ class RosBackend:
                 raise ConfigError(f"'ros.{name}': expected one of {', '.join(choices)}, found {value!r}")
         self.mission = dataclasses.replace(mission, config=config)
         self.config = config
+        warm_up_kernels(config)  # the first plan must not spend its 1 s budget compiling
         self.clock = RosClock(node.get_clock())
         commands = RobotCommandClient(node, config.ros)
         in_process = config.ros.executive_perception == "in_process"

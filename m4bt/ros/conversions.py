@@ -199,8 +199,8 @@ def occupancy_grid_to_costgrid(
     Both use the same layout (row-major from the cell (0, 0) whose lower-left corner is the
     origin), so the cells are copied as they are. The origin must be finite and not
     rotated (identity orientation within ``norm_tolerance``), the resolution positive, the
-    grid at least 1 x 1, the data exactly ``width * height`` cells of -1..100. The message's float32 resolution comes
-    back as its shortest decimal (0.1, not 0.10000000149).
+    grid at least 1 x 1, the data exactly ``width * height`` cells of -1..100. The message's
+    float32 resolution comes back as its shortest decimal (0.1, not 0.10000000149).
     """
     info = msg.info
     resolution = float(np.format_float_positional(np.float32(info.resolution)))

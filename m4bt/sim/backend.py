@@ -49,6 +49,7 @@ from m4bt.sim.world import World, goal_errors, load_world
 from m4bt.testing import InlineExecutor
 from m4bt.tree import TreeLoadError
 from m4bt.types import ControlOutput, CostGrid, Mode, PlanResult, Pose2D, Twist2D
+from m4bt.warmup import warm_up_kernels
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -365,6 +366,8 @@ class SimBackend:
             controller=self.controller,
             mode_selector=ModeSelector(config.modes, config.energy),
         )
+        self.warmup_s = warm_up_kernels(config, self.wall)
+        """Wall seconds spent compiling (or loading) the numba kernels before the mission's clock."""
         self._samples: list[tuple[float, ...]] = []
         self._wall_start_s = math.nan
         self._wall_end_s = math.nan
