@@ -693,6 +693,9 @@ class ReportConfig:
     """Width of ``report.png`` in inches; its height follows the world's aspect ratio."""
     max_plans_drawn: int = 60
     """At most this many of the replanned paths are drawn (evenly spaced over the run)."""
+    max_labels_drawn: int = 30
+    """At most this many goals, and this many detector and mode-switch events, are labelled on
+    ``report.png`` (every one is still marked): a mission of 10,000 goals draws in seconds."""
     zoom_margin_m: float = 1.0
     """The costmap panel shows what the robot mapped and where it went, plus this margin."""
     stop_check_s: float = 10.0

@@ -40,7 +40,7 @@ from m4bt.behaviours.services import LeafContext, Services
 from m4bt.behaviours.signals import Point2D
 from m4bt.clock import Clock
 from m4bt.config import ConfigError, M4Config, apply_overrides
-from m4bt.exits import bad_input_errors
+from m4bt.exits import EXIT_INTERRUPTED, bad_input_errors
 from m4bt.tree import (
     LeafOverride,
     LoadedTree,
@@ -738,8 +738,12 @@ def run_mission(
     show_tree: Callable[[str], None] | None = None,
     on_tick: Callable[[Behaviour], None] | None = None,
     install_sigint: bool = False,
+    on_sigint: Callable[[], None] | None = None,
 ) -> MissionResult:
     """Build the mission's tree on ``backend`` and run it to the end.
+
+    With ``install_sigint``, SIGINT (Ctrl-C) cancels the run; ``on_sigint`` is then called for
+    each SIGINT, after the cancel, from the signal handler.
 
     A backend with an ``executor`` attribute runs the leaves' long jobs there (the simulator
     runs them inline, so that simulated time waits for them); otherwise the shared thread pool does.
@@ -765,10 +769,12 @@ def run_mission(
     previous = None
     if install_sigint:
 
-        def on_sigint(signum: int, frame: FrameType | None) -> None:
+        def cancel_on_sigint(signum: int, frame: FrameType | None) -> None:
             executive.cancel()
+            if on_sigint is not None:
+                on_sigint()
 
-        previous = signal.signal(signal.SIGINT, on_sigint)
+        previous = signal.signal(signal.SIGINT, cancel_on_sigint)
     try:
         return executive.run()
     finally:
@@ -777,6 +783,40 @@ def run_mission(
 
 
 # --------------------------------------------------------------------------- CLI
+
+
+class RunInterrupts:
+    """What Ctrl-C does in ``m4bt run``: the first cancels the mission (the tree is halted, the
+    robot stopped) and the run folder is still written; another one, before or while the report
+    is drawn, leaves ``report.png`` out once ``summary.json`` is written, and never before."""
+
+    def __init__(self, stream: IO[str]) -> None:
+        self.stream = stream
+        self.count = 0
+        self.summary_written = False
+
+    def during_run(self) -> None:
+        """Called by the run's SIGINT handler (the mission is already being cancelled)."""
+        self.count += 1
+        if self.count == 1:
+            print(
+                "\nm4bt run: cancelling, writing the report… (Ctrl-C again: summary.json only)",
+                file=self.stream,
+            )
+
+    def during_report(self, signum: int, frame: FrameType | None) -> None:
+        """SIGINT handler while the run folder is written."""
+        self.count += 1
+        if self.summary_written:
+            raise KeyboardInterrupt
+        print("\nm4bt run: writing summary.json, then stopping", file=self.stream)
+
+    def after_summary(self) -> None:
+        """Called once ``summary.json`` is on disk: stop now if a second Ctrl-C came."""
+        self.summary_written = True
+        if self.count >= 2:
+            raise KeyboardInterrupt
+
 
 EXIT_SUCCEEDED, EXIT_MISSION_DID_NOT_SUCCEED, EXIT_BAD_MISSION, EXIT_NO_BACKEND = 0, 1, 2, 3
 
@@ -787,12 +827,14 @@ def cli_main(argv: Sequence[str]) -> int:
         prog="m4bt run",
         description=(
             "Run a mission file (missions/*.yaml) on its backend. A live progress line shows the run; "
-            "the run folder gets summary.json, events.jsonl and report.png; the summary is printed as JSON."
+            "the run folder gets summary.json, events.jsonl and report.png; one summary line is printed "
+            "(the whole summary as JSON with --json)."
         ),
         epilog=(
-            "exit status: 0 succeeded, 1 failed or canceled (the reason is printed), 2 bad mission, "
-            "tree or world file, 3 backend not available. Ctrl-C cancels the mission (the tree is "
-            "halted, the robot stopped) and the run folder is still written."
+            "exit status: 0 succeeded, 1 failed or canceled (the reason is printed), 2 bad input (a "
+            "mission, tree, world, config value or weights file), 3 internal error or backend not "
+            "available, 130 interrupted. Ctrl-C cancels the mission (the tree is halted, the robot "
+            "stopped) and the run folder is still written; a second Ctrl-C writes summary.json only."
         ),
     )
     parser.add_argument(
@@ -814,6 +856,9 @@ def cli_main(argv: Sequence[str]) -> int:
         "--show-tree", action="store_true", help="print a unicode snapshot of the tree each tick"
     )
     parser.add_argument("--quiet", action="store_true", help="no live progress line")
+    parser.add_argument(
+        "--json", action="store_true", help="print the whole summary as JSON instead of one line"
+    )
     args = parser.parse_args(list(argv))
     try:
         mission = load_mission(args.mission)
@@ -849,6 +894,7 @@ def cli_main(argv: Sequence[str]) -> int:
         if args.quiet or args.show_tree
         else report.ProgressLine.for_backend(sys.stderr, backend, mission.config)
     )
+    interrupts = RunInterrupts(sys.stderr)
     try:
         result = run_mission(
             mission,
@@ -857,19 +903,34 @@ def cli_main(argv: Sequence[str]) -> int:
             show_tree=print if args.show_tree else None,
             on_tick=progress.update if progress is not None else None,
             install_sigint=True,
+            on_sigint=interrupts.during_run,
         )
     finally:
         events.close()
         if progress is not None:
             progress.finish()
+    previous_handler = signal.signal(signal.SIGINT, interrupts.during_report)
     try:
         record = backend.run_record() if isinstance(backend, report.RecordingBackend) else None
         summary = report.write_run_folder(
-            out, mission.file, result, events.events, record, mission.config.report
+            out,
+            mission.file,
+            result,
+            events.events,
+            record,
+            mission.config.report,
+            after_summary=interrupts.after_summary,
         )
+    except KeyboardInterrupt:
+        print(f"m4bt run: interrupted: wrote {out / report.SUMMARY_FILE}, not the report", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
+        signal.signal(signal.SIGINT, previous_handler)
         backend.close()
-    print(json.dumps(summary | {"folder": str(out)}, indent=2))
+    if args.json:
+        print(json.dumps(summary | {"folder": str(out)}, indent=2))
+    else:
+        print(report.summary_line(summary, out))
     if result.outcome == MissionOutcome.SUCCEEDED:
         return EXIT_SUCCEEDED
     print(f"m4bt run: mission {result.outcome.value}: {result.reason.value} (see {out})", file=sys.stderr)

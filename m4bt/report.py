@@ -289,6 +289,30 @@ def active_rate_hz(stamps_s: Sequence[float]) -> float:
     return round(1.0 / interval_s, 3) if interval_s > 0 else 0.0
 
 
+def outcome_text(outcome: str, reason: str) -> str:
+    """``SUCCEEDED``, or ``FAILED (NO_PATH)``: the reason only when it says more than the outcome."""
+    return outcome if reason in (outcome, "NONE", "") else f"{outcome} ({reason})"
+
+
+def goals_reached(result: MissionResult, events: Sequence[Event]) -> int:
+    """How many goals the robot reached: every goal before the one it was on, and that one when
+    the mission succeeded (the tree moves to the next goal only once a goal is reached)."""
+    started = len(goal_changes(events))
+    return max(0, started - 1) + (1 if result.outcome.value == "SUCCEEDED" and started else 0)
+
+
+def summary_line(summary: dict[str, Any], folder: Path) -> str:
+    """One line for a person: ``SUCCEEDED in 83.6 s, 3/3 goals, 16.6 m, 6,048 J; report: .../report.png``."""
+    parts = [f"{outcome_text(summary['outcome'], summary['reason'])} in {summary['time_s']:.1f} s"]
+    if "goals" in summary:
+        parts.append(f"{summary['goals_reached']}/{len(summary['goals'])} goals")
+        parts.append(f"{summary['distance_m']['total']:.1f} m")
+        parts.append(f"{summary['energy_j']['total']:,.0f} J")
+    files = summary.get("files", {})
+    where = f"report: {folder / files['report']}" if "report" in files else f"run folder: {folder}"
+    return ", ".join(parts) + f"; {where}"
+
+
 def build_summary(
     mission_file: Path,
     result: MissionResult,
@@ -325,6 +349,7 @@ def build_summary(
         "world": record.world_name,
         "goals": [list(goal) for goal in record.goals],
         "goals_started": len(goal_changes(events)),
+        "goals_reached": goals_reached(result, events),
         "wall_s": round(record.wall_s, 3),
         "realtime_factor": round(duration_s / record.wall_s, 3) if record.wall_s > 0 else 0.0,
         "distance_m": distance | {"total": round(sum(record.distance_by_mode_m.values()), 3)},
@@ -464,12 +489,16 @@ def render_report(
     phase = timeline.phase
     for ax in (ax_world, ax_cost):
         _draw_trajectory(ax, timeline)
+    goal_xy = np.asarray(record.goals, dtype=np.float64).reshape(-1, 2)
     for ax in (ax_world, ax_elev, ax_trav, ax_cost):
         ax.plot(record.start.x, record.start.y, "o", color="#31a354", ms=9, mec="black")
-        for index, (gx, gy) in enumerate(record.goals):
-            ax.plot(gx, gy, "*", color="gold", ms=16, mec="black")
+        ax.plot(goal_xy[:, 0], goal_xy[:, 1], "*", color="gold", ms=16, mec="black", ls="")
+        for index, (gx, gy) in enumerate(goal_xy[: config.max_labels_drawn]):
             ax.annotate(f"goal {index + 1}", (gx, gy), xytext=(6, 6), textcoords="offset points", fontsize=9)
-    for mark in marks:
+    unlabelled = np.array([timeline.position_at(mark.t_s) for mark in marks[config.max_labels_drawn :]])
+    if len(unlabelled):  # beyond the labels: one small marker each, drawn at once
+        ax_cost.plot(unlabelled[:, 0], unlabelled[:, 1], "d", color="#6baed6", ms=6, mec="black", ls="")
+    for mark in marks[: config.max_labels_drawn]:
         x, y = timeline.position_at(mark.t_s)
         if mark.kind == "switch":
             ax_cost.plot(x, y, "X", color="red", ms=12, mec="black")
@@ -500,22 +529,28 @@ def render_report(
     ax_cost.legend(handles=legend, loc="upper left", fontsize=8, framealpha=0.85, ncols=2)
 
     ax_text.axis("off")
-    ax_text.text(0.0, 1.0, summary_text(summary), va="top", ha="left", family="monospace", fontsize=9.5)
+    ax_text.text(
+        0.0, 1.0, summary_text(summary, config.max_labels_drawn), va="top", ha="left", family="monospace",
+        fontsize=9.5,
+    )  # fmt: skip
 
     t = timeline.t_s
     for ax in (ax_dist, ax_energy):
         _shade_phases(ax, t, phase)
-        for mark in marks:
-            ax.axvline(mark.t_s, color="red" if mark.kind == "switch" else "#2171b5", lw=1, ls="--")
+        for kind, colour in (("switch", "red"), ("mode", "#2171b5")):
+            times = [mark.t_s for mark in marks if (mark.kind == "switch") == (kind == "switch")]
+            ax.vlines(times, 0, 1, transform=ax.get_xaxis_transform(), colors=colour, lw=1, ls="--")
     distance = goal_distance(timeline, goals)
     ax_dist.plot(t, distance, color="black", label="distance to the current goal (m)")
-    for since_s, _ in goals:
-        ax_dist.axvline(since_s, color="#31a354", lw=0.8, ls=":")
+    ax_dist.vlines(
+        [since_s for since_s, _ in goals], 0, 1, transform=ax_dist.get_xaxis_transform(),
+        colors="#31a354", lw=0.8, ls=":",
+    )  # fmt: skip
     ax_dist.set_ylabel("distance to goal (m)")
     ax_speed = ax_dist.twinx()
     ax_speed.plot(t, timeline.speed_mps, color="#e6550d", lw=0.8, alpha=0.8)
     ax_speed.set_ylabel("speed (m/s)", color="#e6550d")
-    for mark in marks:
+    for mark in marks[: config.max_labels_drawn]:
         if mark.kind == "switch":
             ax_dist.annotate(
                 mark.label, (mark.t_s, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
@@ -586,11 +621,16 @@ def _shade_phases(ax: Axes, t: FloatArray, phase: npt.NDArray[np.int8]) -> None:
             ax.axvspan(float(t[first]), float(t[last]), color=_PHASE_COLOURS[code], alpha=0.6, lw=0)
 
 
-def summary_text(summary: dict[str, Any]) -> str:
-    """The summary as a few aligned lines for the report."""
+def summary_text(summary: dict[str, Any], max_items: int = 30) -> str:
+    """The summary as a few aligned lines for the report; the reason trail and the mode switches
+    show at most ``max_items`` entries each."""
+    trail = summary["reason_trail"]
+    trail_text = " -> ".join(trail[:max_items]) + (
+        f" ... ({len(trail) - max_items} more)" if len(trail) > max_items else ""
+    )
     lines = [
-        f"outcome      {summary['outcome']} ({summary['reason']})",
-        f"trail        {' -> '.join(summary['reason_trail'])}",
+        f"outcome      {outcome_text(summary['outcome'], summary['reason'])}",
+        f"trail        {trail_text}",
         f"time         {summary['time_s']:.1f} s sim, {summary.get('wall_s', 0):.1f} s wall "
         f"(x{summary.get('realtime_factor', 0):.2f})",
     ]
@@ -604,16 +644,24 @@ def summary_text(summary: dict[str, Any]) -> str:
             f"terrain cost {summary['terrain_cost']:.2f} (driven, reference map)",
             f"lethal       {summary['lethal_contacts']} contacts",
             f"switches     {summary['mode_switches']}",
-            f"goals        {summary['goals_started']} of {len(summary['goals'])} started",
+            f"goals        {summary['goals_reached']} of {len(summary['goals'])} reached",
             f"plans        {summary['planning']['plans']} ({summary['planning']['found']} found), "
             f"{summary['planning']['rate_hz']:.1f} Hz, p95 {summary['planning']['time_ms']['p95']:.1f} ms",
             f"perception   {summary['perception']['rate_hz']:.1f} Hz fused, "
             f"{summary['perception']['traversability_rate_hz']:.1f} Hz CNN",
             f"control      {summary['control']['rate_hz']:.1f} Hz",
-            f"stopped      {summary['robot_stopped']} (in {summary['stop_time_s']:.2f} s)",
+            "stopped      "
+            + (
+                f"yes, in {max(0.0, summary['stop_time_s']):.2f} s"
+                if summary["robot_stopped"]
+                else "no: still moving at the end of the stop check"
+            ),
         ]
-    for switch in summary["mode_switch_list"]:
+    switches = summary["mode_switch_list"]
+    for switch in switches[:max_items]:
         lines.append(f"  t={switch['t_s']:7.1f} s  -> {switch['to']:<7} ({switch['reason']})")
+    if len(switches) > max_items:
+        lines.append(f"  ... and {len(switches) - max_items} more switches (summary.json)")
     return "\n".join(lines)
 
 
@@ -641,10 +689,12 @@ def write_run_folder(
     events: Sequence[Event],
     record: RunRecord | None,
     config: ReportConfig,
+    after_summary: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """Write ``summary.json`` and, with a record, ``report.png`` into ``folder``; return the summary.
 
-    ``events.jsonl`` is written during the run by the executive's event log.
+    ``events.jsonl`` is written during the run by the executive's event log. ``after_summary`` is
+    called once ``summary.json`` is written, before the report is drawn (an interrupt may stop there).
     """
     folder.mkdir(parents=True, exist_ok=True)
     summary = build_summary(mission_file, result, events, record)
@@ -652,8 +702,10 @@ def write_run_folder(
     if record is not None:
         summary["files"]["report"] = REPORT_FILE
     (folder / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    if after_summary is not None:
+        after_summary()
     if record is not None:
-        title = f"{mission_file.stem}: {result.outcome.value} ({result.reason.value})"
+        title = f"{mission_file.stem}: {outcome_text(result.outcome.value, result.reason.value)}"
         render_report(folder / REPORT_FILE, title, summary, events, record, config)
     return summary
 

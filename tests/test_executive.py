@@ -383,7 +383,7 @@ def test_m4bt_run_with_a_backend(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     monkeypatch.setitem(BACKENDS, "sim", "tests.behaviours.fakes:create_backend")
-    assert cli_main([str(stop_tree_mission(tmp_path)), "--out", str(tmp_path / "out")]) == 0
+    assert cli_main([str(stop_tree_mission(tmp_path)), "--out", str(tmp_path / "out"), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["outcome"] == "SUCCEEDED" and summary["reason"] == "SUCCEEDED"
     assert (tmp_path / "out" / "events.jsonl").is_file()

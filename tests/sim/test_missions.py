@@ -203,7 +203,7 @@ def test_a_mission_over_its_time_limit_is_canceled_with_its_reason(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "out"
-    assert cli_main([str(short_mission(tmp_path)), "--output", str(out), "--quiet"]) == 1
+    assert cli_main([str(short_mission(tmp_path)), "--output", str(out), "--quiet", "--json"]) == 1
     captured = capsys.readouterr()
     assert "mission CANCELED: MISSION_TIMEOUT" in captured.err
     summary = json.loads((out / "summary.json").read_text())
@@ -216,7 +216,16 @@ def test_a_mission_over_its_time_limit_is_canceled_with_its_reason(
 def test_sigint_during_a_run_writes_the_report_and_stops_the_robot(tmp_path: Path) -> None:
     out = tmp_path / "out"
     process = subprocess.Popen(
-        [sys.executable, "-m", "m4bt", "run", str(short_mission(tmp_path, limit=120)), "--output", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "m4bt",
+            "run",
+            str(short_mission(tmp_path, limit=120)),
+            "--output",
+            str(out),
+            "--json",
+        ],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
