@@ -687,6 +687,9 @@ class ReportConfig:
 
     progress_period_s: float = 0.5
     """The live progress line is redrawn at most this often (wall-clock seconds)."""
+    progress_log_period_s: float = 5.0
+    """When stderr is not a terminal (a pipe, a file, CI), a plain progress line is printed at most
+    this often instead of the redrawn one (wall-clock seconds)."""
     dpi: int = 100
     """Resolution of ``report.png`` (dots per inch)."""
     figure_width_in: float = 18.0

@@ -892,7 +892,7 @@ def cli_main(argv: Sequence[str]) -> int:
     progress = (
         None
         if args.quiet or args.show_tree
-        else report.ProgressLine.for_backend(sys.stderr, backend, mission.config)
+        else report.ProgressLine.for_backend(sys.stderr, backend, mission.config, len(mission.goals))
     )
     interrupts = RunInterrupts(sys.stderr)
     try:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import statistics
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -44,6 +45,8 @@ REPORT_FILE = "report.png"
 SWITCH_REASON_KEY = "/switch_reason"
 MODE_KEY = "/mode"
 GOAL_KEY = "/goal"
+GOALS_KEY = "/goals"
+"""The goals not yet started (what the executive writes: ``m4bt.executive.GOALS_KEY``)."""
 
 
 # --------------------------------------------------------------------------- the record
@@ -732,11 +735,13 @@ def active_leaf(root: Behaviour) -> str:
 
 @dataclass
 class ProgressLine:
-    """The live status line of ``m4bt run``, rewritten in place on ``stream``.
+    """The live status line of ``m4bt run`` on ``stream``.
 
-    ``update(root)`` is called after every tick; it redraws at most every
-    ``config.progress_period_s`` of wall time: sim time, real-time factor, pose, distance
-    to the goal, mode, energy and the active leaf.
+    ``update(root)`` is called after every tick. On a terminal the line is redrawn in place at
+    most every ``config.progress_period_s`` of wall time, cut to the terminal's width; otherwise
+    (a pipe, a file) a plain line is printed every ``config.progress_log_period_s``. It shows sim
+    time, the real-time factor, the goal index and the distance to it, mode, pose, energy and
+    the active leaf.
     """
 
     stream: IO[str]
@@ -746,23 +751,38 @@ class ProgressLine:
     energy_j: Callable[[], float] | None
     config: ReportConfig
     wall: Clock = field(default_factory=WallClock)
+    goal_count: int = 0
+    """How many goals the mission has (0: the index is not shown)."""
+    interactive: bool | None = None
+    """Redraw in place (a terminal) or print plain lines; None: whether ``stream`` is a terminal."""
+    columns: int | None = None
+    """Width to keep the redrawn line within; None: the terminal's width."""
     _wall_start_s: float = math.nan
     _sim_start_s: float = math.nan
     _last_draw_s: float = -math.inf
     _width: int = 0
 
+    def __post_init__(self) -> None:
+        if self.interactive is None:
+            self.interactive = bool(getattr(self.stream, "isatty", lambda: False)())
+
     @classmethod
-    def for_backend(cls, stream: IO[str], backend: Backend, config: M4Config) -> ProgressLine:
+    def for_backend(
+        cls, stream: IO[str], backend: Backend, config: M4Config, goal_count: int = 0
+    ) -> ProgressLine:
         """A line that shows ``backend``'s robot (and its energy, when the backend reports it)."""
         robot = backend.services.robot
         energy = backend.energy_used_j if isinstance(backend, RecordingBackend) else None
-        return cls(stream, backend.clock, robot.pose, robot.mode, energy, config.report)
+        return cls(
+            stream, backend.clock, robot.pose, robot.mode, energy, config.report, goal_count=goal_count
+        )
 
     def update(self, root: Behaviour) -> None:
         wall_s = self.wall.now()
         if math.isnan(self._wall_start_s):
             self._wall_start_s, self._sim_start_s = wall_s, self.clock.now()
-        if wall_s - self._last_draw_s < self.config.progress_period_s:
+        period_s = self.config.progress_period_s if self.interactive else self.config.progress_log_period_s
+        if wall_s - self._last_draw_s < period_s:
             return
         self._last_draw_s = wall_s
         self.draw(self.text(root, wall_s))
@@ -770,20 +790,30 @@ class ProgressLine:
     def text(self, root: Behaviour, wall_s: float) -> str:
         import py_trees
 
+        storage = py_trees.blackboard.Blackboard.storage
         sim_s = self.clock.now() - self._sim_start_s
         elapsed_s = wall_s - self._wall_start_s
         factor = sim_s / elapsed_s if elapsed_s > 0 else 0.0
         pose = self.pose()
-        goal = py_trees.blackboard.Blackboard.storage.get(GOAL_KEY)
-        to_goal = f"{pose.distance_to(goal[0], goal[1]):5.2f} m" if goal is not None else "  -   "
-        energy = f"{self.energy_j():7.0f} J" if self.energy_j is not None else ""
+        goal = storage.get(GOAL_KEY)
+        to_goal = f"{pose.distance_to(goal[0], goal[1]):.2f} m" if goal is not None else "-"
+        index = ""
+        if self.goal_count and goal is not None:
+            not_started = storage.get(GOALS_KEY) or ()
+            index = f" {self.goal_count - len(not_started)}/{self.goal_count}"
+        energy = f"  {self.energy_j():.0f} J" if self.energy_j is not None else ""
         return (
-            f"t {sim_s:7.1f} s  x{factor:4.1f}  pose ({pose.x:6.2f}, {pose.y:6.2f}, "
-            f"{math.degrees(pose.yaw):4.0f} deg)  goal {to_goal}  {self.mode().value:<6} {energy}  "
-            f"{active_leaf(root)}"
+            f"t {sim_s:.1f} s ({factor:.1f}x real time)  goal{index} {to_goal}  {self.mode().value}  "
+            f"({pose.x:.1f}, {pose.y:.1f}) {math.degrees(pose.yaw):.0f} deg{energy}  {active_leaf(root)}"
         )
 
     def draw(self, text: str) -> None:
+        if not self.interactive:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+            return
+        columns = self.columns if self.columns is not None else shutil.get_terminal_size().columns
+        text = text[: max(1, columns - 1)]  # the last column would wrap on some terminals
         self.stream.write("\r" + text.ljust(self._width))
         self.stream.flush()
         self._width = len(text)

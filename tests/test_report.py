@@ -199,23 +199,48 @@ def test_progress_line_shows_time_pose_goal_mode_energy_and_leaf() -> None:
         lambda: 123.0,
         ReportConfig(),
         wall=wall,
+        goal_count=3,
+        interactive=True,
+        columns=200,
     )
     root = py_trees.composites.Sequence(
         "Root", memory=False, children=[py_trees.behaviours.Running("FollowPath")]
     )
     root.tick_once()
     py_trees.blackboard.Blackboard.set("/goal", (4.0, 6.0))
+    py_trees.blackboard.Blackboard.set("/goals", ((9.0, 9.0),))
     line.update(root)
     clock.advance(10.0)
     wall.advance(4.0)
     line.update(root)
     text = stream.getvalue().split("\r")[-1]
-    assert "t    10.0 s" in text and "x 2.5" in text and "pose (  1.00,   2.00,    0 deg)" in text
     assert (
-        "goal  5.00 m" in text
-        and "ground" in text
-        and "123 J" in text
-        and text.rstrip().endswith("FollowPath")
+        text.rstrip()
+        == "t 10.0 s (2.5x real time)  goal 2/3 5.00 m  ground  (1.0, 2.0) 0 deg  123 J  FollowPath"
     )
     line.finish()
     assert stream.getvalue().endswith("\n")
+
+
+def test_progress_line_keeps_within_the_terminal_and_prints_plain_lines_elsewhere() -> None:
+    clock, wall = ManualClock(), ManualClock()
+    root = py_trees.composites.Sequence(
+        "Root", memory=False, children=[py_trees.behaviours.Running("A" * 80)]
+    )
+    root.tick_once()
+    narrow = io.StringIO()
+    line = ProgressLine(
+        narrow, clock, lambda: Pose2D(1.0, 2.0, 0.0), lambda: Mode.GROUND, None, ReportConfig(),
+        wall=wall, interactive=True, columns=60,
+    )  # fmt: skip
+    line.update(root)
+    assert len(narrow.getvalue().split("\r")[-1]) == 59
+    piped = io.StringIO()  # not a terminal: plain lines, every progress_log_period_s
+    plain = ProgressLine(
+        piped, clock, lambda: Pose2D(1.0, 2.0, 0.0), lambda: Mode.GROUND, None, ReportConfig(), wall=wall
+    )
+    for _ in range(30):
+        plain.update(root)
+        wall.advance(1.0)
+    assert "\r" not in piped.getvalue()
+    assert len(piped.getvalue().splitlines()) == 30 // round(ReportConfig().progress_log_period_s)
