@@ -15,13 +15,22 @@ import sys
 from collections.abc import Sequence
 
 SUITES = ("tree", "perception", "planning", "drive", "missions", "ros")
+USAGE = (
+    "Measure how fast m4bt runs on this machine and print the figures (aligned text, or one JSON "
+    "object with --json). Suites: tree (loading and ticking the default tree), perception (map "
+    "fusion, costmap, CNN), planning (A*, controller, the thesis's scenarios), drive (the wheel "
+    "loop against the servo emulator), missions (whole simulated runs; minutes), ros (messages on "
+    "real DDS). Figures measured while the machine is busy are not comparable. "
+    "'m4bt bench SUITE --help' lists a suite's options."
+)
+"""What ``m4bt bench --help`` says (the module docstring is for developers)."""
 
 
 def main(argv: Sequence[str]) -> int:
     """Run one suite and print its figures as JSON (``--json``) or as aligned text."""
     args = list(argv)
     if not args or args[0] not in SUITES:
-        parser = argparse.ArgumentParser(prog="m4bt bench", description=__doc__)
+        parser = argparse.ArgumentParser(prog="m4bt bench", description=USAGE)
         parser.add_argument("suite", choices=SUITES, help="the benchmark suite to run")
         parser.parse_args(args[:1])  # prints usage or the bad choice, and exits
         return 2

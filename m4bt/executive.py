@@ -785,6 +785,34 @@ def run_mission(
 # --------------------------------------------------------------------------- CLI
 
 
+def mission_path_problem(path: Path) -> str:
+    """Why ``path`` cannot be a mission file, for a person ('' when it may be one): a folder, a
+    missing file (with the names it may be a typo of), or a tree file."""
+    if path.is_dir():
+        inside = sorted(str(found) for found in path.glob("*.yaml"))[:5]
+        listing = f": {', '.join(inside)}" if inside else ""
+        return f"{path} is a folder; name a mission file in it{listing}"
+    if not path.exists():
+        folder = path.parent if path.parent.is_dir() else Path(".")
+        candidates = [str(found) for found in folder.glob("*.yaml")] + [
+            str(found) for found in Path("missions").glob("*.yaml")
+        ]
+        close = difflib.get_close_matches(str(path), sorted(set(candidates)), n=2, cutoff=0.75)
+        hint = f"; did you mean {' or '.join(close)}?" if close else ""
+        return f"mission file {path} not found{hint}"
+    try:
+        data = load_yaml_file(path, what="mission file")
+    except TreeLoadError:
+        return ""  # load_mission reports the problem with its line
+    if "root" in data and "tree" not in data:
+        return (
+            f"{path} is a tree file, not a mission: a mission file names it ('tree: {path.name}') with its "
+            f"goals and world; run one with 'm4bt run missions/default.yaml', or draw this tree with "
+            f"'m4bt show {path}' (docs/missions.md)"
+        )
+    return ""
+
+
 class RunInterrupts:
     """What Ctrl-C does in ``m4bt run``: the first cancels the mission (the tree is halted, the
     robot stopped) and the run folder is still written; another one, before or while the report
@@ -860,6 +888,10 @@ def cli_main(argv: Sequence[str]) -> int:
         "--json", action="store_true", help="print the whole summary as JSON instead of one line"
     )
     args = parser.parse_args(list(argv))
+    problem = mission_path_problem(args.mission)
+    if problem:
+        print(f"m4bt run: {problem}", file=sys.stderr)
+        return EXIT_BAD_MISSION
     try:
         mission = load_mission(args.mission)
     except TreeLoadError as error:

@@ -336,13 +336,20 @@ QUICK = {"train_terrains": 12, "held_out_terrains": 6, "steps": 30}
 def cli_main(argv: list[str]) -> int:
     """``m4bt train traversability [--output PATH] [--seed N] ...``; returns the exit status."""
     defaults = TraversabilityTrainingConfig()
-    parser = argparse.ArgumentParser(prog="m4bt train", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="m4bt train",
+        description="Train the traversability CNN on simulated terrains (labelled by the capability "
+        "model), write its weights and print held-out metrics. The weights go to a new run folder "
+        "runs/train-traversability-NNN/ unless --output is given; the shipped weights "
+        f"({shipped_weights_path()}) change only if --output names them. A mission uses other weights "
+        "with 'config: {traversability: {weights_path: FILE}}'.",
+    )
     parser.add_argument("model", choices=["traversability"], help="what to train")
     parser.add_argument(
         "--output",
         type=Path,
-        default=shipped_weights_path(),
-        help="weights file to write (default: the shipped file, %(default)s)",
+        default=None,
+        help="weights file to write (default: runs/train-traversability-NNN/traversability.pt)",
     )
     parser.add_argument("--seed", type=int, default=defaults.seed, help="base seed of terrains and training")
     parser.add_argument("--train-terrains", type=int, default=defaults.train_terrains)
@@ -379,8 +386,13 @@ def cli_main(argv: list[str]) -> int:
     def log(message: str) -> None:
         print(message, file=sys.stderr, flush=True)
 
+    if args.output is None:
+        from m4bt.report import new_run_folder
+
+        args.output = new_run_folder(Path("runs"), "train-traversability") / "traversability.pt"
     metrics = run_training(config, args.output, log)
     print(f"weights written to {args.output}")
+    print(f"use them in a mission with: config: {{traversability: {{weights_path: {args.output}}}}}")
     print("held-out metrics (capability labels, cells both the CNN and the baseline judge):")
     for key, value in metrics.items():
         print(f"  {key:<36} {value:.4f}" if isinstance(value, float) else f"  {key:<36} {value}")

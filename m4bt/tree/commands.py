@@ -117,12 +117,17 @@ def show_main(argv: list[str]) -> int:
     )
     parser.add_argument("file", type=Path, metavar="FILE", help="a tree file or a mission file")
     parser.add_argument("--format", choices=(*TEXT_FORMATS, *GRAPH_FORMATS), default="unicode")
-    parser.add_argument("--output", "-o", type=Path, help="write here instead of standard output")
+    parser.add_argument(
+        "--output",
+        "-o",
+        type=Path,
+        help="write here instead of standard output (png: default FILE's name with .png, in this folder)",
+    )
     parser.add_argument("--subtree", help="draw this subtree of the file instead of its root")
     parser.add_argument("--trees-root", type=Path, help="folder that includes may not leave")
     args = parser.parse_args(argv)
     if args.format == "png" and args.output is None:
-        parser.error("--format png needs --output FILE")
+        args.output = Path(args.file.stem + ".png")  # a binary image does not belong on a terminal
     try:
         tree_file, parameters = _mission_tree(args.file) if _is_mission(args.file) else (args.file, {})
         tree = load_tree(
@@ -146,6 +151,8 @@ def show_main(argv: list[str]) -> int:
         print(f"m4bt show: {error}", file=sys.stderr)
         return EXIT_INVALID
     _write(content, args.output)
+    if args.output is not None:
+        print(f"wrote {args.output}", file=sys.stderr)
     return EXIT_OK
 
 
@@ -186,4 +193,6 @@ def schema_main(argv: list[str]) -> int:
         return EXIT_INVALID
     schema: dict[str, Any] = tree_schema(DEFAULT_REGISTRY)
     _write(json.dumps(schema, indent=2) + "\n", args.output)
+    if args.output is not None:
+        print(f"wrote {args.output} (JSON Schema draft 2020-12 of tree files)", file=sys.stderr)
     return EXIT_OK
