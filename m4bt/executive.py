@@ -888,9 +888,9 @@ def cli_main(argv: Sequence[str]) -> int:
         "--json", action="store_true", help="print the whole summary as JSON instead of one line"
     )
     args = parser.parse_args(list(argv))
-    problem = mission_path_problem(args.mission)
-    if problem:
-        print(f"m4bt run: {problem}", file=sys.stderr)
+    not_a_mission = mission_path_problem(args.mission)
+    if not_a_mission:
+        print(f"m4bt run: {not_a_mission}", file=sys.stderr)
         return EXIT_BAD_MISSION
     try:
         mission = load_mission(args.mission)

@@ -12,7 +12,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
+from pathlib import Path
 from typing import cast
 
 from m4bt.ros.environment import DdsScope, dds_environment
@@ -65,7 +67,8 @@ def cli_main(argv: list[str]) -> int:
     env.add_argument(
         "--ros-home",
         default=None,
-        help="ROS_HOME, where ROS writes its logs (default: a fresh temporary directory, created now)",
+        help="ROS_HOME, where ROS writes its logs (default: $ROS_HOME, else ROS's own ~/.ros; "
+        "nothing is created)",
     )
     env.add_argument("--json", action="store_true", help="print one JSON object instead of shell lines")
     args = parser.parse_args(argv)
@@ -73,9 +76,10 @@ def cli_main(argv: list[str]) -> int:
 
 
 def _print_environment(args: argparse.Namespace) -> int:
+    ros_home = args.ros_home or os.environ.get("ROS_HOME") or str(Path.home() / ".ros")
     try:
         environment = dds_environment(
-            scope=cast(DdsScope, args.scope), domain_id=args.domain_id, ros_home=args.ros_home
+            scope=cast(DdsScope, args.scope), domain_id=args.domain_id, ros_home=ros_home
         )
     except ValueError as error:
         print(f"m4bt ros env: {error}", file=sys.stderr)

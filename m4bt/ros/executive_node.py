@@ -31,7 +31,6 @@ from std_msgs.msg import String
 
 from m4bt.behaviours.services import LeafContext
 from m4bt.behaviours.signals import Point2D
-from m4bt.config import ConfigError
 from m4bt.executive import (
     GOALS_KEY,
     EventLog,
@@ -44,6 +43,7 @@ from m4bt.executive import (
     load_mission,
     to_json,
 )
+from m4bt.exits import bad_input_errors
 from m4bt.ros import topics
 from m4bt.ros.backend import RosBackend
 from m4bt.ros.conversions import pose_stamped_to_pose2d
@@ -238,7 +238,7 @@ def main(argv: list[str]) -> int:
     stop = stop_on_signals()
     try:
         backend = RosBackend(mission, ros_arguments)
-    except ConfigError as error:
+    except bad_input_errors() as error:  # a bad parameter or weights file: no traceback
         print(f"m4bt ros executive: {error}", file=sys.stderr)
         return EXIT_BAD_MISSION
     try:
@@ -276,4 +276,5 @@ def _serve(node: ExecutiveNode, mission: Mission, stop: threading.Event, args: a
             return (
                 EXIT_SUCCEEDED if result.outcome == MissionOutcome.SUCCEEDED else EXIT_MISSION_DID_NOT_SUCCEED
             )
+    print(json.dumps({"event": "stopped"}), flush=True)  # SIGINT or SIGTERM, like the other nodes
     return EXIT_SUCCEEDED

@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
@@ -183,3 +184,18 @@ def test_importing_m4bt_ros_without_rclpy_says_how_to_install_it() -> None:
         in result.stderr
     )
     assert "pip install 'm4bt[ros]'" in result.stderr
+
+
+def test_ros_env_command_honours_ros_home_and_creates_no_folder(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # a temporary folder made by the command would land here
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    monkeypatch.setenv("ROS_HOME", str(tmp_path / "my-ros-home"))
+    assert m4bt_main(["ros", "env", "--domain-id", "9"]) == 0
+    assert f"export ROS_HOME={tmp_path / 'my-ros-home'}" in capsys.readouterr().out.splitlines()
+    monkeypatch.delenv("ROS_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert m4bt_main(["ros", "env", "--domain-id", "9"]) == 0
+    assert f"export ROS_HOME={tmp_path / 'home' / '.ros'}" in capsys.readouterr().out.splitlines()
+    assert list(tmp_path.iterdir()) == []  # nothing created: neither a temporary folder nor ~/.ros
