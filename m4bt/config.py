@@ -624,6 +624,9 @@ class RosConfig:
 
     sensor_queue_depth: int = 5
     """Depth of best-effort sensor subscriptions (clouds, LIO odometry), as rclpy's sensor-data QoS."""
+    fast_lio_queue_depth: int = 20
+    """Depth of the simulated FAST-LIO publishers (``/Odometry``, ``/cloud_registered_body``): reliable,
+    volatile, keep last 20, as FAST-LIO's ROS 2 port publishes them (``create_publisher(topic, 20)``)."""
     command_queue_depth: int = 1
     """Depth of reliable velocity-command topics: only the newest command counts."""
     state_queue_depth: int = 10

@@ -1,14 +1,15 @@
 """Quality-of-service profiles of m4bt's topics.
 
-===================  ===========  ===============  ==============================================
-profile              reliability  durability       used for
-===================  ===========  ===============  ==============================================
-:func:`sensor_qos`   best effort  volatile         point clouds, LIO odometry (inputs)
-:func:`command_qos`  reliable     volatile         ``/cmd_vel``: only the newest counts
-:func:`state_qos`    reliable     volatile         ``/odom``, path, tree, timings
-:func:`latched_qos`  reliable     transient local  ``/m4bt/costmap`` (a late RViz gets it), mode,
-                                                   mission result
-===================  ===========  ===============  ==============================================
+====================  ===========  ===============  ==============================================
+profile               reliability  durability       used for
+====================  ===========  ===============  ==============================================
+:func:`sensor_qos`    best effort  volatile         point clouds, LIO odometry (inputs)
+:func:`fast_lio_qos`  reliable     volatile         the simulated FAST-LIO's outputs (as FAST-LIO)
+:func:`command_qos`   reliable     volatile         ``/cmd_vel``: only the newest counts
+:func:`state_qos`     reliable     volatile         ``/odom``, path, tree, timings
+:func:`latched_qos`   reliable     transient local  ``/m4bt/costmap`` (a late RViz gets it), mode,
+                                                    mission result
+====================  ===========  ===============  ==============================================
 
 A best-effort subscription matches both reliable and best-effort publishers, so m4bt
 can read FAST-LIO's topics whatever QoS it publishes them with.
@@ -27,6 +28,18 @@ def sensor_qos(config: RosConfig) -> QoSProfile:
         history=HistoryPolicy.KEEP_LAST,
         depth=config.sensor_queue_depth,
         reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def fast_lio_qos(config: RosConfig) -> QoSProfile:
+    """Reliable, volatile, the newest ``fast_lio_queue_depth`` (20): what FAST-LIO's ROS 2 port
+    publishes ``/Odometry`` and ``/cloud_registered_body`` with, so that RViz's default (reliable)
+    subscriptions and m4bt's best-effort ones both receive the simulated FAST-LIO."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=config.fast_lio_queue_depth,
+        reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.VOLATILE,
     )
 

@@ -48,7 +48,7 @@ from m4bt.ros.conversions import (
 from m4bt.ros.drops import DropCounter
 from m4bt.ros.mount import LidarMount, lidar_mount
 from m4bt.ros.node_main import EXIT_BAD_CONFIG, add_node_arguments, run_node, split_ros_arguments
-from m4bt.ros.qos import command_qos, sensor_qos, state_qos
+from m4bt.ros.qos import command_qos, fast_lio_qos, state_qos
 from m4bt.ros.robot_commands import RobotCommandServer
 from m4bt.ros.runtime import RosRuntime
 from m4bt.sim.robot import SimRobot
@@ -84,8 +84,8 @@ class SimNode:
         self.drops = DropCounter(
             f"{node.get_name()} {topics.CMD_VEL}", RosClock(self._ros_clock), config.ros.drop_warning_period_s
         )
-        self._cloud_publisher = node.create_publisher(PointCloud2, topics.CLOUD, sensor_qos(config.ros))
-        self._lio_publisher = node.create_publisher(Odometry, topics.LIO_ODOMETRY, sensor_qos(config.ros))
+        self._cloud_publisher = node.create_publisher(PointCloud2, topics.CLOUD, fast_lio_qos(config.ros))
+        self._lio_publisher = node.create_publisher(Odometry, topics.LIO_ODOMETRY, fast_lio_qos(config.ros))
         self._odom_publisher = node.create_publisher(Odometry, topics.ODOM, state_qos(config.ros))
         self._status_publisher = node.create_publisher(String, topics.SIM_STATUS, state_qos(config.ros))
         self._commands = RobotCommandServer(node, config.ros, robot)

@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
-from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from collections.abc import Callable
+from pathlib import Path
+
+from conftest import NodeProcess
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2
 
 from m4bt.config import RosConfig
-from m4bt.ros.qos import command_qos, latched_qos, sensor_qos, state_qos
+from m4bt.ros import topics
+from m4bt.ros.qos import command_qos, fast_lio_qos, latched_qos, sensor_qos, state_qos
+from m4bt.ros.runtime import RosRuntime
+
+WORLD = Path(__file__).resolve().parent / "missions" / "system_world.yaml"
 
 
 def test_profiles_take_their_depths_from_the_config() -> None:
@@ -25,3 +35,28 @@ def test_reliability_and_durability_per_use() -> None:
     latched = latched_qos()
     assert latched.reliability is ReliabilityPolicy.RELIABLE
     assert latched.durability is DurabilityPolicy.TRANSIENT_LOCAL and latched.depth == 1
+
+
+def test_the_simulated_fast_lio_publishes_as_fast_lio_does() -> None:
+    profile = fast_lio_qos(RosConfig())
+    assert profile.reliability is ReliabilityPolicy.RELIABLE
+    assert profile.durability is DurabilityPolicy.VOLATILE and profile.depth == 20
+
+
+def test_a_reliable_subscriber_like_rviz_gets_the_simulated_fast_lio(
+    start_m4bt: Callable[..., NodeProcess], wait_for: Callable[..., None]
+) -> None:
+    sim = start_m4bt("ros", "sim", "--world", str(WORLD))
+    received: dict[str, int] = {"odometry": 0, "cloud": 0}
+    with RosRuntime("rviz_like") as ros:
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # RViz's default
+
+        def count(name: str) -> Callable[[object], None]:
+            def on_message(msg: object) -> None:
+                received[name] += 1
+
+            return on_message
+
+        ros.node.create_subscription(Odometry, topics.LIO_ODOMETRY, count("odometry"), reliable)
+        ros.node.create_subscription(PointCloud2, topics.CLOUD, count("cloud"), reliable)
+        wait_for(lambda: min(received.values()) > 0, 120.0, lambda: f"{received}\n{sim.output()}")
