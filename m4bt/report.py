@@ -394,6 +394,8 @@ def build_summary(
 _UNKNOWN_COLOUR = "#d5dde8"
 """Cells never seen or estimated, in every map panel."""
 _PHASE_COLOURS = ("none", "#bbbbbb", "#9ecae1")
+_ENERGY_COLOURS = ("#238b45", "#525252", "#08519c")
+"""Energy areas (ground, transform, aerial): darker than the timeline bands, so they stand out."""
 """Timeline bands: nothing for ground, grey while transforming, light blue while flying."""
 
 
@@ -451,7 +453,15 @@ def render_report(
         cmap=ListedColormap(["#7b3294"]), alpha=0.55, interpolation="nearest",
     )  # fmt: skip
     ax_world.set_title("World (truth): heights; purple: cloth and rubble")
-    show(ax_elev, record.elevation, terrain_cmap, low, max(high, low + 0.05), "mapped height (m)")
+    mapped = record.elevation.values[np.isfinite(record.elevation.values)]
+    # The mapped heights' own range (2nd to 98th percentile): the truth's full range washes them out.
+    mapped_low, mapped_high = (
+        (float(np.percentile(mapped, 2)), float(np.percentile(mapped, 98))) if mapped.size else (low, high)
+    )
+    show(
+        ax_elev, record.elevation, terrain_cmap, mapped_low, max(mapped_high, mapped_low + 0.02),
+        "mapped height (m)",
+    )  # fmt: skip
     ax_elev.set_title("Elevation mapped by the robot")
     trav_cmap = matplotlib.colormaps["RdYlGn"].with_extremes(bad=_UNKNOWN_COLOUR)
     show(ax_trav, record.traversability, trav_cmap, 0.0, 1.0, "traversability T")
@@ -477,6 +487,15 @@ def render_report(
     x_low, x_high, y_low, y_high = region_of_interest(record, config.zoom_margin_m)
     ax_cost.set_xlim(x_low, x_high)
     ax_cost.set_ylim(y_low, y_high)
+    if (x_low, x_high, y_low, y_high) != (world_x0, world_x1, world_y0, world_y1):
+        from matplotlib.patches import Rectangle
+
+        ax_world.add_patch(
+            Rectangle(
+                (x_low, y_low), x_high - x_low, y_high - y_low, fill=False, ls="--", lw=1.2, ec="#08519c"
+            )
+        )
+        ax_cost.set_title("Costmap, planned paths and the driven trajectory (the dashed box of the world)")
 
     found = [plan for plan in record.plans if plan.found and len(plan.waypoints) > 1]
     shown_plans = found[:: max(1, len(found) // config.max_plans_drawn)]
@@ -497,7 +516,14 @@ def render_report(
         ax.plot(record.start.x, record.start.y, "o", color="#31a354", ms=9, mec="black")
         ax.plot(goal_xy[:, 0], goal_xy[:, 1], "*", color="gold", ms=16, mec="black", ls="")
         for index, (gx, gy) in enumerate(goal_xy[: config.max_labels_drawn]):
-            ax.annotate(f"goal {index + 1}", (gx, gy), xytext=(6, 6), textcoords="offset points", fontsize=9)
+            ax.annotate(
+                f"goal {index + 1}",
+                (gx, gy),
+                xytext=(-8, 8),
+                textcoords="offset points",
+                fontsize=9,
+                ha="right",
+            )  # left of the star: mode and detector labels go to its right
     unlabelled = np.array([timeline.position_at(mark.t_s) for mark in marks[config.max_labels_drawn :]])
     if len(unlabelled):  # beyond the labels: one small marker each, drawn at once
         ax_cost.plot(unlabelled[:, 0], unlabelled[:, 1], "d", color="#6baed6", ms=6, mec="black", ls="")
@@ -513,7 +539,8 @@ def render_report(
             symbol = "^" if mark.label == Mode.AERIAL.value else "v"
             ax_cost.plot(x, y, symbol, color="#6baed6", ms=12, mec="black")
             ax_cost.annotate(
-                f"-> {mark.label}", (x, y), xytext=(8, 6), textcoords="offset points", color="#08519c",
+                switch_label(mark.label, mark.reason), (x, y), xytext=(8, 6), textcoords="offset points",
+                color="#08519c",
                 fontsize=10,
             )  # fmt: skip
     for _, x, y in record.contact_points:
@@ -562,7 +589,7 @@ def render_report(
     ax_dist.set_title("Distance to the goal (black), speed (orange); grey: transforming, blue: flying")
     ax_energy.stackplot(
         t, *(timeline.energy_j[:, i] for i in range(len(ENERGY_MODES))), labels=ENERGY_MODES,
-        colors=("#74c476", "#bdbdbd", "#6baed6"), alpha=0.9,
+        colors=_ENERGY_COLOURS, alpha=0.9,
     )  # fmt: skip
     ax_energy.set_ylabel("energy used (J)")
     ax_energy.set_xlabel("mission time (s)")
@@ -624,6 +651,13 @@ def _shade_phases(ax: Axes, t: FloatArray, phase: npt.NDArray[np.int8]) -> None:
             ax.axvspan(float(t[first]), float(t[last]), color=_PHASE_COLOURS[code], alpha=0.6, lw=0)
 
 
+def switch_label(to_mode: str, reason: str) -> str:
+    """``-> aerial (NO_PATH)``; a switch back to the ground says it ends the detour that ``reason`` began."""
+    if to_mode == Mode.GROUND.value:
+        return f"-> ground (back, the {reason} detour done)" if reason not in ("", "NONE") else "-> ground"
+    return f"-> {to_mode} ({reason})" if reason not in ("", "NONE") else f"-> {to_mode}"
+
+
 def summary_text(summary: dict[str, Any], max_items: int = 30) -> str:
     """The summary as a few aligned lines for the report; the reason trail and the mode switches
     show at most ``max_items`` entries each."""
@@ -662,7 +696,7 @@ def summary_text(summary: dict[str, Any], max_items: int = 30) -> str:
         ]
     switches = summary["mode_switch_list"]
     for switch in switches[:max_items]:
-        lines.append(f"  t={switch['t_s']:7.1f} s  -> {switch['to']:<7} ({switch['reason']})")
+        lines.append(f"  t={switch['t_s']:7.1f} s  {switch_label(switch['to'], switch['reason'])}")
     if len(switches) > max_items:
         lines.append(f"  ... and {len(switches) - max_items} more switches (summary.json)")
     return "\n".join(lines)
@@ -804,7 +838,7 @@ class ProgressLine:
         energy = f"  {self.energy_j():.0f} J" if self.energy_j is not None else ""
         return (
             f"t {sim_s:.1f} s ({factor:.1f}x real time)  goal{index} {to_goal}  {self.mode().value}  "
-            f"({pose.x:.1f}, {pose.y:.1f}) {math.degrees(pose.yaw):.0f} deg{energy}  {active_leaf(root)}"
+            f"({pose.x:.1f}, {pose.y:.1f}) {round(math.degrees(pose.yaw)) + 0} deg{energy}  {active_leaf(root)}"
         )
 
     def draw(self, text: str) -> None:
