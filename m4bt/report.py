@@ -838,7 +838,7 @@ class ProgressLine:
         energy = f"  {self.energy_j():.0f} J" if self.energy_j is not None else ""
         return (
             f"t {sim_s:.1f} s ({factor:.1f}x real time)  goal{index} {to_goal}  {self.mode().value}  "
-            f"({pose.x:.1f}, {pose.y:.1f}) {round(math.degrees(pose.yaw)) + 0} deg{energy}  {active_leaf(root)}"
+            f"({pose.x:.1f}, {pose.y:.1f}) {round(math.degrees(pose.yaw))} deg{energy}  {active_leaf(root)}"
         )
 
     def draw(self, text: str) -> None:
