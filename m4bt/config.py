@@ -629,6 +629,10 @@ class RosConfig:
     volatile, keep last 20, as FAST-LIO's ROS 2 port publishes them (``create_publisher(topic, 20)``)."""
     command_queue_depth: int = 1
     """Depth of reliable velocity-command topics: only the newest command counts."""
+    settle_timeout_s: float = 120.0
+    """After a run ends during a transform or a flight (a new goal preempted it), the executive waits
+    at most this long (clock seconds) for the robot to finish, land and fold back to ground mode
+    before the next run starts."""
     state_queue_depth: int = 10
     """Depth of reliable state topics (odometry, path, tree snapshots, timings)."""
     drop_warning_period_s: float = 5.0

@@ -143,6 +143,10 @@ class RosRobot:
     def mode(self) -> Mode:
         return self._commands.mode()
 
+    def busy(self) -> bool:
+        """True while a transform or flight request is in progress on the robot."""
+        return self._commands.busy()
+
     def transform(self, to_mode: Mode) -> Future[bool]:
         return self._commands.transform(to_mode)
 

@@ -21,6 +21,7 @@ import json
 import logging
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +52,7 @@ from m4bt.ros.drops import DropCounter, DropReason
 from m4bt.ros.node_main import add_node_arguments, split_ros_arguments, stop_on_signals
 from m4bt.ros.qos import latched_qos, state_qos
 from m4bt.tree import TreeLoadError, validate_file
-from m4bt.types import ReasonCode
+from m4bt.types import Mode, ReasonCode
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +136,39 @@ class ExecutiveNode:
         document = result.to_json() | {"run": self.runs, "goals": [list(goal) for goal in goals]}
         self._result_publisher.publish(String(data=json.dumps(document | {"preempted": preempted})))
         return result
+
+    def settle_on_ground(self, stop: threading.Event) -> bool:
+        """After a run: let a transform or flight in progress finish (the robot lands a flight), then
+        fold back to ground mode, so that the next run starts on the ground. True once there.
+
+        Waits at most ``ros.settle_timeout_s`` (clock time), and not past ``stop``.
+        """
+        backend = self.backend
+        robot = backend.robot
+        deadline_s = backend.clock.now() + backend.config.ros.settle_timeout_s
+
+        def wait(until: Callable[[], bool]) -> bool:
+            while not until():
+                remaining_s = deadline_s - backend.clock.now()
+                if remaining_s <= 0 or stop.is_set():
+                    return False
+                backend.spin_for(min(remaining_s, 0.1), until=until)
+            return True
+
+        settled = wait(lambda: not robot.busy())
+        if settled and robot.mode() != Mode.GROUND:
+            log.warning(
+                "the last run ended in %s mode: folding back to ground before the next", robot.mode().value
+            )
+            folded = robot.transform(Mode.GROUND)
+            settled = wait(folded.done) and folded.result() is True and robot.mode() == Mode.GROUND
+        if settled:
+            # The ended run's aerial decision no longer holds: /m4bt/mode says ground, as the robot is.
+            py_trees.blackboard.Blackboard.storage[SWITCH_REASON_KEY] = ReasonCode.NONE
+        else:
+            log.error("the robot did not return to ground mode (it is %s)", robot.mode().value)
+        self._publish_mode()
+        return settled
 
     def cancel(self) -> None:
         """End the running mission (CANCELED) before its next tick."""
@@ -276,5 +310,7 @@ def _serve(node: ExecutiveNode, mission: Mission, stop: threading.Event, args: a
             return (
                 EXIT_SUCCEEDED if result.outcome == MissionOutcome.SUCCEEDED else EXIT_MISSION_DID_NOT_SUCCEED
             )
+        if not stop.is_set():
+            node.settle_on_ground(stop)  # a preempted flight lands and folds back before the next run
     print(json.dumps({"event": "stopped"}), flush=True)  # SIGINT or SIGTERM, like the other nodes
     return EXIT_SUCCEEDED

@@ -58,6 +58,11 @@ class RobotCommandClient:
         """The mode the robot last reported (``initial_mode`` before any report)."""
         return self._mode
 
+    def busy(self) -> bool:
+        """True while a request sent has had no feedback yet (a transform or flight in progress)."""
+        with self._lock:
+            return any(not future.done() for future in self._pending.values())
+
     def transform(self, to_mode: Mode) -> Future[bool]:
         return self._request({"action": "transform", "mode": to_mode.value})
 
