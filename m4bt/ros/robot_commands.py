@@ -100,7 +100,7 @@ class RobotCommandClient:
         if future is None or future.done():
             return
         if not ok:
-            log.warning("robot request %d failed: %s", request_id, feedback.get("error", ""))
+            log.warning("robot request %d failed: %s", request_id, feedback.get("error") or "no reason given")
         future.set_result(ok)
 
 
@@ -150,8 +150,12 @@ class RobotCommandServer:
                 self._reply(request_id, False, "cancelled by the robot")
             elif future.exception() is not None:
                 self._reply(request_id, False, f"{type(future.exception()).__name__}: {future.exception()}")
-            else:
-                self._reply(request_id, future.result() is True, "")
+            elif future.result() is True:
+                self._reply(request_id, True, "")
+            else:  # the robot refused or failed: say why when it tells (the simulator does)
+                self._reply(
+                    request_id, False, getattr(self._robot, "last_refusal", "") or "refused by the robot"
+                )
         self._running = still_running
 
     def _reply(self, request_id: int, ok: bool, error: str) -> None:

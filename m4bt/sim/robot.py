@@ -348,6 +348,8 @@ class SimRobot:
         self._ground_distance_m = self._wheel_distance_m = self._flight_distance_m = 0.0
         self._transforms = self._flights = 0
         self._refused: Counter[str] = Counter()
+        self.last_refusal = ""
+        """Why the latest refused transform or flight was refused (a key of ``refused``)."""
         self._trajectory: list[TrajectorySample] = []
         self._start_s = self._time_s
         self._lio_count = self._scan_count = self._sample_count = 0
@@ -443,8 +445,10 @@ class SimRobot:
         Already in ``to_mode``: True at once. While another transform or a flight runs: False at once.
         The wheels are commanded to stop first.
         """
+        self.last_refusal = ""
         if self._activity is not None:
             self._refused["transform_while_busy"] += 1
+            self.last_refusal = "transform_while_busy"
             return _resolved(False)
         if to_mode is self._mode:
             return _resolved(True)
@@ -463,6 +467,7 @@ class SimRobot:
         False at once (and counted) when not in aerial mode, while busy, or when (x, y) lies outside
         the world or is not free ground for the footprint.
         """
+        self.last_refusal = ""
         reason = None
         if self._mode is not Mode.AERIAL:
             reason = "flight_outside_aerial_mode"
@@ -474,6 +479,7 @@ class SimRobot:
             reason = "landing_not_free"
         if reason is not None:
             self._refused[reason] += 1
+            self.last_refusal = reason
             return _resolved(False)
         sim, energy = self.config.sim, self.config.energy
         land_heights, _ = self._contact.wheel_heights(x, y, self._yaw)

@@ -1,0 +1,48 @@
+"""A refused robot request says why, in its feedback and in the requester's log (real DDS)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import NodeProcess
+from std_msgs.msg import String
+
+from m4bt.config import M4Config
+from m4bt.ros import topics
+from m4bt.ros.qos import state_qos
+from m4bt.ros.robot_commands import RobotCommandClient
+from m4bt.ros.runtime import RosRuntime
+
+WORLD = Path(__file__).resolve().parent / "missions" / "system_world.yaml"
+
+
+def test_a_flight_on_the_ground_is_refused_with_its_reason(
+    start_m4bt: Callable[..., NodeProcess], wait_for: Callable[..., None], caplog: pytest.LogCaptureFixture
+) -> None:
+    sim = start_m4bt("ros", "sim", "--world", str(WORLD))
+    config = M4Config().ros
+    feedback: list[dict[str, Any]] = []
+    lock = threading.Lock()
+
+    def on_feedback(msg: String) -> None:
+        with lock:
+            feedback.append(json.loads(msg.data))
+
+    with RosRuntime("test_refusals") as ros:
+        ros.node.create_subscription(String, topics.ROBOT_FEEDBACK, on_feedback, state_qos(config))
+        client = RobotCommandClient(ros.node, config)
+        publisher_ready = lambda: ros.node.count_subscribers(topics.ROBOT_COMMAND) > 0  # noqa: E731
+        wait_for(publisher_ready, 60.0, lambda: f"the sim's command subscription\n{sim.output()}")
+        with caplog.at_level(logging.WARNING, logger="m4bt.ros.robot_commands"):
+            future = client.fly_to(2.0, 2.0)  # the robot is on the ground: a flight is refused
+            wait_for(future.done, 30.0, lambda: f"the sim's feedback\n{sim.output()}")
+        assert future.result() is False
+        with lock:
+            assert feedback and feedback[-1]["error"] == "flight_outside_aerial_mode", feedback
+        assert "failed: flight_outside_aerial_mode" in caplog.text
