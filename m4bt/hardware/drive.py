@@ -620,9 +620,7 @@ def cli_main(argv: list[str]) -> int:
     parser.add_argument(
         "--baud", type=int, default=defaults.baud_rate, help="baud rate (default: %(default)s)"
     )
-    parser.add_argument(
-        "--status-period", type=float, default=1.0, help="seconds between status lines (> 0)"
-    )
+    parser.add_argument("--status-period", type=float, default=1.0, help="seconds between status lines (> 0)")
     args = parser.parse_args(argv)
     if not (math.isfinite(args.status_period) and args.status_period > 0):
         parser.error(f"--status-period must be a positive number of seconds, found {args.status_period}")
