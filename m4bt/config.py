@@ -56,6 +56,31 @@ class DetectorConfig:
 
 
 @dataclass(frozen=True)
+class RecoveryConfig:
+    """Ground recoveries tried before a controller abort counts (the default tree's GroundRecovery,
+    like Nav2's recovery branch): clear the map round the robot, back up, turn to face the goal,
+    replan. [!] The thesis switches to aerial at once on a controller abort; ``max_attempts`` 0
+    keeps that behaviour (the abort reaches the detectors directly)."""
+
+    max_attempts: int = 2
+    """Recoveries per goal (and per detector reset) before a controller abort reaches the
+    ControllerAborted and RetryLoop detectors."""
+    time_budget_s: float = 30.0
+    """Recoveries are allowed only within this time (s) from the first one for the goal."""
+    clear_radius_m: float = 1.0
+    """The map within this distance (m) of the robot is forgotten and observed afresh."""
+    backup_distance_m: float = 0.3
+    """Reverse this far (m), where the footprint stays clear of obstacles (less where it would not)."""
+    backup_speed_mps: float = 0.1
+    motion_timeout_s: float = 8.0
+    """A recovery move that has not finished in this time (s) ends (the robot is stopped)."""
+    turn_rate_rad_s: float = 0.6
+    """Yaw rate (rad/s) of the turn on the spot towards the goal."""
+    face_goal_tolerance_rad: float = 0.2
+    """The turn ends within this angle (rad) of the goal's bearing."""
+
+
+@dataclass(frozen=True)
 class ModeConfig:
     """Ground-versus-aerial decision (thesis, Multimodal decision).
 
@@ -69,6 +94,12 @@ class ModeConfig:
     """Back to ground only when C_ground < gamma * C_aerial."""
     impassable_cost: int = 80
     """Impassable: the maximum costmap value along the path exceeds this (0..100)."""
+    unknown_ground_cost: int = -1
+    """Cost (0..100) of unseen cells in the ground energy that the decision compares with flight;
+    -1: the planner's ``unknown_cost``, the plan's own energy (the thesis's rule). The simulated
+    missions use 0: unseen ground is judged as free floor, the least it can cost, so the robot
+    flies only when even that loses to flying; the planner still prefers seen ground, and what
+    the unseen ground turns out to be reaches the detectors (NO_PATH, STUCK)."""
 
 
 @dataclass(frozen=True)
@@ -129,6 +160,11 @@ class PlannerConfig:
     """Cost the search gives a cell next to an impassable one (below ``lethal_cost``)."""
     inflation_decay_per_m: float = 8.0
     """The inflation cost falls as exp(-this * (d - one cell)) with the distance d (m)."""
+    footprint_search: bool = False
+    """Plan with the robot's footprint (``m4bt.planning.footprint.FootprintSearch``): cells whose
+    centre lies within the padded half-width (0.285 m) of the controller's obstacle estimate are
+    impassable for the search, so that every path can be followed by a controller that checks
+    the rectangle (False: the thesis's point planner; the simulated missions use True)."""
 
 
 @dataclass(frozen=True)
@@ -146,8 +182,28 @@ class ControllerConfig:
     """Linear acceleration limit of the dynamic window (not given by the thesis)."""
     max_yaw_accel_rad_s2: float = 2.0
     """Angular acceleration limit of the dynamic window (not given by the thesis)."""
-    min_obstacle_clearance_m: float = 0.2
-    """A trajectory passing closer than this to an impassable cell is invalid."""
+    footprint_padding_m: float = 0.02
+    """Added on every side of the robot's rectangle when trajectories are checked against the
+    obstacle estimate (``m4bt.planning.footprint``; Nav2's footprint_padding is 0.01 m)."""
+    min_check_distance_m: float = 0.15
+    """Each arc is checked for collisions over at least this much travel of the footprint's corners
+    (a slow arc over a longer time than ``sim_time_s``), so that creeping towards an obstacle is
+    no valid way to wait."""
+    rotate_to_heading_angle_rad: float = 0.785
+    """Rotation shim (Nav2's RotationShimController angular_dist_threshold): when the path's
+    direction differs from the heading by more than this, the robot turns on the spot first."""
+    rotate_to_heading_lookahead_m: float = 0.5
+    """The path's direction for the rotation shim: towards the path point this far along the path
+    from the point nearest to the robot (Nav2's forward_sampling_distance)."""
+    slowdown_distance_m: float = 0.4
+    """Within this distance of the obstacle estimate (footprint to obstacle), the highest speed
+    falls in proportion to the distance ..."""
+    slowdown_min_speed_mps: float = 0.08
+    """... but not below this speed."""
+    backup_speed_mps: float = 0.1
+    """Speed of a short reverse when no forward arc and no rotation on the spot is safe."""
+    backup_distance_m: float = 0.3
+    """Longest reverse (m) before the robot must have moved forward again."""
     lookahead_m: float = 2.0
     """Length of the global path ahead of the robot that the critics look at."""
     goal_tolerance_m: float = 0.25
@@ -720,6 +776,7 @@ class M4Config:
 
     executive: ExecutiveConfig = field(default_factory=ExecutiveConfig)
     detectors: DetectorConfig = field(default_factory=DetectorConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     modes: ModeConfig = field(default_factory=ModeConfig)
     energy: EnergyConfig = field(default_factory=EnergyConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)

@@ -55,6 +55,7 @@ from m4bt.tree import (
     validate_file,
 )
 from m4bt.tree.names import bounded_repr
+from m4bt.tree.yaml_source import display_path
 from m4bt.types import ZERO_TWIST, ReasonCode
 
 # --------------------------------------------------------------------------- results
@@ -446,6 +447,8 @@ class Executive:
 
 MISSION_KEYS: dict[str, str] = {
     "tree": "the tree file, relative to the mission file",
+    "trees_root": "the folder that the tree's includes may not leave, relative to the mission file "
+    "(default: the tree file's folder)",
     "parameters": "values for the tree's parameters",
     "config": "overrides of the m4bt configuration (section: {field: value})",
     "goals": "the goals, in order: a list of [x, y] in metres, map frame",
@@ -475,6 +478,8 @@ class Mission:
     goals: tuple[Point2D, ...]
     plugins: tuple[str, ...]
     backend: str
+    trees_root: Path | None = None
+    """The folder that the tree's includes may not leave (None: the tree file's folder)."""
 
     def initial_values(self) -> dict[str, Any]:
         """What the executive writes to the blackboard before the first tick."""
@@ -557,11 +562,12 @@ def _goal_errors(data: YamlMap) -> tuple[tuple[Point2D, ...], list[TreeError]]:
     return tuple(parsed), errors
 
 
-def load_mission(path: str | Path) -> Mission:
+def load_mission(path: str | Path, *, trees_root: Path | None = None) -> Mission:
     """Read and check a mission file; raises :class:`~m4bt.tree.TreeLoadError` with every problem.
 
     The tree itself is not built here (see :func:`validate_mission` and :func:`build_tree`),
     but the mission's plugins are imported, so that their behaviours can be found.
+    ``trees_root`` (``--trees-root``) replaces the mission's own ``trees_root:``.
     """
     mission_path = Path(path)
     data = load_yaml_file(mission_path, what="mission file")
@@ -592,6 +598,19 @@ def load_mission(path: str | Path) -> Mission:
             errors.append(
                 _error(data.value_loc("tree"), f"tree file '{tree}' not found", found=str(tree_file))
             )
+    if trees_root is None and "trees_root" in data:
+        written = data["trees_root"]
+        trees_root = mission_path.parent / str(written)
+        if not isinstance(written, str) or not written or not trees_root.is_dir():
+            errors.append(
+                _error(
+                    data.value_loc("trees_root"),
+                    f"trees_root {written!r} is not a folder",
+                    expected="a folder, relative to the mission file",
+                    found=str(trees_root),
+                )
+            )
+            trees_root = None
     parameters = data.get("parameters", {})
     if not isinstance(parameters, dict):
         errors.append(
@@ -644,22 +663,33 @@ def load_mission(path: str | Path) -> Mission:
         goals=goals,
         plugins=tuple(plugins),
         backend=str(backend),
+        trees_root=trees_root,
     )
 
 
-def validate_mission(path: str | Path) -> list[TreeError]:
+def validate_mission(path: str | Path, *, trees_root: Path | None = None) -> list[TreeError]:
     """Every problem of a mission file, of its tree and, for a simulated mission, of its world and
-    goals (empty when all load); needs no services."""
+    goals (empty when all load); needs no services. ``trees_root`` as for :func:`load_mission`."""
     try:
-        mission = load_mission(path)
+        mission = load_mission(path, trees_root=trees_root)
     except TreeLoadError as error:
         return error.errors
-    errors = validate_file(mission.tree_file, parameters=mission.parameters, supplied_keys=[GOALS_KEY])
+    errors = validate_tree(mission)
     if mission.backend == "sim":
         from m4bt.sim.world import mission_world_errors  # numpy and scipy: only for sim missions
 
         errors = errors + mission_world_errors(mission.file, mission.goals, mission.config)
     return errors
+
+
+def validate_tree(mission: Mission) -> list[TreeError]:
+    """Every problem of the mission's tree, loaded with its parameters, goals and trees root."""
+    return validate_file(
+        mission.tree_file,
+        parameters=mission.parameters,
+        supplied_keys=[GOALS_KEY],
+        trees_root=mission.trees_root,
+    )
 
 
 def build_tree(
@@ -673,6 +703,7 @@ def build_tree(
         clock=context.clock,
         leaf_override=leaf_override,
         supplied_keys=[GOALS_KEY],
+        trees_root=mission.trees_root,
     )
 
 
@@ -739,11 +770,13 @@ def run_mission(
     on_tick: Callable[[Behaviour], None] | None = None,
     install_sigint: bool = False,
     on_sigint: Callable[[], None] | None = None,
+    leaf_override: LeafOverride | None = None,
 ) -> MissionResult:
     """Build the mission's tree on ``backend`` and run it to the end.
 
     With ``install_sigint``, SIGINT (Ctrl-C) cancels the run; ``on_sigint`` is then called for
-    each SIGINT, after the cancel, from the signal handler.
+    each SIGINT, after the cancel, from the signal handler. ``leaf_override`` replaces leaves
+    (``m4bt run --substitute``: scripted leaves).
 
     A backend with an ``executor`` attribute runs the leaves' long jobs there (the simulator
     runs them inline, so that simulated time waits for them); otherwise the shared thread pool does.
@@ -756,9 +789,9 @@ def run_mission(
         events=events.leaf_sink,
         executor=getattr(backend, "executor", None),
     )
-    tree = build_tree(mission, context)
+    tree = build_tree(mission, context, leaf_override=leaf_override)
     executive = Executive(
-        TreeRunner(tree.root, events, tree.blackboard_keys, mission.initial_values()),
+        TreeRunner(tree.root, events, tree.blackboard_keys, tree.initial_values(mission.initial_values())),
         clock=backend.clock,
         config=mission.config,
         services=backend.services,
@@ -800,11 +833,14 @@ def mission_path_problem(path: Path) -> str:
         close = difflib.get_close_matches(str(path), sorted(set(candidates)), n=2, cutoff=0.75)
         hint = f"; did you mean {' or '.join(close)}?" if close else ""
         return f"mission file {path} not found{hint}"
-    try:
-        data = load_yaml_file(path, what="mission file")
-    except TreeLoadError:
-        return ""  # load_mission reports the problem with its line
-    if "root" in data and "tree" not in data:
+    is_tree = path.suffix.lower() == ".xml"  # a BehaviorTree.CPP tree, never a mission
+    if not is_tree:
+        try:
+            data = load_yaml_file(path, what="mission file")
+        except TreeLoadError:
+            return ""  # load_mission reports the problem with its line
+        is_tree = "root" in data and "tree" not in data
+    if is_tree:
         return (
             f"{path} is a tree file, not a mission: a mission file names it ('tree: {path.name}') with its "
             f"goals and world; run one with 'm4bt run missions/default.yaml', or draw this tree with "
@@ -849,6 +885,30 @@ class RunInterrupts:
 EXIT_SUCCEEDED, EXIT_MISSION_DID_NOT_SUCCEED, EXIT_BAD_MISSION, EXIT_NO_BACKEND = 0, 1, 2, 3
 
 
+def _substitution_override(rules_file: Path, mission: Mission) -> tuple[LeafOverride | None, list[TreeError]]:
+    """The leaf override of a rules file, or the file's errors (a pattern that matches no leaf
+    of the mission's tree is one: it is usually a typo)."""
+    from m4bt.tree.substitution import load_substitution_rules, substitution
+
+    try:
+        rules = load_substitution_rules(rules_file)
+    except TreeLoadError as error:
+        return None, error.errors
+    override, used = substitution(rules)
+    validate_file(
+        mission.tree_file,
+        parameters=mission.parameters,
+        supplied_keys=[GOALS_KEY],
+        trees_root=mission.trees_root,
+        leaf_override=override,
+    )
+    unused = sorted(set(rules) - used)
+    where = Location(display_path(rules_file))
+    return override, [
+        TreeError.at(where, f"substitution pattern {pattern!r} matches no leaf") for pattern in unused
+    ]
+
+
 def cli_main(argv: Sequence[str]) -> int:
     """``m4bt run [MISSION]``: run a mission on its backend, write its run folder, print its summary."""
     parser = argparse.ArgumentParser(
@@ -887,18 +947,33 @@ def cli_main(argv: Sequence[str]) -> int:
     parser.add_argument(
         "--json", action="store_true", help="print the whole summary as JSON instead of one line"
     )
+    parser.add_argument(
+        "--trees-root",
+        type=Path,
+        help="folder that the tree's includes may not leave (default: the mission's trees_root, "
+        "else the tree file's folder)",
+    )
+    parser.add_argument(
+        "--substitute",
+        type=Path,
+        metavar="FILE",
+        help="replace leaves by scripted ones, as a YAML or JSON rules file says (docs/testing.md)",
+    )
     args = parser.parse_args(list(argv))
     not_a_mission = mission_path_problem(args.mission)
     if not_a_mission:
         print(f"m4bt run: {not_a_mission}", file=sys.stderr)
         return EXIT_BAD_MISSION
     try:
-        mission = load_mission(args.mission)
+        mission = load_mission(args.mission, trees_root=args.trees_root)
     except TreeLoadError as error:
         for problem in error.errors:
             print(problem, file=sys.stderr)
         return EXIT_BAD_MISSION
-    problems = validate_file(mission.tree_file, parameters=mission.parameters, supplied_keys=[GOALS_KEY])
+    problems = validate_tree(mission)
+    leaf_override: LeafOverride | None = None
+    if args.substitute is not None and not problems:
+        leaf_override, problems = _substitution_override(args.substitute, mission)
     if problems:
         for problem in problems:
             print(problem, file=sys.stderr)
@@ -936,6 +1011,7 @@ def cli_main(argv: Sequence[str]) -> int:
             on_tick=progress.update if progress is not None else None,
             install_sigint=True,
             on_sigint=interrupts.during_run,
+            leaf_override=leaf_override,
         )
     finally:
         events.close()

@@ -19,21 +19,29 @@ import py_trees
 from py_trees.behaviour import Behaviour
 
 from m4bt.clock import Clock
+from m4bt.tree.btcpp import suggestion_for
+from m4bt.tree.controls import attach_conditions
 from m4bt.tree.decorators import Guard
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
 from m4bt.tree.grammar import (
+    ACTIONS,
     COMPOSITES,
+    CONDITION_KEYS,
     DECORATORS,
+    INSTANCE_KEYS,
     LEAF_KEYS,
     NODE_KINDS,
     SUBTREE_KEYS,
     TREE_FILE_KEYS,
     ArgSpec,
+    CompositeKind,
 )
 from m4bt.tree.model import LeafOverride, LeafRequest, LoadedTree, NodeInfo
 from m4bt.tree.names import skeleton
 from m4bt.tree.plugins import import_plugins
 from m4bt.tree.registry import BehaviourSpec, Registry, UnknownBehaviourError
+from m4bt.tree.script import BOOL, UNKNOWN, CompiledScript, ScriptError, compile_script
+from m4bt.tree.xml_source import is_xml, load_xml_tree_file
 from m4bt.tree.yaml_source import YamlList, YamlMap, display_path, load_yaml_file
 
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -68,6 +76,15 @@ def _plain(value: Any) -> Any:
     if isinstance(value, list):
         return [_plain(item) for item in value]
     return value
+
+
+def _shown(value: Any) -> str:
+    """``value`` as a tree file writes it: ``true``, ``null``, ``'fast'``, ``[1, 2]``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    return repr(_plain(value))
 
 
 def _type_name(expected: type) -> str:
@@ -162,6 +179,15 @@ class _KeyUse:
     port: str
     node_path: str
     loc: Location
+    type: type | None = None
+    """The value's type as the node declares it (None: not declared)."""
+
+
+def _types_agree(first: type, second: type) -> bool:
+    numbers = (int, float)
+    if first in numbers and second in numbers:
+        return True
+    return issubclass(first, second) or issubclass(second, first)
 
 
 class Builder:
@@ -190,6 +216,17 @@ class Builder:
         """(file, subtree name) of every subtree definition that was instantiated."""
         self.keys_incomplete = False
         """True when some leaf could not be checked, so the read-before-write check would mislead."""
+        self.failed_plugins: list[str] = []
+        """Plugin modules that failed to import (an unknown behaviour may be theirs)."""
+        self.reported_includes: set[Location] = set()
+        """Include lines already reported as outside the trees folder (one error per line)."""
+        self.literals: dict[str, Any] = {}
+        """Key -> value of the literals written on input ports."""
+        self.read_only_keys: set[str] = set()
+        """Keys that scripts may not assign: the loaded file's ``inputs``."""
+        self.unremapped_inputs: dict[str, tuple[Location, str, str, str]] = {}
+        """Absolute key -> (instance location, instance path, subtree, input) for each input of an
+        included subtree that its instance does not remap."""
 
     def error(self, loc: Location, message: str, node_path: str = "", **details: Any) -> None:
         self.errors.append(TreeError.at(loc, message, node_path=node_path, **details))
@@ -204,6 +241,7 @@ class Builder:
         if source is None:
             return None
         data = source.data
+        self.read_only_keys = set(source.inputs)
         chain = (self.chain_label(source, None),)
         if subtree is None:
             if "tree" in data and "root" not in data:
@@ -238,6 +276,7 @@ class Builder:
             root = self.build_node(root_node, root_loc, "", scope, name=subtree)
         if supplied_keys is not None:
             self.check_keys_are_written([*supplied_keys, *source.inputs])
+        self.check_key_types()
         if root is None or self.errors:
             return None
         reads: dict[str, list[str]] = {}
@@ -256,6 +295,7 @@ class Builder:
             writes=writes,
             plugins=self.plugins,
             inputs=dict(source.inputs),
+            literals=dict(self.literals),
         )
 
     def source_file(self, path: Path) -> _SourceFile | None:
@@ -264,7 +304,10 @@ class Builder:
         if resolved in self.files:
             return self.files[resolved]
         try:
-            data = load_yaml_file(path)
+            if is_xml(path):
+                data = load_xml_tree_file(path, self.registry, needs_main=not self.files)
+            else:
+                data = load_yaml_file(path)
         except TreeLoadError as error:
             self.errors.extend(error.errors)
             self.files[resolved] = None
@@ -299,8 +342,9 @@ class Builder:
                 data.value_loc("plugins"), "'plugins' must be a list", expected="a list of module names"
             )
             return
-        locations = [modules.item_loc(i) for i in range(len(modules))]
-        self.errors.extend(import_plugins(modules, locations, folder))
+        plugin_errors = import_plugins(modules, [modules.item_loc(i) for i in range(len(modules))], folder)
+        self.errors.extend(plugin_errors)
+        self.failed_plugins.extend(error.found for error in plugin_errors if error.found)
         self.plugins.extend(name for name in modules if isinstance(name, str) and name not in self.plugins)
 
     def input_declarations(self, data: YamlMap) -> dict[str, str]:
@@ -450,13 +494,16 @@ class Builder:
             return None
         path = (source.path.parent / reference).resolve()
         if not path.is_relative_to(self.trees_root):
-            self.error(
-                loc,
-                f"include '{reference}' is outside the trees folder",
-                node_path,
-                expected=f"a file inside {display_path(self.trees_root)}",
-                found=display_path(path),
-            )
+            if loc not in self.reported_includes:
+                self.reported_includes.add(loc)
+                self.error(
+                    loc,
+                    f"include '{reference}' is outside the trees folder {self.trees_root}",
+                    node_path,
+                    expected="a file inside the trees folder, or a wider trees_root (--trees-root, "
+                    "or trees_root: in the mission)",
+                    found=display_path(path),
+                )
             return None
         if not path.is_file():
             self.error(
@@ -515,15 +562,146 @@ class Builder:
         if kind is None:
             return None
         path = f"{parent_path}/{name or self.default_name(node, kind)}"
+        conditions = {key: node[key] for key in CONDITION_KEYS if key in node}
+        if conditions:
+            node = self.without_keys(node, conditions)
+        built = self.build_kind(node, kind, loc, path, scope)
+        if built is None or not conditions:
+            return built
+        scripts = {}
+        for key, code in conditions.items():
+            mode = "condition" if key in ("_failureIf", "_successIf", "_skipIf", "_while") else "statements"
+            compiled = self.compile_code(
+                code, self.key_value_loc(node, key, loc), path, scope, f"'{key}'", mode
+            )
+            if compiled is None:
+                return None
+            scripts[key] = compiled
+        attach_conditions(built, scripts)
+        self.nodes[path].conditions = {key: script.absolute_source for key, script in scripts.items()}
+        return built
+
+    def build_kind(
+        self, node: YamlMap, kind: str, loc: Location, path: str, scope: _Scope
+    ) -> Behaviour | None:
         if kind == "behaviour":
             return self.build_leaf(node, loc, path, scope)
         if kind == "subtree":
             return self.build_instance(node, loc, path, scope)
         if kind in COMPOSITES:
             return self.build_composite(node, kind, loc, path, scope)
+        if kind in ACTIONS:
+            return self.build_action(node, kind, loc, path, scope)
         if kind == "guard":
             return self.build_guard(node, loc, path, scope)
         return self.build_decorator(node, kind, loc, path, scope)
+
+    @staticmethod
+    def without_keys(node: YamlMap, keys: Mapping[str, Any]) -> YamlMap:
+        """A copy of ``node`` without ``keys`` (locations kept); the pre- and post-conditions."""
+        kept = YamlMap(node.loc)
+        for key, value in node.items():
+            if key not in keys:
+                kept[key] = value
+                kept.key_locs[key] = node.key_loc(key)
+                kept.value_locs[key] = node.value_loc(key)
+        kept.key_locs.update({key: node.key_loc(key) for key in keys})
+        kept.value_locs.update({key: node.value_loc(key) for key in keys})
+        return kept
+
+    @staticmethod
+    def key_value_loc(node: YamlMap, key: str, fallback: Location) -> Location:
+        return node.value_locs.get(key, fallback)
+
+    def compile_code(
+        self, code: Any, loc: Location, path: str, scope: _Scope, what: str, mode: str
+    ) -> CompiledScript | None:
+        """Compile a script of a node where it is (keys resolved as ports); None after an error."""
+        try:
+            compiled = compile_script(
+                code,
+                resolve=scope.resolve_key,
+                read_only=self.read_only_keys,
+                allow_assignment=mode == "statements",
+            )
+        except ScriptError as error:
+            where = self.script_location(loc, error.offset)
+            self.error(
+                where,
+                f"{what}: {error.message} (at character {error.offset + 1} of the script)",
+                path,
+                expected="a condition script that gives true or false, without assignments"
+                if mode == "condition"
+                else "a script (docs/trees.md, Scripts)",
+                found=repr(code),
+            )
+            return None
+        if mode == "condition" and compiled.result_type not in (BOOL, UNKNOWN):
+            self.error(
+                loc,
+                f"{what}: the condition gives {_a(compiled.result_type)}, not true or false",
+                path,
+                expected="a comparison or a logical expression, e.g. count > 0",
+                found=repr(code),
+            )
+            return None
+        for key in compiled.reads:
+            self.reads.append(_KeyUse(key, what, path, loc))
+        for key in compiled.writes:
+            self.writes.append(_KeyUse(key, what, path, loc))
+        return compiled
+
+    @staticmethod
+    def script_location(loc: Location, offset: int) -> Location:
+        """Where character ``offset`` of a script written at ``loc`` is: past the opening quote of
+        a quoted YAML value. In XML only the element is known (expat gives no attribute places)."""
+        if is_xml(Path(loc.file)):
+            return loc
+        try:
+            line = Path(loc.file).read_text(encoding="utf-8").splitlines()[loc.line - 1]
+        except (OSError, IndexError, UnicodeDecodeError):
+            line = ""
+        quoted = line[loc.column - 1 : loc.column] in ("'", '"')
+        return Location(loc.file, loc.line, loc.column + offset + int(quoted))
+
+    def build_action(
+        self, node: YamlMap, kind: str, loc: Location, path: str, scope: _Scope
+    ) -> Behaviour | None:
+        spec = ACTIONS[kind]
+        ok = self.check_keys(node, {kind: "", **spec.args, "doc": ""}, kind, path)
+        ok = self.check_name(node, kind, path) and ok
+        args = self.args(node, spec.args, kind, path, scope)
+        if args is None or not ok:
+            return None
+        if kind == "set_blackboard":
+            args["copy_from"] = None
+            value = args["value"]
+            if isinstance(value, str) and value.startswith("{") and value.endswith("}"):
+                reference = self.parse_key_reference(value, "'value'", node.value_loc("value"), path)
+                if reference is None:
+                    return None
+                args["copy_from"] = scope.resolve_key(reference)
+                args["value"] = "{" + args["copy_from"] + "}"
+                self.reads.append(_KeyUse(args["copy_from"], "value", path, node.value_loc("value")))
+            else:  # the literal's type is the key's
+                index = next(
+                    i for i, use in enumerate(self.writes) if use.node_path == path and use.port == "key"
+                )
+                self.writes[index] = _KeyUse(
+                    args["key"], "key", path, node.value_loc("key"), type(_plain(value))
+                )
+        behaviour = spec.build(path.rsplit("/", 1)[1], args, self.clock)
+        self.record(path, kind, kind, loc, behaviour, self.recorded_args(args))
+        return behaviour
+
+    @staticmethod
+    def recorded_args(args: Mapping[str, Any]) -> dict[str, Any]:
+        """``args`` as the tree file wrote them (scripts as their source, no derived entries)."""
+        return {
+            arg: value.absolute_source if isinstance(value, CompiledScript) else value
+            for arg, value in args.items()
+            if arg != "copy_from"
+        }
 
     def node_kind(self, node: Any, loc: Location, parent_path: str) -> str | None:
         expected = "a mapping with one of the keys " + ", ".join(NODE_KINDS)
@@ -544,13 +722,15 @@ class Builder:
             if unknown is None:
                 self.error(node.loc, "node has no type", parent_path, expected=expected)
             else:
+                written = suggestion_for(str(unknown))
                 self.error(
                     node.key_loc(unknown),
-                    f"unknown node type '{unknown}'",
+                    f"unknown node type '{unknown}'"
+                    + (f" (a BehaviorTree.CPP name: in m4bt it is {written})" if written else ""),
                     parent_path,
                     expected="one of " + ", ".join(NODE_KINDS),
                     found=str(unknown),
-                    suggestions=_suggest(unknown, NODE_KINDS),
+                    suggestions=[written.split(" ")[0]] if written else _suggest(unknown, NODE_KINDS),
                 )
             return None
         return kinds[0]
@@ -682,6 +862,13 @@ class Builder:
                         path,
                         expected=f"'{arg}:' with {_type_name(spec.type)} - {spec.doc}",
                     )
+                elif spec.key:  # a default key is resolved where the node is, as a written one
+                    reference = self.parse_key_reference(
+                        spec.default, f"'{arg}' of {_a(kind)}", node.loc, path
+                    )
+                    values[arg] = scope.resolve_key(reference) if reference is not None else spec.default
+                    uses = self.writes if spec.key == "writes" else self.reads
+                    uses.append(_KeyUse(values[arg], arg, path, node.loc))
                 else:
                     values[arg] = spec.default
                 continue
@@ -698,6 +885,17 @@ class Builder:
                 continue
             bound = self.check_bounds(checked, spec, arg, kind, loc, path)
             ok = ok and bound
+            if spec.script:
+                checked = self.compile_code(checked, loc, path, scope, f"'{arg}' of {_a(kind)}", spec.script)
+                ok = ok and checked is not None
+            elif spec.key:
+                reference = self.parse_key_reference(checked, f"'{arg}' of {_a(kind)}", loc, path)
+                if reference is None:
+                    ok = False
+                else:
+                    checked = scope.resolve_key(reference)
+                    uses = self.writes if spec.key == "writes" else self.reads
+                    uses.append(_KeyUse(checked, arg, path, loc))
             values[arg] = checked
         return values if ok else None
 
@@ -726,19 +924,20 @@ class Builder:
         doc: str = "",
     ) -> Any:
         checked = _check_type(value, expected)
+        listed = ", one of " + ", ".join(str(choice) for choice in choices) if choices else ""
         if checked is _INVALID:
             self.error(
                 loc,
-                f"{what} has the wrong type: {value!r}",
+                f"{what} has the wrong type: {_shown(value)}",
                 path,
-                expected=_type_name(expected) + (f" ({doc})" if doc else ""),
+                expected=_type_name(expected) + listed + (f" ({doc})" if doc else ""),
                 found=type(value).__name__,
             )
             return _INVALID
         if choices and checked not in choices:
             self.error(
                 loc,
-                f"{what} is {checked!r}",
+                f"{what} is {_shown(checked)}",
                 path,
                 expected="one of " + ", ".join(str(choice) for choice in choices),
                 found=repr(checked),
@@ -818,6 +1017,15 @@ class Builder:
             )
         args = self.args(node, spec.args, kind, path, scope)
         children_value = node.get("children")
+        if isinstance(children_value, YamlMap):
+            self.error(
+                node.value_loc("children"),
+                f"'children' of {_a(kind)} is a mapping, not a list",
+                path,
+                expected="'children:' with a list of nodes, each item starting with '- '",
+                found="a mapping",
+            )
+            return None
         if not isinstance(children_value, YamlList) or not children_value:
             found = "no 'children'" if "children" not in node else f"children: {children_value!r}"
             self.error(
@@ -838,7 +1046,20 @@ class Builder:
             return None
         name = path.rsplit("/", 1)[1]
         composite: Behaviour
-        if kind == "sequence":
+        if spec.build is not None:
+            if not self.child_count_fits(spec, len(children), children_value.loc, path):
+                return None
+            if kind == "switch" and len(args["cases"]) != len(children) - 1:
+                self.error(
+                    node.value_loc("cases"),
+                    f"a switch with {len(children)} children needs {len(children) - 1} cases, "
+                    f"found {len(args['cases'])}",
+                    path,
+                    expected="one case per child but the last (the default)",
+                )
+                return None
+            composite = spec.build(name, children, args, self.clock)
+        elif kind == "sequence":
             composite = py_trees.composites.Sequence(name, memory=args["memory"], children=children)
         elif kind == "selector":
             composite = py_trees.composites.Selector(name, memory=args["memory"], children=children)
@@ -847,8 +1068,19 @@ class Builder:
             if policy is None:
                 return None
             composite = py_trees.composites.Parallel(name, policy=policy, children=children)
-        self.record(path, kind, kind, loc, composite, args)
+        self.record(path, kind, kind, loc, composite, self.recorded_args(args))
         return composite
+
+    def child_count_fits(self, spec: CompositeKind, count: int, loc: Location, path: str) -> bool:
+        if spec.min_children <= count and (spec.max_children is None or count <= spec.max_children):
+            return True
+        wanted = (
+            f"{spec.min_children} to {spec.max_children}"
+            if spec.max_children is not None
+            else f"at least {spec.min_children}"
+        )
+        self.error(loc, f"{_a(spec.name)} has {count} children", path, expected=f"{wanted} children")
+        return False
 
     def parallel_policy(
         self, node: YamlMap, args: dict[str, Any], children: list[Behaviour], path: str
@@ -940,7 +1172,7 @@ class Builder:
         if child is None or args is None or not ok:
             return None
         decorator = spec.build(path.rsplit("/", 1)[1], child, args, self.clock)
-        self.record(path, kind, kind, loc, decorator, args)
+        self.record(path, kind, kind, loc, decorator, self.recorded_args(args))
         return decorator
 
     def build_child(self, node: Any, loc: Location, parent_path: str, scope: _Scope) -> Behaviour | None:
@@ -972,9 +1204,15 @@ class Builder:
             spec = self.registry.get(str(behaviour_name))
         except UnknownBehaviourError as unknown:
             self.keys_incomplete = True
+            failed = (
+                f" (plugin {', '.join(repr(name) for name in self.failed_plugins)} failed to import: "
+                "it may be the one that registers it)"
+                if self.failed_plugins
+                else ""
+            )
             self.error(
                 node.value_loc("behaviour"),
-                f"unknown behaviour '{behaviour_name}'",
+                f"unknown behaviour '{behaviour_name}'{failed}",
                 path,
                 expected="a registered behaviour name",
                 found=str(behaviour_name),
@@ -988,7 +1226,11 @@ class Builder:
             return None
         name = path.rsplit("/", 1)[1]
         request = LeafRequest(node_path=path, node_name=name, spec=spec, params=params, ports=ports)
-        leaf = self.leaf_override(request) if self.leaf_override is not None else None
+        try:
+            leaf = self.leaf_override(request) if self.leaf_override is not None else None
+        except (KeyError, ValueError) as error:  # a substitution that does not fit this leaf
+            self.error(loc, f"could not substitute behaviour '{spec.name}': {error}", path)
+            return None
         if leaf is None:
             try:
                 leaf = spec.cls(name=name, params=params, ports=ports, context=self.context)
@@ -1006,7 +1248,8 @@ class Builder:
             )
             return None
         for port, key in ports.items():
-            use = _KeyUse(key, port, path, self.port_loc(node, port))
+            declared = spec.reads.get(port) or spec.writes[port]
+            use = _KeyUse(key, port, path, self.port_loc(node, port), declared.type)
             if port in spec.reads:
                 self.reads.append(use)
             if port in spec.writes:
@@ -1104,6 +1347,13 @@ class Builder:
                 continue
             loc = written.value_loc(port)
             value = self.substitute(value, scope, loc, path)
+            if value is not _INVALID and not self.is_reference_like(value):
+                literal_key = self.literal_port(value, spec, port, loc, path)
+                if literal_key is None:
+                    ok = False
+                else:
+                    references[port] = literal_key
+                continue
             reference = (
                 None if value is _INVALID else self.parse_key_reference(value, f"port '{port}'", loc, path)
             )
@@ -1111,12 +1361,52 @@ class Builder:
                 ok = False
                 continue
             references[port] = reference
+        for port, port_spec in declared.items():
+            if port_spec.required and port not in references:
+                ok = False
+                self.error(
+                    node.loc,
+                    f"behaviour '{spec.name}' needs port '{port}' mapped",
+                    path,
+                    expected=f'ports: {{{port}: "{{key}}"}}'
+                    + (f" - {port_spec.doc}" if port_spec.doc else ""),
+                )
         if not ok:
             return None
         return {port: scope.resolve_key(references.get(port, declared[port].key)) for port in declared}
 
+    @staticmethod
+    def is_reference_like(value: Any) -> bool:
+        """A blackboard reference, or what was meant as one (``{goal}`` unquoted: a YAML mapping)."""
+        if isinstance(value, str):
+            return value.startswith("{")
+        return isinstance(value, dict) and len(value) == 1 and next(iter(value.values())) is None
+
+    def literal_port(
+        self, value: Any, spec: BehaviourSpec, port: str, loc: Location, path: str
+    ) -> str | None:
+        """The key that holds a literal written on an input port (the runner writes it before the
+        first tick); None after an error (a port that the behaviour writes needs a key)."""
+        if port in spec.writes:
+            self.error(
+                loc,
+                f"port '{port}' must be a blackboard reference, found {_shown(value)}",
+                path,
+                expected='"{key}": the behaviour writes this port, so it takes a key, not a literal',
+                found=_shown(value),
+            )
+            return None
+        key = f"/_literals{path}/{port}"
+        self.literals[key] = _plain(value)
+        self.writes.append(_KeyUse(key, port, path, loc, type(_plain(value))))
+        return key
+
     def build_instance(self, node: YamlMap, loc: Location, path: str, scope: _Scope) -> Behaviour | None:
-        ok = self.check_keys(node, {"subtree": "", **LEAF_KEYS}, "subtree instance", path)
+        ok = self.check_keys(node, {"subtree": "", **INSTANCE_KEYS}, "subtree instance", path)
+        autoremap = node.get("autoremap", False)
+        if not isinstance(autoremap, bool):
+            ok = False
+            self.error(node.value_loc("autoremap"), "'autoremap' must be true or false", path)
         ok = self.check_name(node, "subtree", path) and ok
         name = node["subtree"]
         definition = self.subtree_definition(scope.file, name, node.value_loc("subtree"), path)
@@ -1159,13 +1449,18 @@ class Builder:
         if parameters is None or remaps is None:
             self.keys_incomplete = True
             return None
+        shares_keys = instance_node.get("autoremap") is True
         scope = _Scope(
             target_file,
             {**target_file.parameter_values, **parameters},
-            namespace=path,
-            remaps=remaps,
+            namespace=outer.namespace if shares_keys else path,
+            remaps={**outer.remaps, **remaps} if shares_keys else remaps,
             chain=chain,
         )
+        for key in target_file.inputs if target_file is not source and not shares_keys else ():
+            relative = key.lstrip("/")  # an included file's inputs are relative to its root
+            if relative.split("/")[0] not in remaps:
+                self.unremapped_inputs[f"{path}/{relative}"] = (loc, path, name, relative)
         parent_path, _, instance_name = path.rpartition("/")
         root = self.build_node(root_node, root_loc, parent_path, scope, instance_name)
         if root is None:
@@ -1262,6 +1557,8 @@ class Builder:
                 )
                 continue
             value = self.substitute(value, outer, loc, path)
+            if isinstance(value, str) and value.replace(" ", "") == "{=}":
+                value = "{" + inner + "}"  # BT.CPP's {=}: the key of the same name where the instance is
             reference = (
                 None if value is _INVALID else self.parse_key_reference(value, f"key '{inner}'", loc, path)
             )
@@ -1308,6 +1605,23 @@ class Builder:
             pending.extend(reversed(behaviour.children))
         return ordered
 
+    def check_key_types(self) -> None:
+        """A key whose writers and readers declare types that do not agree is an error."""
+        first_typed: dict[str, tuple[type, _KeyUse]] = {}
+        for use in [*self.writes, *self.reads]:
+            if use.type is None:
+                continue
+            first_type, first = first_typed.setdefault(use.key, (use.type, use))
+            if not _types_agree(first_type, use.type):
+                self.error(
+                    use.loc,
+                    f"blackboard key '{use.key}' is {_a(use.type.__name__)} for port '{use.port}' here, "
+                    f"but {_a(first_type.__name__)} for {first.node_path} (port '{first.port}')",
+                    use.node_path,
+                    expected=f"one type per key: {first_type.__name__}",
+                    found=use.type.__name__,
+                )
+
     def check_keys_are_written(self, supplied_keys: Iterable[str]) -> None:
         if self.keys_incomplete:
             return
@@ -1315,6 +1629,18 @@ class Builder:
         available = {use.key for use in self.writes} | supplied
         for use in self.reads:
             if use.key in available:
+                continue
+            if use.key in self.unremapped_inputs:
+                loc, instance_path, subtree, name = self.unremapped_inputs[use.key]
+                self.error(
+                    loc,
+                    f"subtree '{subtree}' reads its input '{name}' (at {use.loc}, port '{use.port}'), "
+                    f"which this instance does not remap, and no node writes '{use.key}'",
+                    instance_path,
+                    expected=f'a remapping of the input: ports: {{{name}: "{{key}}"}} with a key that a '
+                    "node writes or the mission supplies",
+                    found=use.key,
+                )
                 continue
             self.error(
                 use.loc,

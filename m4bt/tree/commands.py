@@ -1,4 +1,4 @@
-"""``m4bt validate``, ``m4bt show`` and ``m4bt schema``.
+"""``m4bt validate``, ``m4bt show``, ``m4bt convert`` and ``m4bt schema``.
 
 A bad file never produces a Python traceback: every problem is printed as
 ``file:line:col: node path: message`` and the command exits with status 1.
@@ -20,6 +20,8 @@ from m4bt.tree.names import escaped
 from m4bt.tree.registry import DEFAULT_REGISTRY
 from m4bt.tree.render import GRAPH_FORMATS, TEXT_FORMATS, RenderError, dot_tree, graphviz, text_tree
 from m4bt.tree.schema import tree_schema
+from m4bt.tree.xml_export import groot_model_xml, tree_to_xml, tree_to_yaml
+from m4bt.tree.xml_source import is_xml
 from m4bt.tree.yaml_source import display_path, load_yaml_file
 
 EXIT_OK = 0
@@ -30,13 +32,15 @@ EXIT_INTERNAL = 3
 
 def _is_mission(path: Path) -> bool:
     """True when ``path`` is a mission file: a mapping with a top-level ``tree:`` key."""
+    if is_xml(path):
+        return False  # missions are YAML; an XML file is a tree
     try:
         return "tree" in load_yaml_file(path)
     except TreeLoadError:
         return False  # the tree-file check reports the problem
 
 
-def _mission_validator() -> tuple[Callable[[Path], list[TreeError]] | None, str]:
+def _mission_validator() -> tuple[Callable[..., list[TreeError]] | None, str]:
     """``m4bt.executive.validate_mission`` if it can be imported, else why not."""
     try:
         executive = importlib.import_module("m4bt.executive")
@@ -48,8 +52,8 @@ def _mission_validator() -> tuple[Callable[[Path], list[TreeError]] | None, str]
     return validator, ""
 
 
-def _mission_tree(path: Path) -> tuple[Path, dict[str, Any]]:
-    """The tree file and parameter overrides of the mission file ``path``.
+def _mission_tree(path: Path, trees_root: Path | None) -> tuple[Path, dict[str, Any], Path | None]:
+    """The tree file, parameter overrides and trees root of the mission file ``path``.
 
     Raises :class:`TreeLoadError` for a bad mission, or when missions cannot be read here.
     """
@@ -59,8 +63,8 @@ def _mission_tree(path: Path) -> tuple[Path, dict[str, Any]]:
     except (ImportError, AttributeError) as error:
         where = Location(display_path(path))
         raise TreeLoadError([TreeError.at(where, f"cannot read mission files: {error}")]) from None
-    mission = load_mission(path)
-    return Path(mission.tree_file), dict(mission.parameters)
+    mission = load_mission(path, trees_root=trees_root)
+    return Path(mission.tree_file), dict(mission.parameters), mission.trees_root
 
 
 def _validate_one(path: Path, trees_root: Path | None) -> list[TreeError]:
@@ -68,7 +72,7 @@ def _validate_one(path: Path, trees_root: Path | None) -> list[TreeError]:
         validator, why = _mission_validator()
         if validator is None:
             return [TreeError.at(Location(display_path(path)), f"mission validation is unavailable: {why}")]
-        return list(validator(path))
+        return list(validator(path, trees_root=trees_root))
     return validate_file(path, trees_root=trees_root)
 
 
@@ -129,13 +133,17 @@ def show_main(argv: list[str]) -> int:
     if args.format == "png" and args.output is None:
         args.output = Path(args.file.stem + ".png")  # a binary image does not belong on a terminal
     try:
-        tree_file, parameters = _mission_tree(args.file) if _is_mission(args.file) else (args.file, {})
+        tree_file, parameters, trees_root = (
+            _mission_tree(args.file, args.trees_root)
+            if _is_mission(args.file)
+            else (args.file, {}, args.trees_root)
+        )
         tree = load_tree(
             tree_file,
             parameters=parameters,
             leaf_override=placeholder_leaf,
             subtree=args.subtree,
-            trees_root=args.trees_root,
+            trees_root=trees_root,
             check_reads=False,
         )
         if args.format in TEXT_FORMATS:
@@ -184,6 +192,12 @@ def schema_main(argv: list[str]) -> int:
         metavar="MODULE",
         help="also include this plugin's behaviours (an installed plugin, or NAME.py in this folder)",
     )
+    parser.add_argument(
+        "--format",
+        choices=("json", "groot"),
+        default="json",
+        help="json: the JSON Schema; groot: a BT.CPP <TreeNodesModel> of every behaviour, for Groot2",
+    )
     args = parser.parse_args(argv)
     importlib.import_module("m4bt.behaviours")
     errors = import_plugins(args.plugin, Location("--plugin", 1, 1), Path.cwd())
@@ -191,8 +205,49 @@ def schema_main(argv: list[str]) -> int:
         for error in errors:
             print(error, file=sys.stderr)
         return EXIT_INVALID
+    if args.format == "groot":
+        _write(groot_model_xml(DEFAULT_REGISTRY), args.output)
+        return EXIT_OK
     schema: dict[str, Any] = tree_schema(DEFAULT_REGISTRY)
     _write(json.dumps(schema, indent=2) + "\n", args.output)
     if args.output is not None:
         print(f"wrote {args.output} (JSON Schema draft 2020-12 of tree files)", file=sys.stderr)
+    return EXIT_OK
+
+
+def convert_main(argv: list[str]) -> int:
+    """``m4bt convert FILE --to yaml|xml``: a tree file in the other format (BT.CPP v4 XML or YAML)."""
+    parser = argparse.ArgumentParser(
+        prog="m4bt convert",
+        description="Convert a tree file (YAML or BehaviorTree.CPP v4 XML) to YAML or XML. The result is "
+        "the tree as built: subtrees inlined, blackboard keys absolute, parameters replaced by their "
+        "values; loading it gives the same nodes, parameters and keys.",
+    )
+    parser.add_argument("file", type=Path, metavar="FILE", help="a tree file (.yaml or .xml)")
+    parser.add_argument("--to", choices=("yaml", "xml"), required=True, help="the format to write")
+    parser.add_argument("--output", "-o", type=Path, help="write here instead of standard output")
+    parser.add_argument("--subtree", help="convert this subtree of the file instead of its root")
+    parser.add_argument("--trees-root", type=Path, help="folder that includes may not leave")
+    parser.add_argument(
+        "--model", action="store_true", help="xml: add the <TreeNodesModel> of every behaviour"
+    )
+    args = parser.parse_args(argv)
+    try:
+        tree = load_tree(
+            args.file,
+            leaf_override=placeholder_leaf,
+            subtree=args.subtree,
+            trees_root=args.trees_root,
+            check_reads=False,
+        )
+    except TreeLoadError as error:
+        for tree_error in error.errors:
+            print(tree_error, file=sys.stderr)
+        return EXIT_INVALID
+    text = (
+        tree_to_yaml(tree)
+        if args.to == "yaml"
+        else tree_to_xml(tree, DEFAULT_REGISTRY if args.model else None)
+    )
+    _write(text, args.output)
     return EXIT_OK

@@ -131,7 +131,9 @@ def import_plugins(
                 importlib.import_module(str(module_name))
         except SystemExit as error:
             errors.append(
-                TreeError.at(loc, f"plugin '{name}' called sys.exit({_shown(error.code)}) while imported")
+                TreeError.at(
+                    loc, f"plugin '{name}' called sys.exit({_shown(error.code)}) while imported", found=name
+                )
             )
         except Exception as error:
             message = _shown(str(error))[1:-1]
