@@ -179,17 +179,6 @@ def _local_frame(
     return cos_yaw * dx + sin_yaw * dy, -sin_yaw * dx + cos_yaw * dy
 
 
-def _window(
-    x: FloatArray, y: FloatArray, centre_x: float, centre_y: float, reach_m: float
-) -> tuple[slice, slice]:
-    """The rows and columns of the grid (``x``, ``y`` from :meth:`Terrain.cell_centres` meshed) whose
-    cell centres lie within ``reach_m`` of the centre along x and along y: what a small shape can touch."""
-    columns, rows = x[0, :], y[:, 0]
-    first_column, end_column = np.searchsorted(columns, (centre_x - reach_m, centre_x + reach_m), side="left")
-    first_row, end_row = np.searchsorted(rows, (centre_y - reach_m, centre_y + reach_m), side="left")
-    return slice(int(first_row), int(end_row) + 1), slice(int(first_column), int(end_column) + 1)
-
-
 def _wave_sum(
     u: FloatArray, v: FloatArray, wavelength_m: float, rng: np.random.Generator, waves: int, spread_rad: float
 ) -> FloatArray:
@@ -341,16 +330,38 @@ class Rubble:
         semi_axes = 0.5 * self.stone_size_m * rng.uniform(0.3, 1.0, (self.count, 2))
         tops = semi_axes.max(axis=1) * rng.uniform(0.5, 1.0, self.count)
         yaws = rng.uniform(0.0, math.pi, self.count)
-        for k in range(self.count):
-            centre_x = self.x + distance[k] * math.cos(bearing[k])
-            centre_y = self.y + distance[k] * math.sin(bearing[k])
-            # A stone touches only the cells within its longer semi-axis: paint that window alone.
-            rows, cols = _window(x, y, centre_x, centre_y, float(semi_axes[k].max()))
-            u, v = _local_frame(x[rows, cols], y[rows, cols], centre_x, centre_y, yaws[k])
-            radial = (u / semi_axes[k, 0]) ** 2 + (v / semi_axes[k, 1]) ** 2
-            inside = radial < 1.0
-            cap = self.base_m + tops[k] * np.sqrt(np.clip(1.0 - radial, 0.0, None))
-            _raise_to(height[rows, cols], material[rows, cols], inside, cap, Material.RUBBLE)
+        centre_x = self.x + distance * np.array([math.cos(b) for b in bearing])
+        centre_y = self.y + distance * np.array([math.sin(b) for b in bearing])
+        cos_yaw = np.array([math.cos(yaw) for yaw in yaws])[:, None, None]
+        sin_yaw = np.array([math.sin(yaw) for yaw in yaws])[:, None, None]
+        # Every stone at once, each in the window of cells its longer semi-axis can reach: the
+        # ground takes the highest cap over it (the same as raising the stones one after another).
+        columns, rows = x[0, :], y[:, 0]
+        reach_cells = _cells_within(columns, rows, float(semi_axes.max()))
+        offsets = np.arange(-reach_cells, reach_cells + 1)
+        col = np.searchsorted(columns, centre_x)[:, None, None] + offsets[None, None, :]
+        row = np.searchsorted(rows, centre_y)[:, None, None] + offsets[None, :, None]
+        valid = (col >= 0) & (col < len(columns)) & (row >= 0) & (row < len(rows))
+        col, row = np.broadcast_arrays(np.clip(col, 0, len(columns) - 1), np.clip(row, 0, len(rows) - 1))
+        dx, dy = columns[col] - centre_x[:, None, None], rows[row] - centre_y[:, None, None]
+        u, v = cos_yaw * dx + sin_yaw * dy, -sin_yaw * dx + cos_yaw * dy
+        radial = (u / semi_axes[:, 0, None, None]) ** 2 + (v / semi_axes[:, 1, None, None]) ** 2
+        inside = valid & (radial < 1.0)
+        cap = self.base_m + tops[:, None, None] * np.sqrt(np.clip(1.0 - radial, 0.0, None))
+        raised = height.copy()
+        np.maximum.at(raised, (row[inside], col[inside]), cap[inside])
+        higher = raised > height
+        height[higher] = raised[higher]
+        material[higher] = Material.RUBBLE
+
+
+def _cells_within(columns: FloatArray, rows: FloatArray, reach_m: float) -> int:
+    """How many cells either way along x or y a shape of radius ``reach_m`` round a cell can touch."""
+    spacing = min(
+        float(columns[1] - columns[0]) if len(columns) > 1 else math.inf,
+        float(rows[1] - rows[0]) if len(rows) > 1 else math.inf,
+    )
+    return math.ceil(reach_m / spacing) + 1 if math.isfinite(spacing) else 1
 
 
 @dataclass(frozen=True)
