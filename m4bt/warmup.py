@@ -49,7 +49,9 @@ def warm_up_kernels(config: M4Config, clock: Clock | None = None) -> float:
     start_xy = (0.5 * resolution_m, 0.5 * resolution_m)
     goal_xy = ((_GRID_CELLS - 0.5) * resolution_m, (_GRID_CELLS - 0.5) * resolution_m)
     unlimited = dataclasses.replace(config.planner, timeout_s=math.inf)
-    plan = GroundPlanner(unlimited, config.energy).plan(grid, start_xy, goal_xy)
+    planner = GroundPlanner(unlimited, config.energy)
+    plan = planner.plan(grid, start_xy, goal_xy)
+    planner.plan(grid, start_xy, goal_xy)  # again: a planner asked for the same goal keeps its search
     inflated = dataclasses.replace(unlimited, inflation_radius_m=_WARMUP_INFLATION_M)
     GroundPlanner(inflated, config.energy).plan(grid, start_xy, goal_xy)
     if len(plan.waypoints) >= 2:

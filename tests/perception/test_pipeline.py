@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from typing import Any
 
 import numpy as np
@@ -33,7 +34,14 @@ class HeightRangeStandIn:
     def __init__(self) -> None:
         self.calls = 0
 
-    def infer(self, elevation: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def infer(
+        self,
+        elevation: torch.Tensor,
+        valid: torch.Tensor,
+        changed: torch.Tensor | None = None,
+        previous: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Ignores ``changed`` and ``previous``: recomputes the whole map."""
         self.calls += 1
         height = torch.where(valid, elevation.abs(), 0.0)[None, None]
         highest = torch.nn.functional.max_pool2d(height, 3, 1, 1)[0, 0]
@@ -128,7 +136,7 @@ def test_timings_come_from_the_injected_timer() -> None:
 
 def test_a_model_with_the_wrong_output_shape_is_a_clear_error() -> None:
     class WrongShape:
-        def infer(self, elevation: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        def infer(self, elevation: torch.Tensor, valid: torch.Tensor, **_: object) -> torch.Tensor:
             return torch.zeros(3, 3)
 
     pipeline = PerceptionPipeline(M4Config(), device="cpu", model=WrongShape())
@@ -151,8 +159,11 @@ def test_torch_threads_setting_applies_to_the_process() -> None:
         assert torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(before)
-    make_pipeline()  # 0 leaves the setting alone
-    assert torch.get_num_threads() == before
+    try:
+        make_pipeline()  # 0: half the CPUs this process may use, at least 1
+        assert torch.get_num_threads() == max(1, len(os.sched_getaffinity(0)) // 2)
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_the_simulated_mid360_and_the_map_agree_on_frames() -> None:
