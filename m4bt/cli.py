@@ -8,9 +8,12 @@ returns an exit status. Modules are imported only when their command runs, so th
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable, Sequence
+from types import FrameType
 
 from m4bt.exits import EXIT_BAD_INPUT, EXIT_INTERNAL_ERROR, EXIT_INTERRUPTED, bad_input_errors
 
@@ -57,6 +60,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"m4bt: unknown command '{name}'\n\n{_usage()}", file=sys.stderr)
         return 2
     module_name, function_name, _ = COMMANDS[name]
+    interrupted = threading.Event()
+
+    def on_sigint(signum: int, frame: FrameType | None) -> None:
+        interrupted.set()
+        raise KeyboardInterrupt
+
+    # Ctrl-C while a C extension imports (numpy, torch) can surface as an ImportError: the
+    # handler remembers that it came, so that it is reported as an interruption, not as a bug.
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, on_sigint) if in_main_thread else None
     try:
         command: Callable[[list[str]], int] = getattr(importlib.import_module(module_name), function_name)
         return command(rest)
@@ -64,12 +77,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\nm4bt {name}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as error:
+        if interrupted.is_set():
+            print(f"\nm4bt {name}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
         if isinstance(error, bad_input_errors()):  # the input is wrong, not m4bt: no traceback
             print(f"m4bt {name}: {error}", file=sys.stderr)
             return EXIT_BAD_INPUT
         traceback.print_exc()
         print(f"m4bt {name}: internal error (a bug; please report the traceback above)", file=sys.stderr)
         return EXIT_INTERNAL_ERROR
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 if __name__ == "__main__":

@@ -56,7 +56,12 @@ def wait_for_ticks(process: subprocess.Popen[str], events: Path, timeout_s: floa
 @pytest.mark.slow
 def test_ctrl_c_during_start_up_prints_one_line_and_no_traceback(tmp_path: Path) -> None:
     process = start_run(tmp_path, tmp_path / "out")
-    time.sleep(1.5)  # importing torch, building the world or compiling: before the mission starts
+    # Once numpy is loaded the process runs m4bt's imports (Python's own start-up is done); the
+    # mission starts many seconds later (torch, the world, the kernels' warm-up).
+    maps = Path(f"/proc/{process.pid}/maps")
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and "numpy" not in maps.read_text():
+        time.sleep(0.05)
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=120)
     assert "Traceback" not in stderr, stderr
