@@ -697,8 +697,15 @@ class RosConfig:
 
     sensor_queue_depth: int = 5
     """Depth of best-effort sensor subscriptions (clouds, LIO odometry), as rclpy's sensor-data QoS."""
+    fast_lio_queue_depth: int = 20
+    """Depth of the simulated FAST-LIO publishers (``/Odometry``, ``/cloud_registered_body``): reliable,
+    volatile, keep last 20, as FAST-LIO's ROS 2 port publishes them (``create_publisher(topic, 20)``)."""
     command_queue_depth: int = 1
     """Depth of reliable velocity-command topics: only the newest command counts."""
+    settle_timeout_s: float = 120.0
+    """After a run ends during a transform or a flight (a new goal preempted it), the executive waits
+    at most this long (clock seconds) for the robot to finish, land and fold back to ground mode
+    before the next run starts."""
     state_queue_depth: int = 10
     """Depth of reliable state topics (odometry, path, tree snapshots, timings)."""
     drop_warning_period_s: float = 5.0
@@ -845,12 +852,18 @@ class ReportConfig:
 
     progress_period_s: float = 0.5
     """The live progress line is redrawn at most this often (wall-clock seconds)."""
+    progress_log_period_s: float = 5.0
+    """When stderr is not a terminal (a pipe, a file, CI), a plain progress line is printed at most
+    this often instead of the redrawn one (wall-clock seconds)."""
     dpi: int = 100
     """Resolution of ``report.png`` (dots per inch)."""
     figure_width_in: float = 18.0
     """Width of ``report.png`` in inches; its height follows the world's aspect ratio."""
     max_plans_drawn: int = 60
     """At most this many of the replanned paths are drawn (evenly spaced over the run)."""
+    max_labels_drawn: int = 30
+    """At most this many goals, and this many detector and mode-switch events, are labelled on
+    ``report.png`` (every one is still marked): a mission of 10,000 goals draws in seconds."""
     zoom_margin_m: float = 1.0
     """The costmap panel shows what the robot mapped and where it went, plus this margin."""
     stop_check_s: float = 10.0
@@ -919,7 +932,7 @@ class M4Config:
 
 
 class ConfigError(ValueError):
-    """An override names an unknown parameter or gives a value of the wrong type."""
+    """An override names an unknown parameter, or gives a value of the wrong type or out of range."""
 
 
 def apply_overrides(config: Any, overrides: Mapping[str, Any], path: str = "") -> Any:
@@ -941,8 +954,24 @@ def apply_overrides(config: Any, overrides: Mapping[str, Any], path: str = "") -
         if dataclasses.is_dataclass(current):
             changes[key] = apply_overrides(current, value, dotted)
         else:
-            changes[key] = _coerce(hints[key], value, dotted)
+            changes[key] = _check_range(str(key), _coerce(hints[key], value, dotted), dotted)
     return dataclasses.replace(config, **changes)
+
+
+def _check_range(name: str, value: Any, dotted: str) -> Any:
+    """The ranges that a field's unit implies: every float finite; rates (``_hz``), resolutions and
+    cell counts (``_cells``) positive; durations (``_s``) not negative. Returns ``value``."""
+    numbers = value if isinstance(value, tuple) else (value,)
+    for number in numbers:
+        if isinstance(number, float) and not math.isfinite(number):
+            raise ConfigError(f"'{dotted}': expected a finite number, found {number}")
+        if not isinstance(number, int | float) or isinstance(number, bool):
+            continue
+        if (name.endswith(("_hz", "resolution_m", "_cells"))) and not number > 0:
+            raise ConfigError(f"'{dotted}': expected a positive value, found {number}")
+        if name.endswith("_s") and number < 0:
+            raise ConfigError(f"'{dotted}': expected a duration >= 0 s, found {number}")
+    return value
 
 
 def _coerce(hint: Any, value: Any, dotted: str) -> Any:

@@ -40,6 +40,7 @@ from m4bt.behaviours.services import LeafContext, Services
 from m4bt.behaviours.signals import Point2D
 from m4bt.clock import Clock
 from m4bt.config import ConfigError, M4Config, apply_overrides
+from m4bt.exits import EXIT_INTERRUPTED, bad_input_errors
 from m4bt.tree import (
     LeafOverride,
     LoadedTree,
@@ -53,6 +54,7 @@ from m4bt.tree import (
     load_yaml_file,
     validate_file,
 )
+from m4bt.tree.names import bounded_repr
 from m4bt.tree.yaml_source import display_path
 from m4bt.types import ZERO_TWIST, ReasonCode
 
@@ -480,6 +482,8 @@ MISSION_KEYS: dict[str, str] = {
     "world": "the simulated world (sim backend): size, features, start; see docs/simulator.md",
     "doc": "free text, kept for readers",
 }
+MAX_GOALS = 10_000
+"""The most goals a mission file may list."""
 GOALS_KEY = "/goals"
 """The blackboard key that holds the goals not yet started (the tree declares it as an input)."""
 DEFAULT_BACKEND = "sim"
@@ -555,7 +559,11 @@ def _goal_errors(data: YamlMap) -> tuple[tuple[Point2D, ...], list[TreeError]]:
     expected = "goals: a non-empty list of [x, y] in metres"
     if not isinstance(goals, YamlList) or not goals:
         where = data.value_loc("goals") if "goals" in data else data.loc
-        return (), [_error(where, "a mission needs goals", expected=expected, found=repr(goals))]
+        return (), [_error(where, "a mission needs goals", expected=expected, found=bounded_repr(goals))]
+    if len(goals) > MAX_GOALS:
+        return (), [
+            _error(data.value_loc("goals"), f"{len(goals)} goals", expected=f"at most {MAX_GOALS} goals")
+        ]
     parsed: list[Point2D] = []
     errors = []
     for index, goal in enumerate(goals):
@@ -570,7 +578,7 @@ def _goal_errors(data: YamlMap) -> tuple[tuple[Point2D, ...], list[TreeError]]:
                     goals.item_loc(index),
                     f"goal {index + 1} is not [x, y]",
                     expected="[x, y]",
-                    found=repr(goal),
+                    found=bounded_repr(goal),
                 )
             )
             continue
@@ -593,9 +601,9 @@ def load_mission(path: str | Path, *, trees_root: Path | None = None) -> Mission
             errors.append(
                 _error(
                     data.key_loc(key),
-                    f"unknown mission key '{key}'",
+                    f"unknown mission key {bounded_repr(key)}",
                     expected="one of " + ", ".join(MISSION_KEYS),
-                    found=str(key),
+                    found=bounded_repr(key),
                     suggestions=difflib.get_close_matches(str(key), MISSION_KEYS, n=3, cutoff=0.6),
                 )
             )
@@ -604,7 +612,9 @@ def load_mission(path: str | Path, *, trees_root: Path | None = None) -> Mission
     if not isinstance(tree, str) or not tree:
         where = data.value_loc("tree") if "tree" in data else data.loc
         errors.append(
-            _error(where, "a mission needs 'tree: <tree file>'", expected="a file name", found=repr(tree))
+            _error(
+                where, "a mission needs 'tree: <tree file>'", expected="a file name", found=bounded_repr(tree)
+            )
         )
     else:
         tree_file = mission_path.parent / tree
@@ -639,7 +649,8 @@ def load_mission(path: str | Path, *, trees_root: Path | None = None) -> Mission
     if not isinstance(plugins, YamlList):
         errors.append(_error(data.value_loc("plugins"), "'plugins' must be a list", expected="[module, ...]"))
         plugins = YamlList(data.loc)
-    errors += import_plugins(plugins, [plugins.item_loc(i) for i in range(len(plugins))])
+    locations = [plugins.item_loc(i) for i in range(len(plugins))]
+    errors += import_plugins(plugins, locations, mission_path.parent)
     if "time_limit_s" in data:
         limit = data["time_limit_s"]
         if isinstance(limit, bool) or not isinstance(limit, int | float) or not limit > 0:
@@ -660,9 +671,9 @@ def load_mission(path: str | Path, *, trees_root: Path | None = None) -> Mission
         errors.append(
             _error(
                 data.value_loc("backend"),
-                f"unknown backend {backend!r}",
+                f"unknown backend {bounded_repr(backend)}",
                 expected="one of " + ", ".join(BACKENDS),
-                found=repr(backend),
+                found=bounded_repr(backend),
                 suggestions=difflib.get_close_matches(str(backend), BACKENDS, n=3, cutoff=0.6),
             )
         )
@@ -782,13 +793,16 @@ def run_mission(
     show_tree: Callable[[str], None] | None = None,
     on_tick: Callable[[Behaviour], None] | None = None,
     install_sigint: bool = False,
+    on_sigint: Callable[[], None] | None = None,
     leaf_override: LeafOverride | None = None,
     observers: Sequence[TickObserver] = (),
     tap_services: Callable[[Services], Services] | None = None,
 ) -> MissionResult:
     """Build the mission's tree on ``backend`` and run it to the end.
 
-    ``leaf_override`` replaces leaves (``m4bt run --substitute``: scripted leaves).
+    With ``install_sigint``, SIGINT (Ctrl-C) cancels the run; ``on_sigint`` is then called for
+    each SIGINT, after the cancel, from the signal handler. ``leaf_override`` replaces leaves
+    (``m4bt run --substitute``: scripted leaves).
 
     A backend with an ``executor`` attribute runs the leaves' long jobs there (the simulator
     runs them inline, so that simulated time waits for them); otherwise the shared thread pool does.
@@ -817,10 +831,12 @@ def run_mission(
     previous = None
     if install_sigint:
 
-        def on_sigint(signum: int, frame: FrameType | None) -> None:
+        def cancel_on_sigint(signum: int, frame: FrameType | None) -> None:
             executive.cancel()
+            if on_sigint is not None:
+                on_sigint()
 
-        previous = signal.signal(signal.SIGINT, on_sigint)
+        previous = signal.signal(signal.SIGINT, cancel_on_sigint)
     try:
         return executive.run()
     finally:
@@ -829,6 +845,71 @@ def run_mission(
 
 
 # --------------------------------------------------------------------------- CLI
+
+
+def mission_path_problem(path: Path) -> str:
+    """Why ``path`` cannot be a mission file, for a person ('' when it may be one): a folder, a
+    missing file (with the names it may be a typo of), or a tree file."""
+    if path.is_dir():
+        inside = sorted(str(found) for found in path.glob("*.yaml"))[:5]
+        listing = f": {', '.join(inside)}" if inside else ""
+        return f"{path} is a folder; name a mission file in it{listing}"
+    if not path.exists():
+        folder = path.parent if path.parent.is_dir() else Path(".")
+        candidates = [str(found) for found in folder.glob("*.yaml")] + [
+            str(found) for found in Path("missions").glob("*.yaml")
+        ]
+        close = difflib.get_close_matches(str(path), sorted(set(candidates)), n=2, cutoff=0.75)
+        hint = f"; did you mean {' or '.join(close)}?" if close else ""
+        return f"mission file {path} not found{hint}"
+    is_tree = path.suffix.lower() == ".xml"  # a BehaviorTree.CPP tree, never a mission
+    if not is_tree:
+        try:
+            data = load_yaml_file(path, what="mission file")
+        except TreeLoadError:
+            return ""  # load_mission reports the problem with its line
+        is_tree = "root" in data and "tree" not in data
+    if is_tree:
+        return (
+            f"{path} is a tree file, not a mission: a mission file names it ('tree: {path.name}') with its "
+            f"goals and world; run one with 'm4bt run missions/default.yaml', or draw this tree with "
+            f"'m4bt show {path}' (docs/missions.md)"
+        )
+    return ""
+
+
+class RunInterrupts:
+    """What Ctrl-C does in ``m4bt run``: the first cancels the mission (the tree is halted, the
+    robot stopped) and the run folder is still written; another one, before or while the report
+    is drawn, leaves ``report.png`` out once ``summary.json`` is written, and never before."""
+
+    def __init__(self, stream: IO[str]) -> None:
+        self.stream = stream
+        self.count = 0
+        self.summary_written = False
+
+    def during_run(self) -> None:
+        """Called by the run's SIGINT handler (the mission is already being cancelled)."""
+        self.count += 1
+        if self.count == 1:
+            print(
+                "\nm4bt run: cancelling, writing the report… (Ctrl-C again: summary.json only)",
+                file=self.stream,
+            )
+
+    def during_report(self, signum: int, frame: FrameType | None) -> None:
+        """SIGINT handler while the run folder is written."""
+        self.count += 1
+        if self.summary_written:
+            raise KeyboardInterrupt
+        print("\nm4bt run: writing summary.json, then stopping", file=self.stream)
+
+    def after_summary(self) -> None:
+        """Called once ``summary.json`` is on disk: stop now if a second Ctrl-C came."""
+        self.summary_written = True
+        if self.count >= 2:
+            raise KeyboardInterrupt
+
 
 EXIT_SUCCEEDED, EXIT_MISSION_DID_NOT_SUCCEED, EXIT_BAD_MISSION, EXIT_NO_BACKEND = 0, 1, 2, 3
 
@@ -863,12 +944,14 @@ def cli_main(argv: Sequence[str]) -> int:
         prog="m4bt run",
         description=(
             "Run a mission file (missions/*.yaml) on its backend. A live progress line shows the run; "
-            "the run folder gets summary.json, events.jsonl and report.png; the summary is printed as JSON."
+            "the run folder gets summary.json, events.jsonl and report.png; one summary line is printed "
+            "(the whole summary as JSON with --json)."
         ),
         epilog=(
-            "exit status: 0 succeeded, 1 failed or canceled (the reason is printed), 2 bad mission, "
-            "tree or world file, 3 backend not available. Ctrl-C cancels the mission (the tree is "
-            "halted, the robot stopped) and the run folder is still written."
+            "exit status: 0 succeeded, 1 failed or canceled (the reason is printed), 2 bad input (a "
+            "mission, tree, world, config value or weights file), 3 internal error or backend not "
+            "available, 130 interrupted. Ctrl-C cancels the mission (the tree is halted, the robot "
+            "stopped) and the run folder is still written; a second Ctrl-C writes summary.json only."
         ),
     )
     parser.add_argument(
@@ -890,6 +973,9 @@ def cli_main(argv: Sequence[str]) -> int:
         "--show-tree", action="store_true", help="print a unicode snapshot of the tree each tick"
     )
     parser.add_argument("--quiet", action="store_true", help="no live progress line")
+    parser.add_argument(
+        "--json", action="store_true", help="print the whole summary as JSON instead of one line"
+    )
     parser.add_argument(
         "--trees-root",
         type=Path,
@@ -924,6 +1010,10 @@ def cli_main(argv: Sequence[str]) -> int:
         "--no-logs", action="store_true", help="write no tree.btlog and run.mcap (events.jsonl only)"
     )
     args = parser.parse_args(list(argv))
+    not_a_mission = mission_path_problem(args.mission)
+    if not_a_mission:
+        print(f"m4bt run: {not_a_mission}", file=sys.stderr)
+        return EXIT_BAD_MISSION
     try:
         mission = load_mission(args.mission, trees_root=args.trees_root)
     except TreeLoadError as error:
@@ -949,6 +1039,9 @@ def cli_main(argv: Sequence[str]) -> int:
         for problem in error.errors:
             print(problem, file=sys.stderr)
         return EXIT_BAD_MISSION
+    except bad_input_errors() as error:  # a bad weights file or configuration value: no traceback
+        print(f"m4bt run: {error}", file=sys.stderr)
+        return EXIT_BAD_MISSION
     from m4bt import report
     from m4bt.observe import session
 
@@ -965,8 +1058,9 @@ def cli_main(argv: Sequence[str]) -> int:
     progress = (
         None
         if args.quiet or args.show_tree
-        else report.ProgressLine.for_backend(sys.stderr, backend, mission.config)
+        else report.ProgressLine.for_backend(sys.stderr, backend, mission.config, len(mission.goals))
     )
+    interrupts = RunInterrupts(sys.stderr)
     try:
         result = run_mission(
             mission,
@@ -975,6 +1069,7 @@ def cli_main(argv: Sequence[str]) -> int:
             show_tree=print if args.show_tree else None,
             on_tick=progress.update if progress is not None else None,
             install_sigint=True,
+            on_sigint=interrupts.during_run,
             leaf_override=leaf_override,
             observers=observers,
             tap_services=logs.tap if logs is not None else None,
@@ -984,16 +1079,30 @@ def cli_main(argv: Sequence[str]) -> int:
         watch.close()
         if progress is not None:
             progress.finish()
+    previous_handler = signal.signal(signal.SIGINT, interrupts.during_report)
     try:
         record = backend.run_record() if isinstance(backend, report.RecordingBackend) else None
         if logs is not None:
             logs.close(record)
         summary = report.write_run_folder(
-            out, mission.file, result, events.events, record, mission.config.report
+            out,
+            mission.file,
+            result,
+            events.events,
+            record,
+            mission.config.report,
+            after_summary=interrupts.after_summary,
         )
+    except KeyboardInterrupt:
+        print(f"m4bt run: interrupted: wrote {out / report.SUMMARY_FILE}, not the report", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
+        signal.signal(signal.SIGINT, previous_handler)
         backend.close()
-    print(json.dumps(summary | {"folder": str(out)}, indent=2))
+    if args.json:
+        print(json.dumps(summary | {"folder": str(out)}, indent=2))
+    else:
+        print(report.summary_line(summary, out))
     if result.outcome == MissionOutcome.SUCCEEDED:
         return EXIT_SUCCEEDED
     print(f"m4bt run: mission {result.outcome.value}: {result.reason.value} (see {out})", file=sys.stderr)

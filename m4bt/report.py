@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import statistics
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -44,6 +45,8 @@ REPORT_FILE = "report.png"
 SWITCH_REASON_KEY = "/switch_reason"
 MODE_KEY = "/mode"
 GOAL_KEY = "/goal"
+GOALS_KEY = "/goals"
+"""The goals not yet started (what the executive writes: ``m4bt.executive.GOALS_KEY``)."""
 
 
 # --------------------------------------------------------------------------- the record
@@ -289,6 +292,30 @@ def active_rate_hz(stamps_s: Sequence[float]) -> float:
     return round(1.0 / interval_s, 3) if interval_s > 0 else 0.0
 
 
+def outcome_text(outcome: str, reason: str) -> str:
+    """``SUCCEEDED``, or ``FAILED (NO_PATH)``: the reason only when it says more than the outcome."""
+    return outcome if reason in (outcome, "NONE", "") else f"{outcome} ({reason})"
+
+
+def goals_reached(result: MissionResult, events: Sequence[Event]) -> int:
+    """How many goals the robot reached: every goal before the one it was on, and that one when
+    the mission succeeded (the tree moves to the next goal only once a goal is reached)."""
+    started = len(goal_changes(events))
+    return max(0, started - 1) + (1 if result.outcome.value == "SUCCEEDED" and started else 0)
+
+
+def summary_line(summary: dict[str, Any], folder: Path) -> str:
+    """One line for a person: ``SUCCEEDED in 83.6 s, 3/3 goals, 16.6 m, 6,048 J; report: .../report.png``."""
+    parts = [f"{outcome_text(summary['outcome'], summary['reason'])} in {summary['time_s']:.1f} s"]
+    if "goals" in summary:
+        parts.append(f"{summary['goals_reached']}/{len(summary['goals'])} goals")
+        parts.append(f"{summary['distance_m']['total']:.1f} m")
+        parts.append(f"{summary['energy_j']['total']:,.0f} J")
+    files = summary.get("files", {})
+    where = f"report: {folder / files['report']}" if "report" in files else f"run folder: {folder}"
+    return ", ".join(parts) + f"; {where}"
+
+
 def build_summary(
     mission_file: Path,
     result: MissionResult,
@@ -325,6 +352,7 @@ def build_summary(
         "world": record.world_name,
         "goals": [list(goal) for goal in record.goals],
         "goals_started": len(goal_changes(events)),
+        "goals_reached": goals_reached(result, events),
         "wall_s": round(record.wall_s, 3),
         "realtime_factor": round(duration_s / record.wall_s, 3) if record.wall_s > 0 else 0.0,
         "distance_m": distance | {"total": round(sum(record.distance_by_mode_m.values()), 3)},
@@ -366,6 +394,8 @@ def build_summary(
 _UNKNOWN_COLOUR = "#d5dde8"
 """Cells never seen or estimated, in every map panel."""
 _PHASE_COLOURS = ("none", "#bbbbbb", "#9ecae1")
+_ENERGY_COLOURS = ("#238b45", "#525252", "#08519c")
+"""Energy areas (ground, transform, aerial): darker than the timeline bands, so they stand out."""
 """Timeline bands: nothing for ground, grey while transforming, light blue while flying."""
 
 
@@ -423,7 +453,15 @@ def render_report(
         cmap=ListedColormap(["#7b3294"]), alpha=0.55, interpolation="nearest",
     )  # fmt: skip
     ax_world.set_title("World (truth): heights; purple: cloth and rubble")
-    show(ax_elev, record.elevation, terrain_cmap, low, max(high, low + 0.05), "mapped height (m)")
+    mapped = record.elevation.values[np.isfinite(record.elevation.values)]
+    # The mapped heights' own range (2nd to 98th percentile): the truth's full range washes them out.
+    mapped_low, mapped_high = (
+        (float(np.percentile(mapped, 2)), float(np.percentile(mapped, 98))) if mapped.size else (low, high)
+    )
+    show(
+        ax_elev, record.elevation, terrain_cmap, mapped_low, max(mapped_high, mapped_low + 0.02),
+        "mapped height (m)",
+    )  # fmt: skip
     ax_elev.set_title("Elevation mapped by the robot")
     trav_cmap = matplotlib.colormaps["RdYlGn"].with_extremes(bad=_UNKNOWN_COLOUR)
     show(ax_trav, record.traversability, trav_cmap, 0.0, 1.0, "traversability T")
@@ -449,6 +487,15 @@ def render_report(
     x_low, x_high, y_low, y_high = region_of_interest(record, config.zoom_margin_m)
     ax_cost.set_xlim(x_low, x_high)
     ax_cost.set_ylim(y_low, y_high)
+    if (x_low, x_high, y_low, y_high) != (world_x0, world_x1, world_y0, world_y1):
+        from matplotlib.patches import Rectangle
+
+        ax_world.add_patch(
+            Rectangle(
+                (x_low, y_low), x_high - x_low, y_high - y_low, fill=False, ls="--", lw=1.2, ec="#08519c"
+            )
+        )
+        ax_cost.set_title("Costmap, planned paths and the driven trajectory (the dashed box of the world)")
 
     found = [plan for plan in record.plans if plan.found and len(plan.waypoints) > 1]
     shown_plans = found[:: max(1, len(found) // config.max_plans_drawn)]
@@ -464,12 +511,23 @@ def render_report(
     phase = timeline.phase
     for ax in (ax_world, ax_cost):
         _draw_trajectory(ax, timeline)
+    goal_xy = np.asarray(record.goals, dtype=np.float64).reshape(-1, 2)
     for ax in (ax_world, ax_elev, ax_trav, ax_cost):
         ax.plot(record.start.x, record.start.y, "o", color="#31a354", ms=9, mec="black")
-        for index, (gx, gy) in enumerate(record.goals):
-            ax.plot(gx, gy, "*", color="gold", ms=16, mec="black")
-            ax.annotate(f"goal {index + 1}", (gx, gy), xytext=(6, 6), textcoords="offset points", fontsize=9)
-    for mark in marks:
+        ax.plot(goal_xy[:, 0], goal_xy[:, 1], "*", color="gold", ms=16, mec="black", ls="")
+        for index, (gx, gy) in enumerate(goal_xy[: config.max_labels_drawn]):
+            ax.annotate(
+                f"goal {index + 1}",
+                (gx, gy),
+                xytext=(-8, 8),
+                textcoords="offset points",
+                fontsize=9,
+                ha="right",
+            )  # left of the star: mode and detector labels go to its right
+    unlabelled = np.array([timeline.position_at(mark.t_s) for mark in marks[config.max_labels_drawn :]])
+    if len(unlabelled):  # beyond the labels: one small marker each, drawn at once
+        ax_cost.plot(unlabelled[:, 0], unlabelled[:, 1], "d", color="#6baed6", ms=6, mec="black", ls="")
+    for mark in marks[: config.max_labels_drawn]:
         x, y = timeline.position_at(mark.t_s)
         if mark.kind == "switch":
             ax_cost.plot(x, y, "X", color="red", ms=12, mec="black")
@@ -481,7 +539,8 @@ def render_report(
             symbol = "^" if mark.label == Mode.AERIAL.value else "v"
             ax_cost.plot(x, y, symbol, color="#6baed6", ms=12, mec="black")
             ax_cost.annotate(
-                f"-> {mark.label}", (x, y), xytext=(8, 6), textcoords="offset points", color="#08519c",
+                switch_label(mark.label, mark.reason), (x, y), xytext=(8, 6), textcoords="offset points",
+                color="#08519c",
                 fontsize=10,
             )  # fmt: skip
     for _, x, y in record.contact_points:
@@ -500,22 +559,28 @@ def render_report(
     ax_cost.legend(handles=legend, loc="upper left", fontsize=8, framealpha=0.85, ncols=2)
 
     ax_text.axis("off")
-    ax_text.text(0.0, 1.0, summary_text(summary), va="top", ha="left", family="monospace", fontsize=9.5)
+    ax_text.text(
+        0.0, 1.0, summary_text(summary, config.max_labels_drawn), va="top", ha="left", family="monospace",
+        fontsize=9.5,
+    )  # fmt: skip
 
     t = timeline.t_s
     for ax in (ax_dist, ax_energy):
         _shade_phases(ax, t, phase)
-        for mark in marks:
-            ax.axvline(mark.t_s, color="red" if mark.kind == "switch" else "#2171b5", lw=1, ls="--")
+        for kind, colour in (("switch", "red"), ("mode", "#2171b5")):
+            times = [mark.t_s for mark in marks if (mark.kind == "switch") == (kind == "switch")]
+            ax.vlines(times, 0, 1, transform=ax.get_xaxis_transform(), colors=colour, lw=1, ls="--")
     distance = goal_distance(timeline, goals)
     ax_dist.plot(t, distance, color="black", label="distance to the current goal (m)")
-    for since_s, _ in goals:
-        ax_dist.axvline(since_s, color="#31a354", lw=0.8, ls=":")
+    ax_dist.vlines(
+        [since_s for since_s, _ in goals], 0, 1, transform=ax_dist.get_xaxis_transform(),
+        colors="#31a354", lw=0.8, ls=":",
+    )  # fmt: skip
     ax_dist.set_ylabel("distance to goal (m)")
     ax_speed = ax_dist.twinx()
     ax_speed.plot(t, timeline.speed_mps, color="#e6550d", lw=0.8, alpha=0.8)
     ax_speed.set_ylabel("speed (m/s)", color="#e6550d")
-    for mark in marks:
+    for mark in marks[: config.max_labels_drawn]:
         if mark.kind == "switch":
             ax_dist.annotate(
                 mark.label, (mark.t_s, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
@@ -524,7 +589,7 @@ def render_report(
     ax_dist.set_title("Distance to the goal (black), speed (orange); grey: transforming, blue: flying")
     ax_energy.stackplot(
         t, *(timeline.energy_j[:, i] for i in range(len(ENERGY_MODES))), labels=ENERGY_MODES,
-        colors=("#74c476", "#bdbdbd", "#6baed6"), alpha=0.9,
+        colors=_ENERGY_COLOURS, alpha=0.9,
     )  # fmt: skip
     ax_energy.set_ylabel("energy used (J)")
     ax_energy.set_xlabel("mission time (s)")
@@ -586,11 +651,23 @@ def _shade_phases(ax: Axes, t: FloatArray, phase: npt.NDArray[np.int8]) -> None:
             ax.axvspan(float(t[first]), float(t[last]), color=_PHASE_COLOURS[code], alpha=0.6, lw=0)
 
 
-def summary_text(summary: dict[str, Any]) -> str:
-    """The summary as a few aligned lines for the report."""
+def switch_label(to_mode: str, reason: str) -> str:
+    """``-> aerial (NO_PATH)``; a switch back to the ground says it ends the detour that ``reason`` began."""
+    if to_mode == Mode.GROUND.value:
+        return f"-> ground (back, the {reason} detour done)" if reason not in ("", "NONE") else "-> ground"
+    return f"-> {to_mode} ({reason})" if reason not in ("", "NONE") else f"-> {to_mode}"
+
+
+def summary_text(summary: dict[str, Any], max_items: int = 30) -> str:
+    """The summary as a few aligned lines for the report; the reason trail and the mode switches
+    show at most ``max_items`` entries each."""
+    trail = summary["reason_trail"]
+    trail_text = " -> ".join(trail[:max_items]) + (
+        f" ... ({len(trail) - max_items} more)" if len(trail) > max_items else ""
+    )
     lines = [
-        f"outcome      {summary['outcome']} ({summary['reason']})",
-        f"trail        {' -> '.join(summary['reason_trail'])}",
+        f"outcome      {outcome_text(summary['outcome'], summary['reason'])}",
+        f"trail        {trail_text}",
         f"time         {summary['time_s']:.1f} s sim, {summary.get('wall_s', 0):.1f} s wall "
         f"(x{summary.get('realtime_factor', 0):.2f})",
     ]
@@ -604,16 +681,24 @@ def summary_text(summary: dict[str, Any]) -> str:
             f"terrain cost {summary['terrain_cost']:.2f} (driven, reference map)",
             f"lethal       {summary['lethal_contacts']} contacts",
             f"switches     {summary['mode_switches']}",
-            f"goals        {summary['goals_started']} of {len(summary['goals'])} started",
+            f"goals        {summary['goals_reached']} of {len(summary['goals'])} reached",
             f"plans        {summary['planning']['plans']} ({summary['planning']['found']} found), "
             f"{summary['planning']['rate_hz']:.1f} Hz, p95 {summary['planning']['time_ms']['p95']:.1f} ms",
             f"perception   {summary['perception']['rate_hz']:.1f} Hz fused, "
             f"{summary['perception']['traversability_rate_hz']:.1f} Hz CNN",
             f"control      {summary['control']['rate_hz']:.1f} Hz",
-            f"stopped      {summary['robot_stopped']} (in {summary['stop_time_s']:.2f} s)",
+            "stopped      "
+            + (
+                f"yes, in {max(0.0, summary['stop_time_s']):.2f} s"
+                if summary["robot_stopped"]
+                else "no: still moving at the end of the stop check"
+            ),
         ]
-    for switch in summary["mode_switch_list"]:
-        lines.append(f"  t={switch['t_s']:7.1f} s  -> {switch['to']:<7} ({switch['reason']})")
+    switches = summary["mode_switch_list"]
+    for switch in switches[:max_items]:
+        lines.append(f"  t={switch['t_s']:7.1f} s  {switch_label(switch['to'], switch['reason'])}")
+    if len(switches) > max_items:
+        lines.append(f"  ... and {len(switches) - max_items} more switches (summary.json)")
     return "\n".join(lines)
 
 
@@ -641,10 +726,12 @@ def write_run_folder(
     events: Sequence[Event],
     record: RunRecord | None,
     config: ReportConfig,
+    after_summary: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """Write ``summary.json`` and, with a record, ``report.png`` into ``folder``; return the summary.
 
-    ``events.jsonl`` is written during the run by the executive's event log.
+    ``events.jsonl`` is written during the run by the executive's event log. ``after_summary`` is
+    called once ``summary.json`` is written, before the report is drawn (an interrupt may stop there).
     """
     folder.mkdir(parents=True, exist_ok=True)
     summary = build_summary(mission_file, result, events, record)
@@ -652,8 +739,10 @@ def write_run_folder(
     if record is not None:
         summary["files"]["report"] = REPORT_FILE
     (folder / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    if after_summary is not None:
+        after_summary()
     if record is not None:
-        title = f"{mission_file.stem}: {result.outcome.value} ({result.reason.value})"
+        title = f"{mission_file.stem}: {outcome_text(result.outcome.value, result.reason.value)}"
         render_report(folder / REPORT_FILE, title, summary, events, record, config)
     return summary
 
@@ -680,11 +769,13 @@ def active_leaf(root: Behaviour) -> str:
 
 @dataclass
 class ProgressLine:
-    """The live status line of ``m4bt run``, rewritten in place on ``stream``.
+    """The live status line of ``m4bt run`` on ``stream``.
 
-    ``update(root)`` is called after every tick; it redraws at most every
-    ``config.progress_period_s`` of wall time: sim time, real-time factor, pose, distance
-    to the goal, mode, energy and the active leaf.
+    ``update(root)`` is called after every tick. On a terminal the line is redrawn in place at
+    most every ``config.progress_period_s`` of wall time, cut to the terminal's width; otherwise
+    (a pipe, a file) a plain line is printed every ``config.progress_log_period_s``. It shows sim
+    time, the real-time factor, the goal index and the distance to it, mode, pose, energy and
+    the active leaf.
     """
 
     stream: IO[str]
@@ -694,23 +785,38 @@ class ProgressLine:
     energy_j: Callable[[], float] | None
     config: ReportConfig
     wall: Clock = field(default_factory=WallClock)
+    goal_count: int = 0
+    """How many goals the mission has (0: the index is not shown)."""
+    interactive: bool | None = None
+    """Redraw in place (a terminal) or print plain lines; None: whether ``stream`` is a terminal."""
+    columns: int | None = None
+    """Width to keep the redrawn line within; None: the terminal's width."""
     _wall_start_s: float = math.nan
     _sim_start_s: float = math.nan
     _last_draw_s: float = -math.inf
     _width: int = 0
 
+    def __post_init__(self) -> None:
+        if self.interactive is None:
+            self.interactive = bool(getattr(self.stream, "isatty", lambda: False)())
+
     @classmethod
-    def for_backend(cls, stream: IO[str], backend: Backend, config: M4Config) -> ProgressLine:
+    def for_backend(
+        cls, stream: IO[str], backend: Backend, config: M4Config, goal_count: int = 0
+    ) -> ProgressLine:
         """A line that shows ``backend``'s robot (and its energy, when the backend reports it)."""
         robot = backend.services.robot
         energy = backend.energy_used_j if isinstance(backend, RecordingBackend) else None
-        return cls(stream, backend.clock, robot.pose, robot.mode, energy, config.report)
+        return cls(
+            stream, backend.clock, robot.pose, robot.mode, energy, config.report, goal_count=goal_count
+        )
 
     def update(self, root: Behaviour) -> None:
         wall_s = self.wall.now()
         if math.isnan(self._wall_start_s):
             self._wall_start_s, self._sim_start_s = wall_s, self.clock.now()
-        if wall_s - self._last_draw_s < self.config.progress_period_s:
+        period_s = self.config.progress_period_s if self.interactive else self.config.progress_log_period_s
+        if wall_s - self._last_draw_s < period_s:
             return
         self._last_draw_s = wall_s
         self.draw(self.text(root, wall_s))
@@ -718,20 +824,30 @@ class ProgressLine:
     def text(self, root: Behaviour, wall_s: float) -> str:
         import py_trees
 
+        storage = py_trees.blackboard.Blackboard.storage
         sim_s = self.clock.now() - self._sim_start_s
         elapsed_s = wall_s - self._wall_start_s
         factor = sim_s / elapsed_s if elapsed_s > 0 else 0.0
         pose = self.pose()
-        goal = py_trees.blackboard.Blackboard.storage.get(GOAL_KEY)
-        to_goal = f"{pose.distance_to(goal[0], goal[1]):5.2f} m" if goal is not None else "  -   "
-        energy = f"{self.energy_j():7.0f} J" if self.energy_j is not None else ""
+        goal = storage.get(GOAL_KEY)
+        to_goal = f"{pose.distance_to(goal[0], goal[1]):.2f} m" if goal is not None else "-"
+        index = ""
+        if self.goal_count and goal is not None:
+            not_started = storage.get(GOALS_KEY) or ()
+            index = f" {self.goal_count - len(not_started)}/{self.goal_count}"
+        energy = f"  {self.energy_j():.0f} J" if self.energy_j is not None else ""
         return (
-            f"t {sim_s:7.1f} s  x{factor:4.1f}  pose ({pose.x:6.2f}, {pose.y:6.2f}, "
-            f"{math.degrees(pose.yaw):4.0f} deg)  goal {to_goal}  {self.mode().value:<6} {energy}  "
-            f"{active_leaf(root)}"
+            f"t {sim_s:.1f} s ({factor:.1f}x real time)  goal{index} {to_goal}  {self.mode().value}  "
+            f"({pose.x:.1f}, {pose.y:.1f}) {round(math.degrees(pose.yaw))} deg{energy}  {active_leaf(root)}"
         )
 
     def draw(self, text: str) -> None:
+        if not self.interactive:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+            return
+        columns = self.columns if self.columns is not None else shutil.get_terminal_size().columns
+        text = text[: max(1, columns - 1)]  # the last column would wrap on some terminals
         self.stream.write("\r" + text.ljust(self._width))
         self.stream.flush()
         self._width = len(text)

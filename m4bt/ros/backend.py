@@ -61,6 +61,7 @@ from m4bt.ros.runtime import RosRuntime
 from m4bt.ros.scans import LioScans
 from m4bt.ros.tf import map_to_odom, planar_transform, tf_publisher
 from m4bt.types import CostGrid, Mode, PlanResult, Pose2D, Twist2D
+from m4bt.warmup import warm_up_kernels
 
 PERCEPTION_SOURCES = ("remote", "in_process")
 CONTROLLERS = ("builtin", "nav2")
@@ -153,6 +154,10 @@ class RosRobot:
 
     def mode(self) -> Mode:
         return self._commands.mode()
+
+    def busy(self) -> bool:
+        """True while a transform or flight request is in progress on the robot."""
+        return self._commands.busy()
 
     def transform(self, to_mode: Mode) -> Future[bool]:
         return self._commands.transform(to_mode)
@@ -303,6 +308,7 @@ class RosBackend:
                 raise ConfigError(f"'ros.{name}': expected one of {', '.join(choices)}, found {value!r}")
         self.mission = dataclasses.replace(mission, config=config)
         self.config = config
+        warm_up_kernels(config)  # the first plan must not spend its 1 s budget compiling
         self.clock = RosClock(node.get_clock())
         commands = RobotCommandClient(node, config.ros)
         in_process = config.ros.executive_perception == "in_process"

@@ -120,6 +120,11 @@ class RobotCommandClient:
         """The mode the robot last reported (``initial_mode`` before any report)."""
         return self._mode
 
+    def busy(self) -> bool:
+        """True while a request sent has had no feedback yet (a transform or flight in progress)."""
+        with self._lock:
+            return any(not future.done() for future in self._pending.values())
+
     def transform(self, to_mode: Mode) -> Future[bool]:
         return self._request({"action": "transform", "mode": to_mode.value})
 
@@ -210,7 +215,7 @@ class RobotCommandClient:
         if future is None or future.done():
             return
         if not ok:
-            log.warning("robot request %d failed: %s", request_id, feedback.get("error", ""))
+            log.warning("robot request %d failed: %s", request_id, feedback.get("error") or "no reason given")
             reason = feedback.get("reason")
             if reason in ReasonCode._value2member_map_:
                 future.set_exception(RobotRequestError(ReasonCode(reason), str(feedback.get("error", ""))))
@@ -279,8 +284,10 @@ class RobotCommandServer:
                 self._reply(key, False, "cancelled by the robot")
             elif (error := future.exception()) is not None:
                 self._reply(key, False, f"{type(error).__name__}: {error}", failure_reason(future))
-            else:
-                self._reply(key, future.result() is True, "")
+            elif future.result() is True:
+                self._reply(key, True, "")
+            else:  # the robot refused or failed: say why when it tells (the simulator does)
+                self._reply(key, False, getattr(self._robot, "last_refusal", "") or "refused by the robot")
         self._running = still_running
 
     def _reply(self, key: tuple[str, int], ok: bool, error: str, reason: ReasonCode | None = None) -> None:

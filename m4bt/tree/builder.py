@@ -37,6 +37,7 @@ from m4bt.tree.grammar import (
     CompositeKind,
 )
 from m4bt.tree.model import LeafOverride, LeafRequest, LoadedTree, NodeInfo
+from m4bt.tree.names import skeleton
 from m4bt.tree.plugins import import_plugins
 from m4bt.tree.registry import BehaviourSpec, Registry, UnknownBehaviourError
 from m4bt.tree.script import BOOL, UNKNOWN, CompiledScript, ScriptError, compile_script
@@ -321,7 +322,7 @@ class Builder:
                     found=str(key),
                     suggestions=_suggest(key, TREE_FILE_KEYS),
                 )
-        self.import_file_plugins(data)
+        self.import_file_plugins(data, path.parent)
         source = _SourceFile(
             path=resolved,
             data=data,
@@ -332,7 +333,7 @@ class Builder:
         self.files[resolved] = source
         return source
 
-    def import_file_plugins(self, data: YamlMap) -> None:
+    def import_file_plugins(self, data: YamlMap, folder: Path) -> None:
         if "plugins" not in data:
             return
         modules = data["plugins"]
@@ -341,7 +342,7 @@ class Builder:
                 data.value_loc("plugins"), "'plugins' must be a list", expected="a list of module names"
             )
             return
-        plugin_errors = import_plugins(modules, [modules.item_loc(i) for i in range(len(modules))])
+        plugin_errors = import_plugins(modules, [modules.item_loc(i) for i in range(len(modules))], folder)
         self.errors.extend(plugin_errors)
         self.failed_plugins.extend(error.found for error in plugin_errors if error.found)
         self.plugins.extend(name for name in modules if isinstance(name, str) and name not in self.plugins)
@@ -792,6 +793,7 @@ class Builder:
         """Build sibling nodes with unique names; None if any failed."""
         names: list[str] = []
         explicit: dict[str, Location] = {}
+        seen_as: dict[str, str] = {}  # skeleton -> the name written first
         for item, loc in zip(items, locs, strict=True):
             kind = (
                 next((key for key in item if key in NODE_KINDS), None) if isinstance(item, YamlMap) else None
@@ -807,6 +809,16 @@ class Builder:
                         f"duplicate node name '{written}' (first at line {explicit[written].line})",
                         parent_path,
                         expected="names unique among siblings",
+                    )
+                elif seen_as.setdefault(skeleton(written), written) != written:
+                    first = seen_as[skeleton(written)]
+                    self.error(
+                        loc,
+                        f"node name {written!a} looks the same as its sibling {first!a} "
+                        f"(line {explicit[first].line}): they differ only by invisible or look-alike "
+                        "characters",
+                        parent_path,
+                        expected="sibling names that a reader can tell apart",
                     )
                 explicit.setdefault(written, loc)
                 names.append(written)

@@ -16,6 +16,7 @@ from typing import Any
 
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
 from m4bt.tree.loader import import_plugins, load_tree, placeholder_leaf, validate_file
+from m4bt.tree.names import escaped
 from m4bt.tree.registry import DEFAULT_REGISTRY
 from m4bt.tree.render import GRAPH_FORMATS, TEXT_FORMATS, RenderError, dot_tree, graphviz, text_tree
 from m4bt.tree.schema import tree_schema
@@ -104,7 +105,7 @@ def validate_main(argv: list[str]) -> int:
             failed += 1
             error_count += len(errors)
         elif not args.quiet:
-            print(f"{display_path(path)}: ok")
+            print(escaped(f"{display_path(path)}: ok"))
     if failed:
         print(f"{error_count} error(s) in {failed} of {len(args.files)} file(s)", file=sys.stderr)
         return EXIT_INVALID
@@ -120,12 +121,17 @@ def show_main(argv: list[str]) -> int:
     )
     parser.add_argument("file", type=Path, metavar="FILE", help="a tree file or a mission file")
     parser.add_argument("--format", choices=(*TEXT_FORMATS, *GRAPH_FORMATS), default="unicode")
-    parser.add_argument("--output", "-o", type=Path, help="write here instead of standard output")
+    parser.add_argument(
+        "--output",
+        "-o",
+        type=Path,
+        help="write here instead of standard output (png: default FILE's name with .png, in this folder)",
+    )
     parser.add_argument("--subtree", help="draw this subtree of the file instead of its root")
     parser.add_argument("--trees-root", type=Path, help="folder that includes may not leave")
     args = parser.parse_args(argv)
     if args.format == "png" and args.output is None:
-        parser.error("--format png needs --output FILE")
+        args.output = Path(args.file.stem + ".png")  # a binary image does not belong on a terminal
     try:
         tree_file, parameters, trees_root = (
             _mission_tree(args.file, args.trees_root)
@@ -153,6 +159,8 @@ def show_main(argv: list[str]) -> int:
         print(f"m4bt show: {error}", file=sys.stderr)
         return EXIT_INVALID
     _write(content, args.output)
+    if args.output is not None:
+        print(f"wrote {args.output}", file=sys.stderr)
     return EXIT_OK
 
 
@@ -182,7 +190,7 @@ def schema_main(argv: list[str]) -> int:
         action="append",
         default=[],
         metavar="MODULE",
-        help="also include this plugin's behaviours",
+        help="also include this plugin's behaviours (an installed plugin, or NAME.py in this folder)",
     )
     parser.add_argument(
         "--format",
@@ -192,7 +200,7 @@ def schema_main(argv: list[str]) -> int:
     )
     args = parser.parse_args(argv)
     importlib.import_module("m4bt.behaviours")
-    errors = import_plugins(args.plugin, Location("--plugin", 1, 1))
+    errors = import_plugins(args.plugin, Location("--plugin", 1, 1), Path.cwd())
     if errors:
         for error in errors:
             print(error, file=sys.stderr)
@@ -202,6 +210,8 @@ def schema_main(argv: list[str]) -> int:
         return EXIT_OK
     schema: dict[str, Any] = tree_schema(DEFAULT_REGISTRY)
     _write(json.dumps(schema, indent=2) + "\n", args.output)
+    if args.output is not None:
+        print(f"wrote {args.output} (JSON Schema draft 2020-12 of tree files)", file=sys.stderr)
     return EXIT_OK
 
 
