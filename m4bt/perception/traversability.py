@@ -339,19 +339,6 @@ def _window_sum(x: torch.Tensor, window: int, before: int) -> torch.Tensor:
     and left of each cell (zero outside), in float64 from a summed-area table; shape (H, W)."""
     rows, cols = x.shape
     after = window - 1 - before
-    if x.device.type == "cpu":
-        # numpy on CPU: the same float64 sums, without torch's per-operation cost on small maps
-        # (on a busy machine torch's pad and cumsum took milliseconds each here).
-        padded_np = np.pad(x.detach().to(torch.float64).numpy(), ((before, after), (before, after)))
-        table_np = np.zeros((padded_np.shape[0] + 1, padded_np.shape[1] + 1))
-        np.cumsum(padded_np, axis=0, out=table_np[1:, 1:])
-        np.cumsum(table_np[1:, 1:], axis=1, out=table_np[1:, 1:])
-        return torch.from_numpy(
-            table_np[window : window + rows, window : window + cols]
-            - table_np[:rows, window : window + cols]
-            - table_np[window : window + rows, :cols]
-            + table_np[:rows, :cols]
-        )
     padded = F.pad(x.to(torch.float64), (before, after, before, after))
     table = F.pad(padded.cumsum(0).cumsum(1), (1, 0, 1, 0))
     return (
