@@ -86,9 +86,7 @@ SIM_CONFIG = {
         "unknown_cost": 5,
         "lethal_cost": 81,
         "inflation_radius_m": 0.4,
-        "footprint_search": True,
     },
-    "modes": {"unknown_ground_cost": 0},
     "detectors": {"spin_duration_s": 3.0},
     "perception": {"traversability_period_s": 0.45, "torch_threads": 1},
 }

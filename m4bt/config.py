@@ -96,10 +96,10 @@ class ModeConfig:
     """Impassable: the maximum costmap value along the path exceeds this (0..100)."""
     unknown_ground_cost: int = -1
     """Cost (0..100) of unseen cells in the ground energy that the decision compares with flight;
-    -1: the planner's ``unknown_cost``, the plan's own energy (the thesis's rule). The simulated
-    missions use 0: unseen ground is judged as free floor, the least it can cost, so the robot
-    flies only when even that loses to flying; the planner still prefers seen ground, and what
-    the unseen ground turns out to be reaches the detectors (NO_PATH, STUCK)."""
+    -1: the planner's ``unknown_cost``, the plan's own energy (the thesis's rule, and the
+    simulated missions'). 0 judges unseen ground as free floor, the least it can cost, so the
+    robot flies only when even that loses to flying; the planner still prefers seen ground, and
+    what the unseen ground turns out to be reaches the detectors (NO_PATH, STUCK)."""
 
 
 @dataclass(frozen=True)
@@ -168,7 +168,8 @@ class PlannerConfig:
     """Plan with the robot's footprint (``m4bt.planning.footprint.FootprintSearch``): cells whose
     centre lies within the padded half-width (0.285 m) of the controller's obstacle estimate are
     impassable for the search, so that every path can be followed by a controller that checks
-    the rectangle (False: the thesis's point planner; the simulated missions use True)."""
+    the rectangle (False: the thesis's point planner, and the simulated missions': it closed the
+    Highbay's 1.1 m passage, docs/missions.md)."""
 
 
 @dataclass(frozen=True)

@@ -23,8 +23,7 @@ config:
   executive: {tick_rate_hz: 20.0}
   costmap: {initial_cost: -1, warmup_updates: 6}
   elevation_map: {time_variance_m2_per_s: 0.0, robot_ground_radius_m: 0.4}
-  planner: {unknown_cost: 5, lethal_cost: 81, inflation_radius_m: 0.4, footprint_search: true}
-  modes: {unknown_ground_cost: 0}
+  planner: {unknown_cost: 5, lethal_cost: 81, inflation_radius_m: 0.4}
   detectors: {spin_duration_s: 3.0}
   perception: {traversability_period_s: 0.45, torch_threads: 1}
 time_limit_s: 150
