@@ -200,10 +200,10 @@ class ControllerConfig:
     rotate_to_heading_lookahead_m: float = 0.5
     """The path's direction for the rotation shim: towards the path point this far along the path
     from the point nearest to the robot (Nav2's forward_sampling_distance)."""
-    slowdown_distance_m: float = 0.4
+    slowdown_distance_m: float = 0.3
     """Within this distance of the obstacle estimate (footprint to obstacle), the highest speed
     falls in proportion to the distance ..."""
-    slowdown_min_speed_mps: float = 0.08
+    slowdown_min_speed_mps: float = 0.15
     """... but not below this speed."""
     backup_speed_mps: float = 0.1
     """Speed of a short reverse when no forward arc and no rotation on the spot is safe."""
