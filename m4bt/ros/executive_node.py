@@ -5,8 +5,9 @@ Loads a mission (the same files as ``m4bt run``), builds its services over ROS
 :class:`~m4bt.executive.Executive`, one tick each time the tick timer fires, in the node's
 SingleThreadedExecutor. It starts with the mission's goals (unless ``--wait-for-goal``), then
 takes goals from ``/goal_pose`` (``geometry_msgs/PoseStamped``, RViz's 2D Goal Pose): a goal
-that arrives while a mission runs preempts it (the run ends CANCELED, the robot stops, a new
-run starts toward the new goal).
+that arrives while a mission runs preempts it, unless it repeats the single goal being run
+(within ``SAME_GOAL_M``: a second click or a resend is not a new goal). The preempted run ends
+CANCELED, the robot stops, and a new run starts toward the new goal.
 
 Publishes ``/cmd_vel`` (the controller), ``/m4bt/path``, ``/m4bt/mode`` (JSON: the robot's
 mode, the tree's decision and its reason), ``/m4bt/tree`` (JSON: every node's status after
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 import threading
 from collections.abc import Callable
@@ -62,6 +64,10 @@ SWITCH_REASON_KEY = "/switch_reason"
 EXIT_SUCCEEDED, EXIT_MISSION_DID_NOT_SUCCEED, EXIT_BAD_MISSION = 0, 1, 2
 
 
+SAME_GOAL_M = 0.01
+"""A goal on /goal_pose this close (m) to the single goal being run repeats it: it does not preempt."""
+
+
 class ExecutiveNode:
     """Runs missions on a :class:`RosBackend` and publishes what the tree does (see the module docstring)."""
 
@@ -86,6 +92,7 @@ class ExecutiveNode:
         self.runs = 0
         self.results: list[MissionResult] = []
         self._executive: Executive | None = None
+        self._running_goals: tuple[Point2D, ...] | None = None
         self._runner: TreeRunner | None = None
         self._mode_state: dict[str, Any] | None = None
 
@@ -100,7 +107,12 @@ class ExecutiveNode:
         pose = pose_stamped_to_pose2d(msg, self.goal_drops, self.backend.config.ros.quaternion_norm_tolerance)
         if pose is None:
             return
-        self.pending_goals = ((pose.x, pose.y),)
+        goal = (pose.x, pose.y)
+        running = self._running_goals
+        repeated = running is not None and len(running) == 1 and math.dist(running[0], goal) <= SAME_GOAL_M
+        if self._executive is not None and repeated:
+            return  # the goal being run, sent again (a second click, a resend): no preemption
+        self.pending_goals = (goal,)
         if self._executive is not None:
             self._executive.cancel()
 
@@ -132,6 +144,7 @@ class ExecutiveNode:
             observers=[*(logs.observers if logs is not None else []), *self._watchers.observers],
         )
         self._executive, self._runner = executive, runner
+        self._running_goals = goals
         self.runs += 1
         energy_before_j = backend.robot.measured_flight_energy_j()
         backend.restart_ticking()
