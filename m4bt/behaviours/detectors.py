@@ -192,15 +192,9 @@ class PathProgress:
         """The total after the robot moved to ``xy`` (metres, map frame) with ``path`` (K, 2) current."""
         here = np.array(xy, dtype=np.float64)
         if self._last_xy is not None and path is not None and len(path) >= 2:
-            self.moved_m += _arc_position(path, here) - _arc_position(path, self._last_xy)
+            self.moved_m += geometry.arc_position_m(path, here) - geometry.arc_position_m(path, self._last_xy)
         self._last_xy = here
         return self.moved_m
-
-
-def _arc_position(path: npt.NDArray[np.float64], xy: npt.NDArray[np.float64]) -> float:
-    """Arc length (m) along ``path`` of the point nearest to ``xy``."""
-    segment, closest, _ = geometry.closest_point(path, xy)
-    return float(geometry.arc_lengths(path)[segment] + np.hypot(*(closest - path[segment])))
 
 
 class RetryLoopMonitor(_Monitor):

@@ -28,10 +28,14 @@ def closest_point(
     return best + first_segment, closest[best], float(distance[best])
 
 
+def arc_position_m(points: npt.NDArray[np.float64], query: npt.NDArray[np.float64]) -> float:
+    """Arc length (m) along the polyline ``points`` (K >= 2, 2) of its point nearest to ``query``."""
+    segment, closest, _ = closest_point(points, query)
+    return float(arc_lengths(points)[segment] + np.hypot(*(closest - points[segment])))
+
+
 def length_left_m(points: npt.NDArray[np.float64], query: npt.NDArray[np.float64]) -> float:
     """Length (m) of the polyline ``points`` (K >= 1, 2) from the point nearest to ``query`` to its end."""
     if len(points) < 2:
         return 0.0
-    segment, closest, _ = closest_point(points, query)
-    arcs = arc_lengths(points)
-    return float(arcs[-1] - arcs[segment] - np.hypot(*(closest - points[segment])))
+    return float(arc_lengths(points)[-1]) - arc_position_m(points, query)
