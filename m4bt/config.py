@@ -740,6 +740,10 @@ class RosConfig:
     robot_request_retry_s: float = 1.0
     """A transform or flight request without feedback is sent again after this (DDS discovery is not
     symmetric: the first copy can be lost); the robot side carries each request out once."""
+    robot_discovery_timeout_s: float = 5.0
+    """A request made while no robot node listens on ``/m4bt/robot/command`` (not started, or not
+    yet discovered) waits this long (clock seconds) for one; then it fails, and the leaf reports
+    TRANSFORM_TIMEOUT or FLIGHT_FAILED. Shorter than ``morphology.transform_timeout_s``."""
     flight_status_period_s: float = 0.5
     """How often ``m4bt ros flight`` publishes its status (``/m4bt/flight/status``, JSON)."""
     flight_status_timeout_s: float = 3.0

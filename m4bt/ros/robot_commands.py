@@ -25,10 +25,11 @@ for ``ros.flight_status_timeout_s`` fails with FLIGHT_LINK_LOST (the node died i
 autopilot's own failsafe lands).
 
 :class:`RobotCommandClient` is the executive's side, :class:`RobotCommandServer` the robot's
-(``m4bt ros sim`` serves it with the simulated robot). A request with no server listening
-fails at once (the future resolves False, so the leaf reports TRANSFORM_TIMEOUT or
-FLIGHT_FAILED at its next tick). A cancelled future is not passed on: the robot side finishes
-what it started.
+(``m4bt ros sim`` serves it with the simulated robot). A request made while no server
+listens (not started, or not yet discovered: the executive and the robot nodes start
+together) waits up to ``ros.robot_discovery_timeout_s`` for one, then fails (the future
+resolves False, so the leaf reports TRANSFORM_TIMEOUT or FLIGHT_FAILED at its next tick).
+A cancelled future is not passed on: the robot side finishes what it started.
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ ACTIONS = ("transform", "fly_to")
 ANSWERS_KEPT = 256
 """Feedback of this many finished requests is kept by a server, to answer their repeats."""
 COMMAND_PERIOD_S = 0.02
+DISCOVERY_CHECK_PERIOD_S = 0.05
+"""How often a client looks for a robot to send the requests made before one listened (s)."""
 """How often a robot-side node publishes the feedback of finished requests (``RobotCommandServer.poll``)."""
 
 
@@ -104,10 +107,14 @@ class RobotCommandClient:
         self._flight_timeout_ns = round(config.flight_status_timeout_s * 1e9)
         node.create_timer(config.flight_status_period_s, self._check_flight_node)
         node.create_timer(config.robot_request_retry_s, self._send_again)
+        node.create_timer(DISCOVERY_CHECK_PERIOD_S, self._send_undelivered)
+        self._discovery_timeout_ns = round(config.robot_discovery_timeout_s * 1e9)
         self._token = uuid.uuid4().hex
         self._lock = threading.Lock()
         self._pending: dict[int, Future[bool]] = {}
         self._requests: dict[int, str] = {}
+        self._undelivered: dict[int, int] = {}
+        """Requests made while no robot listened, not yet published: id -> clock time made (ns)."""
         self._flights: set[int] = set()
         self._flight_status_ns: int | None = None
         self._next_id = 1
@@ -157,6 +164,7 @@ class RobotCommandClient:
             ]
             for request_id in self._flights:
                 self._requests.pop(request_id, None)
+                self._undelivered.pop(request_id, None)
             self._flights.clear()
         for future in lost:
             if not future.done():
@@ -171,10 +179,7 @@ class RobotCommandClient:
     def _request(self, body: dict[str, Any]) -> Future[bool]:
         future: Future[bool] = Future()
         future.set_running_or_notify_cancel()
-        if self._publisher.get_subscription_count() == 0:
-            log.error("no robot listens on %s: %s refused", topics.ROBOT_COMMAND, body["action"])
-            future.set_result(False)
-            return future
+        listened = self._publisher.get_subscription_count() > 0
         with self._lock:
             request_id = self._next_id
             self._next_id += 1
@@ -183,13 +188,56 @@ class RobotCommandClient:
                 self._flights.add(request_id)
             text = json.dumps({"id": request_id, "client": self._token, **body})
             self._requests[request_id] = text
-        self._publisher.publish(String(data=text))
+            if not listened:
+                self._undelivered[request_id] = self._clock.now().nanoseconds
+        if listened:
+            self._publisher.publish(String(data=text))
+        else:
+            log.info("no robot listens on %s yet: the %s waits for one", topics.ROBOT_COMMAND, body["action"])
         return future
+
+    def _send_undelivered(self) -> None:
+        """Publish the requests made before any robot listened, or fail those that waited too long."""
+        if not self._undelivered:
+            return
+        listened = self._publisher.get_subscription_count() > 0
+        now_ns = self._clock.now().nanoseconds
+        with self._lock:
+            if listened:
+                ready = [self._requests[i] for i in self._undelivered if i in self._requests]
+                expired = []
+                self._undelivered.clear()
+            else:
+                ready = []
+                expired = [
+                    i
+                    for i, made_ns in self._undelivered.items()
+                    if now_ns - made_ns > self._discovery_timeout_ns
+                ]
+                for request_id in expired:
+                    del self._undelivered[request_id]
+                    self._requests.pop(request_id, None)
+                    self._flights.discard(request_id)
+            failed = [self._pending.pop(i) for i in expired if i in self._pending]
+        for text in ready:
+            self._publisher.publish(String(data=text))
+        for future in failed:
+            log.error(
+                "no robot listened on %s within %.1f s: request refused",
+                topics.ROBOT_COMMAND,
+                self._discovery_timeout_ns * 1e-9,
+            )
+            if not future.done():
+                future.set_result(False)
 
     def _send_again(self) -> None:
         """Send every request still without feedback again (the server answers a repeat once)."""
         with self._lock:
-            waiting = [self._requests[i] for i, future in self._pending.items() if not future.done()]
+            waiting = [
+                self._requests[i]
+                for i, future in self._pending.items()
+                if not future.done() and i not in self._undelivered
+            ]
         for text in waiting:
             self._publisher.publish(String(data=text))
 

@@ -6,6 +6,7 @@ import math
 import subprocess
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -155,8 +156,15 @@ def test_transforms_and_flights_go_to_the_robot_and_malformed_requests_are_count
     sim_clock = ManualClock()
     sim = SimRobot(load_world(MISSIONS / "system_world.yaml", config), sim_clock, config)
     with RosRuntime("test_executive_side") as executive, RosRuntime("test_robot_server") as robot_side:
+        impatient_config = replace(config.ros, robot_discovery_timeout_s=0.3)
+        impatient = RobotCommandClient(executive.node, impatient_config)
+        refused = impatient.transform(Mode.AERIAL)
+        assert not refused.done()  # it waits for a robot to appear
+        wait_for(refused.done, TIMEOUT_S, "the request with nobody serving it to fail")
+        assert refused.result() is False
+        # A request made before the robot's node is discovered waits for it and is carried out.
         client = RobotCommandClient(executive.node, config.ros)
-        assert client.transform(Mode.AERIAL).result(timeout=0) is False  # nobody serves it yet
+        transform = client.transform(Mode.AERIAL)
         server = RobotCommandServer(robot_side.node, config.ros, sim)
         junk = executive.node.create_publisher(String, topics.ROBOT_COMMAND, state_qos(config.ros))
         wait_for(lambda: junk.get_subscription_count() > 0, TIMEOUT_S, "the robot's command subscription")
@@ -165,7 +173,6 @@ def test_transforms_and_flights_go_to_the_robot_and_malformed_requests_are_count
         wait_for(lambda: server.malformed_commands == 2, TIMEOUT_S, "the malformed commands counted")
         # The robot's side steps the simulation (12x real time) and answers, in its own thread.
         robot_side.node.create_timer(0.02, lambda: (sim.step(0.25), server.poll()))
-        transform = client.transform(Mode.AERIAL)
         wait_for(transform.done, TIMEOUT_S, "the transform")
         assert transform.result(timeout=0) is True and client.mode() is Mode.AERIAL
         flight = client.fly_to(50.0, 50.0)  # outside the world: the robot refuses
