@@ -85,15 +85,22 @@ class ModeConfig:
     """Ground-versus-aerial decision (thesis, Multimodal decision).
 
     [!] The thesis's C_ground = sum d * c / 2 is not an energy. Both sides are compared in
-    joules: C_ground is the energy of the remaining ground path (``PlanResult.energy_j``, the
-    line integral of the ground energy per metre of :class:`EnergyConfig`), C_aerial the
-    direct hop d * P_f / v_f + 2 * C_t (``docs/planning.md``).
+    joules: C_ground is the drive energy of the remaining ground path (its length at
+    C_d = P_d / v_d, plus ``terrain_energy_weight`` on costly cells), C_aerial the direct hop
+    d * P_f / v_f + 2 * C_t (``docs/planning.md``).
     """
 
     hysteresis_gamma: float = 0.8
     """Back to ground only when C_ground < gamma * C_aerial."""
     impassable_cost: int = 80
     """Impassable: the maximum costmap value along the path exceeds this (0..100)."""
+    terrain_energy_weight: float | None = 1.0
+    """w_e, dimensionless: the decision's ground energy per metre is C_d * (1 + w_e * C / 100), so
+    a metre of the dearest passable ground costs (1 + w_e) times the drive energy of free floor
+    (slip, climbing). The planner's w_t (``energy.terrain_weight``, 20) is a preference for smooth
+    ground, which buys the thesis's terrain-cost cut with a longer path; counted as energy it
+    prices a route past clutter above a flight. None: the decision compares the plan's own
+    objective (w_t), the thesis's rule."""
     unknown_ground_cost: int = -1
     """Cost (0..100) of unseen cells in the ground energy that the decision compares with flight;
     -1: the planner's ``unknown_cost``, the plan's own energy (the thesis's rule, and the

@@ -1,10 +1,12 @@
 """Ground-versus-aerial mode selection (thesis, Multimodal decision).
 
-Both costs are energies in joules (``m4bt.planning.energy``): the ground cost is the energy of
-the planned ground path (``PlanResult.energy_j``), the aerial cost that of the direct hop,
-d * P_f / v_f + 2 * C_t. With hysteresis gamma: in ground mode, go aerial when aerial <
-ground; in aerial mode, go back to ground only when ground < gamma * aerial. The impassable
-check fires when the highest cost along the path exceeds ``ModeConfig.impassable_cost``
+Both costs are energies in joules (``m4bt.planning.energy``): the ground cost is the drive
+energy of the planned ground path, C_d * (1 + w_e * C / 100) per metre with
+``ModeConfig.terrain_energy_weight`` w_e (the planner's own objective weighs terrain by w_t, a
+preference rather than an energy; None compares that objective, the thesis's rule), the aerial
+cost that of the direct hop, d * P_f / v_f + 2 * C_t. With hysteresis gamma: in ground mode,
+go aerial when aerial < ground; in aerial mode, go back to ground only when ground < gamma *
+aerial. The impassable check fires when the highest cost along the path exceeds ``ModeConfig.impassable_cost``
 (optionally read on the costmap past the path's first metres, see :meth:`ModeSelector.impassable`).
 The tree's AerialCheaper and Impassable conditions call this service. With
 ``ModeConfig.unknown_ground_cost`` >= 0 the ground side counts unseen cells at that cost
@@ -13,6 +15,7 @@ The tree's AerialCheaper and Impassable conditions call this service. With
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -50,16 +53,29 @@ class ModeSelector:
         return not ground_energy_j < self._modes.hysteresis_gamma * aerial_energy_j
 
     def ground_energy_j(self, plan: PlanResult, grid: CostGrid | None = None) -> float:
-        """The ground energy (J) that the decision compares with flight: the plan's own, or with
-        ``modes.unknown_ground_cost`` >= 0 and the costmap it was planned on, its path measured
-        again with unseen cells at that cost. +inf for a plan without a path."""
+        """The ground energy (J) that the decision compares with flight; +inf for a plan without a path.
+
+        The path's drive energy with ``modes.terrain_energy_weight`` (None: the plan's own
+        objective). With the costmap it was planned on and ``modes.unknown_ground_cost`` >= 0,
+        the path is measured again on it with unseen cells at that cost; otherwise the terrain
+        share of the plan's objective is rescaled from w_t to w_e.
+        """
         if not plan.found:
             return math.inf
+        weight = self._modes.terrain_energy_weight
         unknown_cost = self._modes.unknown_ground_cost
-        if grid is None or unknown_cost < 0 or len(plan.waypoints) < 2:
+        if grid is not None and unknown_cost >= 0 and len(plan.waypoints) >= 2:
+            judge = PlannerConfig(lethal_cost=100, unknown_cost=unknown_cost)
+            energy = (
+                self._energy if weight is None else dataclasses.replace(self._energy, terrain_weight=weight)
+            )
+            return energy_model.path_metrics(grid, plan.waypoints, energy, judge).energy_j
+        if weight is None:
             return plan.energy_j
-        judge = PlannerConfig(lethal_cost=100, unknown_cost=unknown_cost)
-        return energy_model.path_metrics(grid, plan.waypoints, self._energy, judge).energy_j
+        flat_j = energy_model.drive_energy_per_m(self._energy) * plan.length_m
+        planner_weight = self._energy.terrain_weight
+        terrain_j = (plan.energy_j - flat_j) * weight / planner_weight if planner_weight > 0 else 0.0
+        return flat_j + terrain_j
 
     def impassable(self, plan: PlanResult, grid: CostGrid | None = None, skip_m: float = 0.0) -> bool:
         """True when ``plan`` found a path whose highest cell cost exceeds ``impassable_cost``.

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from m4bt.config import EnergyConfig, ModeConfig
+from m4bt.planning.energy import path_metrics as energy_path_metrics
 from m4bt.planning.modes import ModeSelector
 from m4bt.types import CostGrid, Mode, PlanResult, ReasonCode
 
@@ -77,15 +78,32 @@ def test_impassable_ahead_leaves_out_the_ground_under_the_robot() -> None:
 
 def test_the_decision_can_judge_unseen_ground_as_free_floor() -> None:
     """With modes.unknown_ground_cost 0 the ground side of the decision counts unseen cells as
-    free floor (150 J/m), the least they can cost; -1 keeps the plan's own energy (the thesis)."""
+    free floor (150 J/m), the least they can cost; -1 keeps the plan's own cells."""
     data = np.full((10, 60), -1, dtype=np.int8)
     data[:, :10] = 20  # 1 m of seen ground at cost 20, then 5 m unseen
     grid = CostGrid(data, 0.1, 0.0, 0.0)
-    plan = PlanResult(ReasonCode.NONE, np.array([[0.05, 0.5], [5.95, 0.5]]), energy_j=1234.0)
-    assert SELECTOR.ground_energy_j(plan, grid) == 1234.0
+    plan = PlanResult(ReasonCode.NONE, np.array([[0.05, 0.5], [5.95, 0.5]]), length_m=5.9, energy_j=1234.0)
+    thesis = ModeSelector(dataclasses.replace(ModeConfig(), terrain_energy_weight=None), EnergyConfig())
+    assert thesis.ground_energy_j(plan, grid) == 1234.0
     optimistic = ModeSelector(dataclasses.replace(ModeConfig(), unknown_ground_cost=0), EnergyConfig())
     per_m = 150.0
-    expected = per_m * 0.95 * (1 + 20 * 0.2) + per_m * (5.9 - 0.95)
+    expected = per_m * 0.95 * (1 + 1.0 * 0.2) + per_m * (5.9 - 0.95)
     assert optimistic.ground_energy_j(plan, grid) == pytest.approx(expected, rel=0.03)
-    assert optimistic.ground_energy_j(plan) == 1234.0  # without its costmap: the plan's own
     assert math.isinf(optimistic.ground_energy_j(PlanResult(ReasonCode.NO_PATH, np.zeros((0, 2))), grid))
+
+
+def test_the_decision_counts_terrain_as_drive_energy_not_as_the_planners_preference() -> None:
+    """The plan's objective weighs terrain by w_t (20); the decision rescales that share to w_e
+    (modes.terrain_energy_weight, 1): 10 m at cost 50 is 150 * 10 * (1 + 0.5) J, not 150 * 10 * 11."""
+    grid = CostGrid(np.full((10, 110), 50, dtype=np.int8), 0.1, 0.0, 0.0)
+    waypoints = np.array([[0.05, 0.5], [10.05, 0.5]])
+    plan_energy = EnergyConfig()
+    metrics = energy_path_metrics(grid, waypoints, plan_energy)
+    assert metrics.energy_j == pytest.approx(150.0 * 10 * 11, rel=1e-6)
+    plan = PlanResult(ReasonCode.NONE, waypoints, length_m=metrics.length_m, energy_j=metrics.energy_j)
+    assert SELECTOR.ground_energy_j(plan) == pytest.approx(150.0 * 10 * 1.5, rel=1e-6)
+    assert SELECTOR.ground_energy_j(plan, grid) == pytest.approx(150.0 * 10 * 1.5, rel=1e-6)
+    aerial = SELECTOR.aerial_energy_j((0.05, 0.5), (10.05, 0.5))  # 4,600 J
+    assert not SELECTOR.prefer_aerial(Mode.GROUND, SELECTOR.ground_energy_j(plan), aerial)
+    thesis = ModeSelector(dataclasses.replace(ModeConfig(), terrain_energy_weight=None), plan_energy)
+    assert thesis.prefer_aerial(Mode.GROUND, thesis.ground_energy_j(plan), aerial)
