@@ -513,7 +513,7 @@ class _LocalWindow:
             window[r_lo - self.row0 : r_hi - self.row0, c_lo - self.col0 : c_hi - self.col0] = codes
         self.cost = table[window]
         self._grid = grid
-        obstacle = obstacle_mask(self.cost < 0, res, label_radius)
+        obstacle = obstacle_mask(self.cost < 0, res, label_radius, window == UNKNOWN_CODE)
         rows_o, cols_o = np.nonzero(obstacle)
         self.obstacles_xy = np.stack(
             [

@@ -10,7 +10,9 @@ twice, and checking the centre alone misses the rectangle's corners (0.371 m fro
 against the disc's 0.285 m).
 
 So the check runs against an **obstacle estimate** (:func:`obstacle_mask`): the lethal cells
-whose whole disc of radius ``label_radius_m - resolution / 2`` is lethal (a binary erosion).
+whose whole disc of radius ``label_radius_m - resolution / 2`` is lethal or unseen (a binary
+erosion; unseen cells count, so a band whose obstacle side is unmapped is eroded from its seen
+edge and not kept whole, which would count the label radius twice).
 Half a cell less than the label radius keeps the estimate on the safe side of the max-pooling
 that builds the 0.1 m costmap from the 0.04 m map. Lethal cells that no such core explains (a thin
 line, a geofence, a costmap from another source) are obstacles themselves, so the estimate never
@@ -85,24 +87,31 @@ class Footprint:
 
 
 def obstacle_mask(
-    lethal: npt.NDArray[np.bool_], resolution_m: float, label_radius: float
+    lethal: npt.NDArray[np.bool_],
+    resolution_m: float,
+    label_radius: float,
+    unknown: npt.NDArray[np.bool_] | None = None,
 ) -> npt.NDArray[np.bool_]:
     """The obstacle estimate of a lethal mask (cells beyond the mask's edge count as lethal).
 
     The core: the cells whose disc of radius ``label_radius - resolution_m / 2`` lies inside
-    ``lethal``. A lethal cell farther than ``label_radius`` from every core cell is not the band
-    round an obstacle but an obstacle of its own (a thin line, a speck, a costmap that is not the
-    labels' kind, such as a geofence): it stays in the estimate, so that nothing lethal is ever
-    dropped unexplained. ``lethal`` itself when the core's radius is under a cell.
+    ``lethal``, or inside ``lethal`` and ``unknown`` together: a band whose far side is unseen
+    (a wall seen from the room, with nothing mapped behind it) is eroded from its seen edge
+    only, instead of being kept whole. The estimate holds lethal cells only. A lethal cell
+    farther than ``label_radius`` from every core cell is not the band round an obstacle but an
+    obstacle of its own (a thin line, a speck, a costmap that is not the labels' kind, such as a
+    geofence): it stays in the estimate, so that nothing lethal is ever dropped unexplained.
+    ``lethal`` itself when the core's radius is under a cell.
     """
     core_radius_cells = (label_radius - resolution_m / 2.0) / resolution_m
     if math.floor(core_radius_cells + 1e-9) < 1:
         return lethal
+    solid = lethal if unknown is None else lethal | unknown
     core: npt.NDArray[np.bool_] = ndimage.binary_erosion(
-        lethal, structure=_disc(core_radius_cells), border_value=1
+        solid, structure=_disc(core_radius_cells), border_value=1
     )
     explained = ndimage.binary_dilation(core, structure=_disc(label_radius / resolution_m))
-    result: npt.NDArray[np.bool_] = core | (lethal & ~explained)
+    result: npt.NDArray[np.bool_] = (core & lethal) | (lethal & ~explained)
     return result
 
 
@@ -134,6 +143,7 @@ class FootprintSearch:
         data = np.asarray(grid.data)
         res = grid.resolution_m
         lethal = (data >= self.lethal_cost) & (data <= 100)
+        unknown = data == -1
         rows, cols = np.nonzero(lethal)
         if len(rows) == 0:
             return grid
@@ -141,7 +151,7 @@ class FootprintSearch:
         margin = math.ceil((self.label_radius_m + reach_m) / res) + 2
         r0, r1 = max(int(rows.min()) - margin, 0), min(int(rows.max()) + margin + 1, data.shape[0])
         c0, c1 = max(int(cols.min()) - margin, 0), min(int(cols.max()) + margin + 1, data.shape[1])
-        obstacles = obstacle_mask(lethal[r0:r1, c0:c1], res, self.label_radius_m)
+        obstacles = obstacle_mask(lethal[r0:r1, c0:c1], res, self.label_radius_m, unknown[r0:r1, c0:c1])
         near = ndimage.binary_dilation(obstacles, structure=_disc(reach_m / res))
         centre_x = grid.origin_x_m + (np.arange(c0, c1) + 0.5) * res
         centre_y = grid.origin_y_m + (np.arange(r0, r1) + 0.5) * res

@@ -45,6 +45,25 @@ def test_the_obstacle_estimate_of_a_band_is_its_core_and_thin_lines_stay() -> No
     assert not (estimate & ~lethal).any()  # never more than the lethal cells
 
 
+def test_a_band_whose_far_side_is_unseen_is_eroded_from_its_seen_edge() -> None:
+    """A wall seen from the room: a lethal band 0.4 m thick (the wall and the labels' disc) with
+    nothing mapped behind it. Unseen cells count towards the core, so the estimate starts 0.2 m
+    in from the band's seen edge; without them the whole band would stay (no disc fits in it),
+    counting the label radius twice and closing a passage beside it."""
+    lethal = np.zeros((30, 30), dtype=bool)
+    unknown = np.zeros((30, 30), dtype=bool)
+    unknown[:6, :] = True  # behind the wall
+    lethal[6:10, :] = True  # the band, seen edge at row 10
+    radius = label_radius_m(CONFIG)
+    assert obstacle_mask(lethal, RES, radius)[6:10, 5:25].all()  # kept whole
+    estimate = obstacle_mask(lethal, RES, radius, unknown)
+    assert estimate[6:8, 5:25].all() and not estimate[8:10, :].any()
+    assert not (estimate & ~lethal).any()  # unseen cells are never obstacles themselves
+    line = np.zeros((30, 30), dtype=bool)
+    line[15, 5:25] = True  # a bare line in the open stays, unseen ground beside it or not
+    assert obstacle_mask(line, RES, radius, unknown)[15, 5:25].all()
+
+
 def wall_with_gap(gap_m: float, thickness_cells: int = 6) -> CostGrid:
     """A lethal band across x from 2.0 m (a C-space band round a thin wall, or with one cell a
     bare line of another costmap's kind), with a gap in it centred at y = 2.0."""
