@@ -155,6 +155,14 @@ class PlannerConfig:
     exactly. False runs a fresh A* every time."""
     replan_hysteresis: float = 0.05
     """Keep the current path unless a new one is cheaper by more than this fraction."""
+    replan_reversal_hysteresis: float = 0.25
+    """The same, for a new path that leaves the robot more than 90 degrees away from the kept one
+    (measured over their first ``replan_heading_distance_m``): turning round costs the way back,
+    and between two near-equal detours on either side of an obstacle, costs that flicker by a few
+    per cent as the map is refined made the robot swing from one to the other until its progress
+    check aborted. A path that is blocked is still dropped at once."""
+    replan_heading_distance_m: float = 0.5
+    """Length (m) of the start of a path over which its direction away from the robot is taken."""
     goal_snap_radius_m: float = 0.0
     """Snap a lethal goal to the nearest free cell within this radius (0 disables)."""
     prune_path: bool = True
@@ -245,6 +253,11 @@ class ControllerConfig:
     """Progress checker: the robot must move this far ... (Nav2 required_movement_radius)."""
     progress_timeout_s: float = 10.0
     """... within this time, else ABORTED with CONTROLLER_ABORTED (Nav2 movement_time_allowance)."""
+    progress_angle_rad: float = 0.5
+    """... or turn this far (Nav2's PoseProgressChecker required_movement_angle): turning round on
+    the spot onto a new route is progress. With translation alone, a robot whose path was replaced
+    twice by routes on the other side of an obstacle (each turn taking 3 s) was aborted while it
+    drove off along the third."""
 
 
 @dataclass(frozen=True)

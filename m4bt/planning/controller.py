@@ -163,7 +163,7 @@ class LocalController:
 
     def reset(self) -> None:
         """Forget the progress checker's reference, the progress along the last path and the reverse."""
-        self._progress_xy: tuple[float, float] | None = None
+        self._progress_pose: Pose2D | None = None
         self._progress_since_s = 0.0
         self._path: npt.NDArray[np.float64] | None = None
         self._path_segment = 0
@@ -395,12 +395,16 @@ class LocalController:
     # ----------------------------------------------------------------- the arcs
 
     def _progressing(self, pose: Pose2D, now_s: float) -> bool:
-        """Progress checker: False once the robot has stayed within the radius for too long."""
+        """Progress checker: False once the robot has stayed within the radius, and within the
+        angle of its heading, for too long."""
+        reference = self._progress_pose
         moved = (
-            self._progress_xy is None or pose.distance_to(*self._progress_xy) > self._config.progress_radius_m
+            reference is None
+            or pose.distance_to(reference.x, reference.y) > self._config.progress_radius_m
+            or abs(math.remainder(pose.yaw - reference.yaw, math.tau)) > self._config.progress_angle_rad
         )
         if moved or now_s < self._progress_since_s:
-            self._progress_xy = (pose.x, pose.y)
+            self._progress_pose = pose
             self._progress_since_s = now_s
             self._reversed_m = 0.0
             return True

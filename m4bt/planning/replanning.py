@@ -3,7 +3,9 @@
 The ComputeGroundPath leaf plans at ``PlannerConfig.replan_rate_hz``. Costs change a little
 with every costmap update, and two routes of almost equal energy would make the path flap
 between them. :class:`PathKeeper` keeps the current path while it is still valid and not worse
-than the new one by more than ``PlannerConfig.replan_hysteresis``.
+than the new one by more than ``PlannerConfig.replan_hysteresis``, or by more than
+``replan_reversal_hysteresis`` when the new path would turn the robot round (it leaves in a
+direction more than 90 degrees from the kept one's).
 """
 
 from __future__ import annotations
@@ -25,14 +27,16 @@ class PathKeeper:
     ``choose`` returns ``new`` when there is no current path, when the current one is blocked
     on ``grid``, leads elsewhere, or the robot has left it by more than
     ``replan_max_deviation_m``, or when ``new`` is cheaper than the rest of the current path
-    by more than the hysteresis fraction. Otherwise it returns the rest of the current path
+    by more than the hysteresis fraction (the reversal one when the two leave the robot in
+    directions more than 90 degrees apart). Otherwise it returns the rest of the current path
     from the robot on, measured on ``grid``. When ``new`` failed (NO_PATH, TIMEOUT, ...), a
     current path that is still valid is kept.
     """
 
     def __init__(self, planner: PlannerConfig, energy: EnergyConfig) -> None:
-        if not planner.replan_hysteresis >= 0:
-            raise ValueError(f"planner.replan_hysteresis must be >= 0, found {planner.replan_hysteresis}")
+        for name in ("replan_hysteresis", "replan_reversal_hysteresis"):
+            if not getattr(planner, name) >= 0:
+                raise ValueError(f"planner.{name} must be >= 0, found {getattr(planner, name)}")
         self._planner = planner
         self._energy = energy
 
@@ -50,7 +54,12 @@ class PathKeeper:
         if rest is None:
             return new
         metrics = path_metrics(grid, rest, self._energy, self._planner)
-        if metrics.blocked or metrics.energy_j > new.energy_j * (1.0 + self._planner.replan_hysteresis):
+        reach_m = self._planner.replan_heading_distance_m
+        turning_round = _direction(rest, reach_m) @ _direction(new.waypoints, reach_m) < 0.0
+        hysteresis = (
+            self._planner.replan_reversal_hysteresis if turning_round else self._planner.replan_hysteresis
+        )
+        if metrics.blocked or metrics.energy_j > new.energy_j * (1.0 + hysteresis):
             return new
         cells = current.cells
         if len(cells) > 0:
@@ -75,6 +84,16 @@ class PathKeeper:
             rest.append(closest)
         rest.extend(p for p in waypoints[segment + 1 :] if math.dist(p, rest[-1]) > 0.0)
         return np.array(rest, dtype=np.float64)
+
+
+def _direction(waypoints: npt.NDArray[np.float64], reach_m: float) -> npt.NDArray[np.float64]:
+    """Unit vector from a path's start to its point ``reach_m`` along (zero for a path of no length)."""
+    arcs = geometry.arc_lengths(waypoints)
+    along = min(reach_m, float(arcs[-1]))
+    point = np.array([np.interp(along, arcs, waypoints[:, 0]), np.interp(along, arcs, waypoints[:, 1])])
+    offset = point - waypoints[0]
+    norm = float(np.hypot(*offset))
+    return offset / norm if norm > 0.0 else np.zeros(2)
 
 
 def _kept(

@@ -230,6 +230,26 @@ def test_progress_checker_aborts_when_the_robot_does_not_move() -> None:
     assert fresh.status is ControlStatus.RUNNING
 
 
+def test_turning_on_the_spot_counts_as_progress() -> None:
+    """Like Nav2's pose progress checker: a turn of more than progress_angle_rad restarts the
+    window, so a robot turning round onto a new route is not aborted; a smaller one does not."""
+    controller = LocalController(CONTROLLER, DRIVE)
+    grid = open_floor()
+    path = np.array([[0.0, 0.0], [3.0, 0.0]])
+    still = Twist2D(0.0, 0.0)
+    timeout_s, angle = CONTROLLER.progress_timeout_s, CONTROLLER.progress_angle_rad
+    assert controller.compute(Pose2D(0.0, 0.0, 0.0), still, path, grid, 0.0).status is ControlStatus.RUNNING
+    nudged = Pose2D(0.0, 0.0, 0.5 * angle)
+    assert controller.compute(nudged, still, path, grid, timeout_s - 1.0).status is ControlStatus.RUNNING
+    assert controller.compute(nudged, still, path, grid, timeout_s + 0.5).status is ControlStatus.ABORTED
+    controller.reset()
+    assert controller.compute(Pose2D(0.0, 0.0, 0.0), still, path, grid, 0.0).status is ControlStatus.RUNNING
+    turned = Pose2D(0.0, 0.0, angle + 0.1)
+    assert controller.compute(turned, still, path, grid, timeout_s - 0.5).status is ControlStatus.RUNNING
+    assert controller.compute(turned, still, path, grid, timeout_s + 2.0).status is ControlStatus.RUNNING
+    assert controller.compute(turned, still, path, grid, 2.0 * timeout_s).status is ControlStatus.ABORTED
+
+
 def test_goal_within_tolerance_succeeds_with_a_one_point_path() -> None:
     controller = LocalController(CONTROLLER, DRIVE)
     output = controller.compute(

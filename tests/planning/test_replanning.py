@@ -111,3 +111,26 @@ def test_a_failed_new_plan_keeps_a_valid_current_path() -> None:
 def test_negative_hysteresis_is_refused() -> None:
     with pytest.raises(ValueError, match="replan_hysteresis"):
         PathKeeper(dataclasses.replace(PLANNER, replan_hysteresis=-0.1), ENERGY)
+
+
+def test_turning_round_onto_a_slightly_cheaper_path_needs_the_reversal_hysteresis() -> None:
+    """Robot just before the block, on the upper route: a lower route 5-25 % cheaper would turn it
+    round, so the upper one is kept (a flat 5 % would have swapped); one cheaper by more than
+    25 % is taken."""
+    keeper = PathKeeper(PLANNER, ENERGY)
+    start = (0.85, 1.05)
+    current = plan(two_routes(0, 1), start)
+    assert above(current)
+    grid = two_routes(7, 0)
+    new = plan(grid, start)
+    assert not above(new)
+    current_now = path_metrics(grid, current.waypoints, ENERGY, PLANNER).energy_j
+    ratio = current_now / new.energy_j - 1.0
+    assert PLANNER.replan_hysteresis < ratio <= PLANNER.replan_reversal_hysteresis
+    assert above(keeper.choose(current, new, grid))
+    dear_grid = two_routes(40, 0)
+    dear_new = plan(dear_grid, start)
+    assert path_metrics(dear_grid, current.waypoints, ENERGY, PLANNER).energy_j > dear_new.energy_j * (
+        1 + PLANNER.replan_reversal_hysteresis
+    )
+    assert keeper.choose(current, dear_new, dear_grid) is dear_new
