@@ -48,6 +48,7 @@ def scripts(**overrides: Script) -> dict[str, Any]:
         "GoalReached": script(FAILURE),
         "RecoveryAllowed": script(FAILURE),
         "ClearCostmapAroundRobot": script(SUCCESS),
+        "AvoidBlockedPassage": script(SUCCESS),
         "BackUp": script(RUNNING, SUCCESS),
         "TurnToGoal": script(RUNNING, SUCCESS),
         "StopRobot": script(SUCCESS),
@@ -307,6 +308,7 @@ def by_hand(leaf: Mapping[str, Behaviour]) -> Behaviour:
         children=[
             leaf["RecoveryAllowed"],
             leaf["ClearCostmapAroundRobot"],
+            leaf["AvoidBlockedPassage"],
             dec.FailureIsSuccess("TryBackUp", leaf["BackUp"]),
             dec.FailureIsSuccess("TryTurnToGoal", leaf["TurnToGoal"]),
         ],
