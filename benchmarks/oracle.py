@@ -2,7 +2,7 @@
 
 For each leg of a mission (start to the first goal, then goal to goal) the oracle asks whether a
 ground route exists on the simulator's true heights and materials, judged by the capability
-model (:mod:`m4bt.perception.capability`: the robot's footprint disc, steps, slopes, roughness,
+model (:mod:`m4bt.learning.capability`: the robot's footprint disc, steps, slopes, roughness,
 cloth), and what the cheapest way costs: the shortest such route at the drive energy
 (``energy.drive_power_w / drive_speed_mps``, 150 J/m on any traversable cell), or flying the hop
 (``m4bt.planning.energy.aerial_energy_j``, both transforms included), whichever is less.
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from m4bt.config import M4Config, PlannerConfig
-from m4bt.perception.capability import CapabilityLimits, capability_labels
+from m4bt.learning.capability import CapabilityLimits, capability_labels
 from m4bt.planning.astar import GroundPlanner
 from m4bt.planning.energy import aerial_energy_j
 from m4bt.sim.world import World

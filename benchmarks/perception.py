@@ -30,7 +30,8 @@ from benchmarks.perception_reference import SequentialKalmanReference, synthetic
 from m4bt.config import M4Config
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception.costmap import Costmap
-from m4bt.perception.elevation_map import ElevationMap, resolve_device
+from m4bt.perception.device import resolve_device
+from m4bt.perception.elevation_map import ElevationMap
 from m4bt.perception.pipeline import PerceptionPipeline, perception_threads
 from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.types import Pose2D

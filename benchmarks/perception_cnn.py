@@ -32,9 +32,9 @@ import torch
 
 from benchmarks.common import busy_process, interleaved_medians, median_ms
 from m4bt.config import M4Config
-from m4bt.perception.elevation_map import resolve_device
+from m4bt.learning.training import simulate_map
+from m4bt.perception.device import resolve_device
 from m4bt.perception.pipeline import perception_threads
-from m4bt.perception.training import simulate_map
 from m4bt.perception.traversability import (
     OnnxDense,
     TraversabilityEstimator,

@@ -26,7 +26,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "convert": ("m4bt.tree.commands", "convert_main", "convert a tree between YAML and BehaviorTree.CPP XML"),
     "replay": ("m4bt.observe.replay", "cli_main", "replay a run folder: report.png, the state at T, ROS 2"),
     "bench": ("benchmarks", "main", "run a benchmark suite and print JSON figures"),
-    "train": ("m4bt.perception.training", "cli_main", "train the traversability CNN"),
+    "train": ("m4bt.learning.training", "cli_main", "train the traversability CNN"),
     "drive": ("m4bt.hardware.drive", "cli_main", "run the Dynamixel ground drive alone"),
     "dxl-emulator": ("m4bt.hardware.emulator", "cli_main", "serve a Dynamixel emulator on a pty"),
     "mavlink-emulator": (

@@ -51,6 +51,7 @@ import numpy.typing as npt
 import torch
 
 from m4bt.config import ElevationMapConfig
+from m4bt.perception.device import resolve_device
 from m4bt.types import Pose2D
 
 FUSION_BACKENDS = ("auto", "numba", "torch")
@@ -120,13 +121,6 @@ class ElevationLayers:
     origin_y_m: float
     resolution_m: float
     stamp_s: float
-
-
-def resolve_device(device: torch.device | str | None) -> torch.device:
-    """The torch device for ``device``: None or 'auto' picks CUDA when available, else CPU."""
-    if device is None or device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
 
 
 class ElevationMap:

@@ -19,7 +19,8 @@ from m4bt.clock import Clock, WallClock
 from m4bt.config import M4Config
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception.costmap import Costmap, CostmapUpdateStats
-from m4bt.perception.elevation_map import ElevationLayers, ElevationMap, ScanStats, resolve_device
+from m4bt.perception.device import resolve_device
+from m4bt.perception.elevation_map import ElevationLayers, ElevationMap, ScanStats
 from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.types import CostGrid
 

@@ -49,6 +49,7 @@ import torch.nn.functional as F  # noqa: N812 - the usual torch alias
 from torch import nn
 
 from m4bt.config import TraversabilityConfig
+from m4bt.perception.device import resolve_device
 
 RUNTIMES = ("auto", "torch", "onnxruntime")
 ONNX_OPSET = 17
@@ -347,13 +348,6 @@ def _window_sum(x: torch.Tensor, window: int, before: int) -> torch.Tensor:
         - table[window : window + rows, :cols]
         + table[:rows, :cols]
     )
-
-
-def resolve_device(device: torch.device | str | None) -> torch.device:
-    """None or 'auto': CUDA when available, else CPU; otherwise the named device."""
-    if device is None or device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
 
 
 def shipped_weights_path() -> Path:

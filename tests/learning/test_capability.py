@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from m4bt.config import M4Config
-from m4bt.perception.capability import (
+from m4bt.learning.capability import (
     CapabilityLabels,
     CapabilityLimits,
     capability_labels,

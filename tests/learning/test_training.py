@@ -11,7 +11,7 @@ import torch
 
 from m4bt.cli import main as m4bt_main
 from m4bt.config import M4Config
-from m4bt.perception.training import roc_auc, simulate_map, terrain_seeds
+from m4bt.learning.training import roc_auc, simulate_map, terrain_seeds
 from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.sim.terrain import TerrainRecipe
 

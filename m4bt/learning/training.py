@@ -4,7 +4,7 @@ Data. Each terrain comes from :func:`m4bt.sim.terrain.random_terrain` with its o
 simulated MID-360 (:mod:`m4bt.sim.lidar`) scans it from a robot driving a straight line
 through the centre, and every scan goes through :class:`~m4bt.perception.elevation_map.ElevationMap`,
 the robot's own fusion, so the network learns on maps like the robot's: noisy, with holes
-and shadows. Labels are the capability model (:mod:`m4bt.perception.capability`) on the true
+and shadows. Labels are the capability model (:mod:`m4bt.learning.capability`) on the true
 terrain at each map cell's centre.
 
 Training. The dense (a trous) form of the network runs on whole maps, so that one pass
@@ -15,7 +15,7 @@ heading). The loss is binary cross-entropy with the classes weighted equally.
 Held-out. Terrains with seeds never used in training, drawn from
 :data:`~m4bt.sim.terrain.HELD_OUT_RECIPE`, whose parameter ranges differ from the training
 recipe. The run prints ROC-AUC against the capability labels for the CNN and for the
-plain geometric baseline (:func:`~m4bt.perception.capability.geometric_baseline`) on the
+plain geometric baseline (:func:`~m4bt.learning.capability.geometric_baseline`) on the
 same cells, and stores them with the weights.
 """
 
@@ -38,14 +38,14 @@ import torch.nn.functional as F  # noqa: N812 - the usual torch alias
 
 from m4bt.clock import WallClock
 from m4bt.config import M4Config, TraversabilityTrainingConfig
-from m4bt.perception.capability import CapabilityLimits, capability_labels, geometric_baseline
+from m4bt.learning.capability import CapabilityLimits, capability_labels, geometric_baseline
+from m4bt.perception.device import resolve_device
 from m4bt.perception.elevation_map import ElevationMap
 from m4bt.perception.traversability import (
     PatchGeometry,
     TraversabilityEstimator,
     TraversabilityNet,
     prepare_map,
-    resolve_device,
     save_weights,
     shipped_weights_path,
 )
