@@ -403,6 +403,9 @@ class TraversabilityConfig:
     fill_windows_cells: tuple[int, int, int] = (5, 15, 45)
     """Unknown cells inside the patch take the mean of the known cells in the smallest of these
     square windows that holds one (the network also sees a known/unknown channel)."""
+    model: str = "cnn"
+    """Which traversability model perception runs, by its registered name
+    (``m4bt.perception.models``): 'cnn', the network described here, is the one shipped."""
     weights_path: str = ""
     """Trained weights (``torch.load(..., weights_only=True)``); empty: the file shipped in
     ``m4bt/data``."""

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Protocol
 
 import torch
 
@@ -21,7 +20,7 @@ from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception.costmap import Costmap, CostmapUpdateStats
 from m4bt.perception.device import resolve_device
 from m4bt.perception.elevation_map import ElevationLayers, ElevationMap, ScanStats
-from m4bt.perception.traversability import TraversabilityEstimator
+from m4bt.perception.models import TraversabilityModel, build_traversability_model
 from m4bt.types import CostGrid
 
 
@@ -33,31 +32,13 @@ def perception_threads(requested: int) -> int:
     return max(1, len(os.sched_getaffinity(0)) // 2)
 
 
-class TraversabilityModel(Protocol):
-    """What the pipeline needs from a traversability estimator."""
-
-    def infer(
-        self,
-        elevation: torch.Tensor,
-        valid: torch.Tensor,
-        changed: torch.Tensor | None = None,
-        previous: torch.Tensor | None = None,
-    ) -> torch.Tensor:
-        """T in [0, 1] (H, W) for an elevation layer (H, W, NaN unknown) and its known mask; NaN unknown.
-
-        ``changed`` (H, W) bool, when given, marks the cells whose elevation or known state
-        changed since the map that gave ``previous`` (the model's last result, same cell frame).
-        A model may use them to recompute only what those cells reach, or ignore them.
-        """
-        ...
-
-
 class PerceptionPipeline:
     """Runs every scan through the elevation map, then the traversability model and the costmap.
 
     ``config.perception.traversability_period_s`` > 0 refreshes traversability and the costmap
     at most that often (by scan stamps); every accepted scan is fused. ``device`` overrides
-    ``config.perception.device``; ``model`` defaults to the shipped CNN; ``timer`` (default:
+    ``config.perception.device``; ``model`` defaults to the one ``config.traversability.model``
+    names (:func:`~m4bt.perception.models.build_traversability_model`); ``timer`` (default:
     the wall clock) only measures :attr:`last_timings`. torch's intra-op threads for the process
     become :func:`perception_threads` of ``config.perception.torch_threads``.
     """
@@ -74,7 +55,7 @@ class PerceptionPipeline:
         self.device = resolve_device(device if device is not None else config.perception.device)
         self.elevation_map = ElevationMap(config.elevation_map, self.device)
         self.model = (
-            model if model is not None else TraversabilityEstimator(config.traversability, self.device)
+            model if model is not None else build_traversability_model(config.traversability, self.device)
         )
         self.world_costmap = Costmap(config.costmap)
         self._timer = timer or WallClock()

@@ -35,8 +35,8 @@ from m4bt.config import M4Config
 from m4bt.executive import Mission
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception.costmap import traversability_to_cost
+from m4bt.perception.models import TraversabilityModel, build_traversability_model
 from m4bt.perception.pipeline import PerceptionPipeline
-from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.planning.astar import GroundPlanner
 from m4bt.planning.controller import LocalController
 from m4bt.planning.energy import path_metrics
@@ -300,7 +300,7 @@ class RecordingController:
 # --------------------------------------------------------------------------- reference map
 
 
-def reference_costmap(world: World, config: M4Config, estimator: TraversabilityEstimator) -> CostGrid:
+def reference_costmap(world: World, config: M4Config, estimator: TraversabilityModel) -> CostGrid:
     """The costmap the perception would build from perfect data: the traversability network run on
     the world's true heights (every cell known) at the elevation map's resolution, with the
     thesis's T -> C rule. The terrain cost of a driven path is measured on it, so that runs with
@@ -352,7 +352,7 @@ class SimBackend:
         """Simulated time: the robot moves it as it steps."""
         self.executor = InlineExecutor()
         self.robot = SimRobot(world, sim_clock, config)
-        estimator = TraversabilityEstimator(config.traversability, device=config.perception.device)
+        estimator = build_traversability_model(config.traversability, config.perception.device)
         self.estimator = estimator
         pipeline = PerceptionPipeline(config, model=estimator, timer=self.wall)
         self.mosaic = MapMosaic(world.extent_m, config.elevation_map.resolution_m)

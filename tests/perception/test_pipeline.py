@@ -33,6 +33,7 @@ class HeightRangeStandIn:
 
     def __init__(self) -> None:
         self.calls = 0
+        self.device = torch.device("cpu")
 
     def infer(
         self,

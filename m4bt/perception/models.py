@@ -1,0 +1,81 @@
+"""The traversability model: chosen by name in the configuration, built by one factory.
+
+``traversability.model`` names the model; :func:`build_traversability_model` builds it for the
+pipeline and the simulator's reference map alike. A new model registers a factory under its name
+(:func:`register_traversability_model`) and is then selected by config alone: the pipeline and the
+backends only see :class:`TraversabilityModel`. The shipped model is ``"cnn"``, the thesis's
+network (:class:`~m4bt.perception.traversability.TraversabilityEstimator`) with its incremental
+and ONNX Runtime paths.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import torch
+
+from m4bt.config import TraversabilityConfig
+from m4bt.perception.device import resolve_device
+from m4bt.perception.traversability import TraversabilityEstimator
+
+
+class TraversabilityModel(Protocol):
+    """What the pipeline and the backends need from a traversability model."""
+
+    device: torch.device
+    """Where the model runs; its results are on this device."""
+
+    def infer(
+        self,
+        elevation: torch.Tensor,
+        valid: torch.Tensor,
+        changed: torch.Tensor | None = None,
+        previous: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """T in [0, 1] (H, W) for an elevation layer (H, W, metres, NaN unknown) and its known mask;
+        NaN unknown.
+
+        ``changed`` (H, W) bool, when given, marks the cells whose elevation or known state
+        changed since the map that gave ``previous`` (the model's last result, same cell frame).
+        A model may use them to recompute only what those cells reach, or ignore them.
+        """
+        ...
+
+
+TraversabilityModelFactory = Callable[[TraversabilityConfig, torch.device], TraversabilityModel]
+"""Builds a model from the traversability config on a resolved device."""
+
+_FACTORIES: dict[str, TraversabilityModelFactory] = {}
+
+
+def register_traversability_model(name: str, factory: TraversabilityModelFactory) -> None:
+    """Make ``factory`` the model that ``traversability.model: <name>`` selects."""
+    if name in _FACTORIES:
+        raise ValueError(f"a traversability model named {name!r} is registered already")
+    _FACTORIES[name] = factory
+
+
+def traversability_model_names() -> tuple[str, ...]:
+    """The names ``traversability.model`` may take, sorted."""
+    return tuple(sorted(_FACTORIES))
+
+
+def build_traversability_model(
+    config: TraversabilityConfig, device: torch.device | str | None = None
+) -> TraversabilityModel:
+    """The model that ``config.model`` names, on ``device`` (None or 'auto': CUDA when available)."""
+    factory = _FACTORIES.get(config.model)
+    if factory is None:
+        raise ValueError(
+            f"traversability.model must be one of {traversability_model_names()}, not {config.model!r}"
+        )
+    return factory(config, resolve_device(device))
+
+
+def _shipped_cnn(config: TraversabilityConfig, device: torch.device) -> TraversabilityModel:
+    """The thesis's CNN with the weights that ``config`` names (or the shipped ones)."""
+    return TraversabilityEstimator(config, device)
+
+
+register_traversability_model("cnn", _shipped_cnn)
