@@ -15,7 +15,8 @@ from typing import Any
 from py_trees.behaviour import Behaviour
 
 from m4bt.clock import Clock, WallClock
-from m4bt.tree.builder import Builder, sorted_unique
+from m4bt.tree.build_errors import sorted_unique
+from m4bt.tree.builder import Builder
 from m4bt.tree.decorators import Placeholder
 from m4bt.tree.errors import TreeError, TreeLoadError
 from m4bt.tree.model import LeafOverride, LeafRequest, LoadedTree, NodeInfo
