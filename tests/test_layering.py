@@ -6,7 +6,7 @@ dependency) and under ``TYPE_CHECKING``. The rules (docs/architecture.md, "Rules
 - no import cycle between modules, and none between the packages of ``m4bt`` (``m4bt.sim``,
   ``m4bt.perception``, ... and the top-level modules such as ``m4bt.executive``);
 - perception does not import the simulator;
-- only ``m4bt/ros/`` imports rclpy;
+- only ``m4bt/ros/`` imports rclpy, or any ROS 2 package (messages, rosidl, tf2_ros, ament);
 - production code does not import the test harness ``m4bt.testing``.
 """
 
@@ -20,6 +20,10 @@ from pathlib import Path
 import pytest
 
 M4BT = Path(__file__).resolve().parent.parent / "m4bt"
+ROS_PACKAGES = frozenset(
+    {"rclpy", "tf2_ros", "ament_index_python", "launch", "launch_ros", "message_filters"}
+)
+"""Top-level ROS 2 modules, besides every ``*_msgs``/``*_srvs`` message package and ``rosidl*``."""
 
 ModuleEdge = tuple[str, str]
 """(importing module, imported module), dotted names."""
@@ -114,6 +118,15 @@ def owning_module(name: str, modules: Iterable[str]) -> str | None:
     return name or None
 
 
+def is_ros(top_level: str) -> bool:
+    """Whether a top-level module name is a ROS 2 package (rclpy, messages, rosidl, ...)."""
+    return (
+        top_level in ROS_PACKAGES
+        or top_level.startswith("rosidl")
+        or top_level.endswith(("_msgs", "_srvs", "_interfaces"))
+    )
+
+
 def package_of(module: str) -> str:
     """The layer a module belongs to: ``m4bt.sim.world`` -> ``m4bt.sim``, ``m4bt.report`` -> itself."""
     return ".".join(module.split(".")[:2])
@@ -180,8 +193,8 @@ def check_layering(root: Path, allowed: frozenset[ModuleEdge] = frozenset()) -> 
     forbidden: list[str] = []
     for found in imports_of(root):
         top = found.target.split(".")[0]
-        if top == "rclpy" and not found.importer.startswith(f"{name}.ros"):
-            forbidden.append(f"{found.where()} (only {name}/ros/ imports rclpy)")
+        if is_ros(top) and not found.importer.startswith(f"{name}.ros"):
+            forbidden.append(f"{found.where()} (only {name}/ros/ imports ROS 2)")
         if top != name:
             continue
         target = owning_module(found.target, modules)
@@ -222,7 +235,9 @@ def test_the_checker_finds_every_kind_of_breach(tmp_path: Path) -> None:
                 "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.runner import run\n"
             ),
             "perception/__init__.py": "",
-            "perception/labels.py": "from pkg.sim.terrain import Terrain\nimport rclpy\n",
+            "perception/labels.py": (
+                "from pkg.sim.terrain import Terrain\nimport rclpy\nfrom sensor_msgs.msg import Image\n"
+            ),
             "sim/__init__.py": "",
             "sim/terrain.py": "from ..perception import labels\nclass Terrain: ...\n",
             "sim/backend.py": "from pkg.testing import helper\n",
@@ -242,14 +257,16 @@ def test_the_checker_finds_every_kind_of_breach(tmp_path: Path) -> None:
         f"{package}/perception/labels.py:1: pkg.perception.labels imports pkg.sim.terrain "
         "(perception must not import sim)",
         f"{package}/perception/labels.py:2: pkg.perception.labels imports rclpy "
-        "(only pkg/ros/ imports rclpy)",
+        "(only pkg/ros/ imports ROS 2)",
+        f"{package}/perception/labels.py:3: pkg.perception.labels imports sensor_msgs.msg "
+        "(only pkg/ros/ imports ROS 2)",
         f"{package}/sim/backend.py:1: pkg.sim.backend imports pkg.testing "
         "(production code must not import the test harness)",
     ]
     allowed = frozenset({("pkg.report", "pkg.runner"), ("pkg.sim.backend", "pkg.testing")})
     relaxed = check_layering(package, allowed)
     assert ["pkg.report", "pkg.runner"] not in relaxed.module_cycles
-    assert len(relaxed.forbidden) == 2
+    assert len(relaxed.forbidden) == 3
 
 
 def test_the_checker_passes_a_clean_tree(tmp_path: Path) -> None:
@@ -262,7 +279,8 @@ def test_the_checker_passes_a_clean_tree(tmp_path: Path) -> None:
             "sim/__init__.py": "",
             "sim/world.py": "from pkg.perception import x\nfrom pkg import types\n",
             "ros/__init__.py": "",
-            "ros/node.py": "import rclpy\n",
+            "ros/node.py": "import rclpy\nfrom nav_msgs.msg import Path\n",
+            "observe/mcap.py": "from mcap_ros2.decoder import DecoderFactory  # ROS encodings, not ROS\n",
         },
     )
     assert check_layering(package) == Layering([], [], [])
