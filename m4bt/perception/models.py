@@ -15,7 +15,7 @@ from typing import Protocol
 
 import torch
 
-from m4bt.config import TraversabilityConfig
+from m4bt.config import ConfigError, TraversabilityConfig
 from m4bt.perception.device import resolve_device
 from m4bt.perception.traversability import TraversabilityEstimator
 
@@ -64,10 +64,14 @@ def traversability_model_names() -> tuple[str, ...]:
 def build_traversability_model(
     config: TraversabilityConfig, device: torch.device | str | None = None
 ) -> TraversabilityModel:
-    """The model that ``config.model`` names, on ``device`` (None or 'auto': CUDA when available)."""
+    """The model that ``config.model`` names, on ``device`` (None or 'auto': CUDA when available).
+
+    An unknown name is bad input (:class:`~m4bt.config.ConfigError`): ``m4bt run`` reports it
+    without a traceback, exit status 2.
+    """
     factory = _FACTORIES.get(config.model)
     if factory is None:
-        raise ValueError(
+        raise ConfigError(
             f"traversability.model must be one of {traversability_model_names()}, not {config.model!r}"
         )
     return factory(config, resolve_device(device))

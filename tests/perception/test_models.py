@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from benchmarks.perception_reference import synthetic_scan
+from m4bt import cli
 from m4bt.config import M4Config, TraversabilityConfig
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception import models
@@ -21,6 +23,8 @@ from m4bt.perception.models import (
 from m4bt.perception.pipeline import PerceptionPipeline
 from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.types import Pose2D
+
+TREE = Path(__file__).resolve().parents[2] / "trees" / "default.yaml"
 
 
 class SteepnessModel:
@@ -67,6 +71,20 @@ def test_an_unknown_model_name_is_refused_with_the_names_there_are() -> None:
         build_traversability_model(config, "cpu")
     with pytest.raises(ValueError, match="lidar_magic"):
         PerceptionPipeline(dataclasses.replace(M4Config(), traversability=config), device="cpu")
+
+
+def test_a_mission_naming_an_unknown_model_is_bad_input(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mission = tmp_path / "m.yaml"
+    mission.write_text(
+        f"tree: {TREE}\nworld: {{preset: highbay}}\ngoals: [[9, 5]]\ntime_limit_s: 3\n"
+        "config:\n  traversability: {model: lidar_magic}\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["run", str(mission), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "traversability.model must be one of ('cnn'" in err and "Traceback" not in err
 
 
 @pytest.mark.usefixtures("registry")
