@@ -40,6 +40,11 @@ Each step (at ``ControllerConfig.rate_hz``):
    robot move on) if that is safe; else brake while still moving. Only a robot at rest with none of
    these safe is ABORTED with CONTROLLER_ABORTED.
 
+**Blind**: while no cell of the costmap round the robot (the window the arcs are checked in)
+has been observed, the robot is held at rest (RUNNING, zero command): the perception's first
+costmap comes seconds after the start (warm-up, the first traversability pass), and an arc
+checked on an empty map would drive into whatever stands there.
+
 The last path point within ``goal_tolerance_m``: SUCCEEDED. A progress checker aborts
 (CONTROLLER_ABORTED) when the robot has not moved ``progress_radius_m`` within
 ``progress_timeout_s``.
@@ -202,6 +207,8 @@ class LocalController:
         window = _LocalWindow(
             grid, pose, reach_m + self.footprint.circumscribed_radius_m, self._table, self.label_radius_m
         )
+        if not window.observed:
+            return ControlOutput(ZERO_TWIST, ControlStatus.RUNNING)
         obstacles = window.obstacles_xy
         hits_now = int(footprint_hits(self.footprint, pose.x, pose.y, pose.yaw, obstacles))
 
@@ -516,6 +523,8 @@ class _LocalWindow:
             codes, _ = value_codes(data[r_lo:r_hi, c_lo:c_hi])
             window[r_lo - self.row0 : r_hi - self.row0, c_lo - self.col0 : c_hi - self.col0] = codes
         self.cost = table[window]
+        self.observed = bool((window != UNKNOWN_CODE).any())
+        """Whether any cell of the window has been observed (is not unknown)."""
         self._grid = grid
         obstacle = obstacle_mask(self.cost < 0, res, label_radius, window == UNKNOWN_CODE)
         rows_o, cols_o = np.nonzero(obstacle)

@@ -312,3 +312,19 @@ def test_at_a_corner_the_robot_turns_into_the_next_leg_of_the_path() -> None:
     assert output.twist.w_rad_s == pytest.approx(-window_w)
     with pytest.raises(ValueError, match="alignment_distance_m"):
         LocalController(dataclasses.replace(CONTROLLER, alignment_distance_m=0.0), DRIVE)
+
+
+def test_a_robot_on_an_unobserved_map_is_held_at_rest() -> None:
+    """Before the perception's first costmap (every cell round the robot unknown) the controller
+    commands zero and keeps RUNNING; once cells round it are observed it drives."""
+    controller = LocalController(CONTROLLER, DRIVE)
+    blind = CostGrid(np.full((100, 100), -1, dtype=np.int8), 0.1, -5.0, -5.0)
+    path = np.array([[0.0, 0.0], [3.0, 0.0]])
+    held = controller.compute(Pose2D(0.0, 0.0, 0.0), Twist2D(0.2, 0.0), path, blind, 0.0)
+    assert held == ControlOutput(Twist2D(0.0, 0.0), ControlStatus.RUNNING)
+    seen = np.full((100, 100), -1, dtype=np.int8)
+    seen[45:55, 50:60] = 0  # the floor just ahead observed
+    moving = controller.compute(
+        Pose2D(0.0, 0.0, 0.0), Twist2D(0.2, 0.0), path, CostGrid(seen, 0.1, -5.0, -5.0), 0.1
+    )
+    assert moving.status is ControlStatus.RUNNING and moving.twist.v_mps > 0.0

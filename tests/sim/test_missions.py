@@ -160,6 +160,14 @@ def test_goal_behind_turns_on_the_spot_and_drives() -> None:
     assert np.hypot(line.x_m[turned_at] - 5.5, line.y_m[turned_at] - 2.0) < 0.3  # turned on the spot
 
 
+def test_box_beside_the_route_is_passed_on_the_ground() -> None:
+    run = mission_run("box_beside_route")
+    assert_clean_ground_run(run)
+    line = run.record.timeline
+    beside = (line.x_m > 1.85) & (line.x_m < 2.55)  # the box spans x 1.85 .. 2.55, y 2.05 .. 2.75
+    assert beside.any() and np.all(line.y_m[beside] < 2.05 - 0.265)  # its right, the body clear of it
+
+
 def test_a_detour_round_rubble_is_not_called_stuck() -> None:
     run = mission_run("detour_round_rubble")
     assert_clean_ground_run(run)
