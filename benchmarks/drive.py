@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         ids = list(drive_config.motor_ids)
         with DynamixelEmulator(ids, config=config, link_path=link) as emulator:
             bus = DynamixelBus.from_config(drive_config)
-            drive = GroundDrive(drive_config, bus, wall)
+            drive = GroundDrive(drive_config, config.robot, bus, wall)
             drive.start()
             try:
                 figures: dict[str, Any] = _loop_figures(drive, args.duration_s, rng)

@@ -53,7 +53,7 @@ class OracleLeg:
 def true_costmap(world: World, config: M4Config) -> CostGrid:
     """The capability labels of the true world on the costmap's grid: 0 traversable, 100 not."""
     limits = CapabilityLimits.of(
-        config.traversability.capability, config.drive.track_width_m, config.sim.ground_clearance_m
+        config.traversability.capability, config.robot.track_width_m, config.robot.ground_clearance_m
     )
     traversable = capability_labels(world.terrain, limits).traversable
     terrain = world.terrain

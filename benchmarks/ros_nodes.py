@@ -193,7 +193,7 @@ def cmd_vel_latency(environment: DdsEnvironment, folder: Path, samples: int) -> 
 
     config = M4Config()
     ids = config.drive.motor_ids
-    kinematics = DifferentialKinematics(config.drive)
+    kinematics = DifferentialKinematics(config.drive, config.robot)
     limit = next(item.default for item in FIELDS if item.name == "velocity_limit")
     max_rpm = kinematics.rpm_limit_of_register(limit)
     link = str(folder / "dxl")

@@ -302,7 +302,7 @@ class CapabilityConfig:
     A cell is traversable when the robot, centred on it in any heading, finds under its
     footprint no edge, slope, roughness or loose covering beyond these limits
     (see ``docs/perception.md``). The thesis gives the 0.15 m clearance
-    (``SimConfig.ground_clearance_m``) and the 0.47 m track (``DriveConfig.track_width_m``);
+    (``RobotConfig.ground_clearance_m``) and the 0.47 m track (``RobotConfig.track_width_m``);
     the other limits are choices, documented here.
     """
 
@@ -451,11 +451,53 @@ class PerceptionConfig:
 
 
 @dataclass(frozen=True)
+class RobotConfig:
+    """M4's geometry, one robot for every backend: the simulator, the planner's and the controller's
+    footprint, the traversability labels, the drive's kinematics and the LiDAR mount on the robot.
+
+    The footprint is the rectangle over the four wheels: :attr:`length_m` (wheelbase + 2 wheel
+    radii) by :attr:`width_m` (track + wheel width), 0.512 m x 0.53 m.
+    """
+
+    track_width_m: float = 0.47
+    """Distance between the left and right wheels' centres (thesis)."""
+    wheel_radius_m: float = 0.076
+    """Wheel radius (thesis)."""
+    wheel_width_m: float = 0.06
+    """Width of a wheel's contact patch (not in the thesis)."""
+    wheelbase_m: float = 0.36
+    """Distance between the front and back axles (not in the thesis)."""
+    ground_clearance_m: float = 0.15
+    """Height of the body's underside above flat ground (thesis)."""
+    lidar_tilt_from_inverted_vertical_rad: float = math.radians(30.0)
+    """The MID-360 is mounted 30 deg from the inverted vertical (60 deg from horizontal)."""
+    lidar_tilt_direction_rad: float = 0.0
+    """Body-frame azimuth toward which the inverted sensor's axis leans from straight down:
+    0 leans it forward, so the dense part of its field sweeps the ground ahead (not in the
+    thesis)."""
+    lidar_mount_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.35)
+    """MID-360 origin in the body frame (origin on the ground under the robot; not in the thesis)."""
+
+    @property
+    def length_m(self) -> float:
+        """Length of the footprint rectangle: wheelbase + 2 wheel radii (m)."""
+        return self.wheelbase_m + 2.0 * self.wheel_radius_m
+
+    @property
+    def width_m(self) -> float:
+        """Width of the footprint rectangle: track + wheel width (m)."""
+        return self.track_width_m + self.wheel_width_m
+
+    @property
+    def circumradius_m(self) -> float:
+        """Distance from the centre to a corner of the footprint: it fits in this disc in any heading (m)."""
+        return 0.5 * math.hypot(self.length_m, self.width_m)
+
+
+@dataclass(frozen=True)
 class DriveConfig:
     """Skid-steer ground drive on four Dynamixel XM540-W270-R servos (the ``dyn4wd_gs`` node)."""
 
-    track_width_m: float = 0.47
-    wheel_radius_m: float = 0.076
     gear_ratio: float = 1.0
     """G in RPM = 60 v / (2 pi r G): wheel revolutions per servo revolution."""
     motor_ids: tuple[int, int, int, int] = (9, 10, 11, 12)
@@ -625,18 +667,9 @@ class EstimationConfig:
 class SimConfig:
     """The embedded simulator: robot, LiDAR and localisation."""
 
-    ground_clearance_m: float = 0.15
     lidar_points_per_scan: int = 20_000
     lidar_scan_rate_hz: float = 10.0
     lidar_range_noise_m: float = 0.02
-    lidar_tilt_from_inverted_vertical_rad: float = math.radians(30.0)
-    """The MID-360 is mounted 30 deg from the inverted vertical (60 deg from horizontal)."""
-    lidar_tilt_direction_rad: float = 0.0
-    """Body-frame azimuth toward which the inverted sensor's axis leans from straight down:
-    0 leans it forward, so the dense part of its field sweeps the ground ahead (not in the
-    thesis)."""
-    lidar_mount_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.35)
-    """Sensor origin in the body frame (origin on the ground under the robot; not in the thesis)."""
     lidar_elevation_min_rad: float = math.radians(-7.0)
     """Lowest beam elevation in the sensor's own frame (MID-360 datasheet: -7 to 52 deg)."""
     lidar_elevation_max_rad: float = math.radians(52.0)
@@ -647,11 +680,6 @@ class SimConfig:
     seed: int = 0
     """Seed of every random process of the simulated robot (slip, yaw noise, LIO noise and drift,
     LiDAR range noise): the same seed and commands give the same run."""
-    wheelbase_m: float = 0.36
-    """Distance between the front and back axles (not in the thesis)."""
-    wheel_width_m: float = 0.06
-    """Width of a wheel's contact patch (not in the thesis). The footprint is the rectangle over
-    the four wheels: wheelbase + 2 wheel radii long, track + wheel width wide."""
     wheel_accel_limit_mps2: float = 1.0
     """Largest change of a wheel's ground speed per second that the servos deliver under load
     (not in the thesis; the speed limit is ``DriveConfig.motor_max_rpm``)."""
@@ -923,6 +951,7 @@ class M4Config:
     elevation_map: ElevationMapConfig = field(default_factory=ElevationMapConfig)
     traversability: TraversabilityConfig = field(default_factory=TraversabilityConfig)
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
     drive: DriveConfig = field(default_factory=DriveConfig)
     morphology: MorphologyConfig = field(default_factory=MorphologyConfig)
     estimation: EstimationConfig = field(default_factory=EstimationConfig)

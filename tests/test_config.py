@@ -7,7 +7,7 @@ from m4bt.config import ConfigError, M4Config, apply_overrides
 
 def test_defaults_carry_the_thesis_figures() -> None:
     config = M4Config()
-    assert config.drive.track_width_m == 0.47
+    assert config.robot.track_width_m == 0.47
     assert config.drive.motor_ids == (9, 10, 11, 12)
     assert config.energy.drive_power_w / config.energy.drive_speed_mps == pytest.approx(150.0)
     assert config.energy.flight_power_w / config.energy.flight_speed_mps == pytest.approx(400.0)

@@ -33,7 +33,7 @@ from types import FrameType
 import numpy as np
 
 from m4bt.clock import Clock, WallClock
-from m4bt.config import DriveConfig
+from m4bt.config import DriveConfig, RobotConfig
 from m4bt.hardware.dynamixel import (
     BUS_WATCHDOG,
     BUS_WATCHDOG_UNIT_MS,
@@ -135,16 +135,16 @@ class GroundDrive:
     :meth:`health` and :meth:`odometry` may be called from any thread.
     """
 
-    def __init__(self, config: DriveConfig, bus: DynamixelBus, clock: Clock) -> None:
+    def __init__(self, config: DriveConfig, robot: RobotConfig, bus: DynamixelBus, clock: Clock) -> None:
         validate_drive_config(config)
         self._config = config
         self._bus = bus
         self._clock = clock
         self._wall = WallClock()
         self._ids = list(config.motor_ids)
-        self._logic = DriveLogic(config)
+        self._logic = DriveLogic(config, robot)
         self._kinematics = self._logic.kinematics
-        self._odometry = WheelOdometry(config)
+        self._odometry = WheelOdometry(config, robot)
         self._lock = threading.RLock()
         self._state = DriveState.STOPPED
         self._consecutive = 0
@@ -639,7 +639,7 @@ def cli_main(argv: list[str]) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     config = dataclasses.replace(defaults, port=args.port, baud_rate=args.baud)
     bus = DynamixelBus.from_config(config)
-    drive = GroundDrive(config, bus, WallClock())
+    drive = GroundDrive(config, RobotConfig(), bus, WallClock())
     stop = threading.Event()
 
     def request_stop(signum: int, frame: FrameType | None) -> None:

@@ -42,7 +42,7 @@ import numpy as np
 import numpy.typing as npt
 from filterpy.kalman import ExtendedKalmanFilter
 
-from m4bt.config import DriveConfig, EstimationConfig
+from m4bt.config import DriveConfig, EstimationConfig, RobotConfig
 from m4bt.hardware.kinematics import DifferentialKinematics, WheelSpeeds, wrap_angle
 from m4bt.types import Pose2D, Twist2D
 
@@ -196,13 +196,13 @@ class StateEstimator:
     Cheap per call (7-state matrices). Not thread-safe: call it from one thread.
     """
 
-    def __init__(self, config: EstimationConfig, drive: DriveConfig) -> None:
+    def __init__(self, config: EstimationConfig, drive: DriveConfig, robot: RobotConfig) -> None:
         self._config = config
-        self._kinematics = DifferentialKinematics(drive)
+        self._kinematics = DifferentialKinematics(drive, robot)
         self._max_wheel_rpm = drive.odom_max_wheel_rpm
         # v = (v_L + v_R) / 2 and w = (v_R - v_L) / L of two independent side speeds.
         wheel_var = drive.odom_wheel_speed_variance_m2_s2
-        self._wheel_noise = np.diag([wheel_var / 2.0, 2.0 * wheel_var / drive.track_width_m**2])
+        self._wheel_noise = np.diag([wheel_var / 2.0, 2.0 * wheel_var / robot.track_width_m**2])
         self._default_lio_noise = np.diag(
             [config.lio_position_std_m**2, config.lio_position_std_m**2, config.lio_yaw_std_rad**2]
         )

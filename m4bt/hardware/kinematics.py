@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from m4bt.config import DriveConfig
+from m4bt.config import DriveConfig, RobotConfig
 from m4bt.types import ZERO_TWIST, Pose2D, Twist2D
 
 MOTOR_NAMES = ("front-left", "front-right", "back-left", "back-right")
@@ -69,8 +69,6 @@ ZERO_WHEELS = WheelSpeeds(0.0, 0.0)
 def validate_drive_config(drive: DriveConfig) -> None:
     """Raise ``ValueError`` naming the first ``drive.*`` parameter that cannot work."""
     positive = {
-        "track_width_m": drive.track_width_m,
-        "wheel_radius_m": drive.wheel_radius_m,
         "gear_ratio": drive.gear_ratio,
         "loop_rate_hz": drive.loop_rate_hz,
         "max_speed_mps": drive.max_speed_mps,
@@ -115,14 +113,19 @@ def validate_drive_config(drive: DriveConfig) -> None:
 class DifferentialKinematics:
     """Inverse and forward kinematics of the skid-steer drive, and the unit conversions."""
 
-    def __init__(self, drive: DriveConfig) -> None:
+    def __init__(self, drive: DriveConfig, robot: RobotConfig) -> None:
         validate_drive_config(drive)
         self._drive = drive
-        self._metres_per_rev = 2.0 * math.pi * drive.wheel_radius_m * drive.gear_ratio
+        self._robot = robot
+        self._metres_per_rev = 2.0 * math.pi * robot.wheel_radius_m * drive.gear_ratio
 
     @property
     def drive(self) -> DriveConfig:
         return self._drive
+
+    @property
+    def robot(self) -> RobotConfig:
+        return self._robot
 
     def mps_to_rpm(self, speed_mps: float) -> float:
         """Servo rev/min for a wheel ground speed: RPM = 60 v / (2 pi r G)."""
@@ -154,7 +157,7 @@ class DifferentialKinematics:
 
     def inverse(self, v_mps: float, w_rad_s: float) -> WheelSpeeds:
         """Wheel speeds for a body twist, no limits: v_L,R = v -+ w L / 2."""
-        half_track = 0.5 * self._drive.track_width_m
+        half_track = 0.5 * self._robot.track_width_m
         return WheelSpeeds(
             self.mps_to_rpm(v_mps - w_rad_s * half_track), self.mps_to_rpm(v_mps + w_rad_s * half_track)
         )
@@ -162,7 +165,7 @@ class DifferentialKinematics:
     def forward(self, wheels: WheelSpeeds) -> Twist2D:
         """Body twist for wheel speeds: v = (v_L + v_R) / 2, w = (v_R - v_L) / L."""
         left, right = self.rpm_to_mps(wheels.left_rpm), self.rpm_to_mps(wheels.right_rpm)
-        return Twist2D(0.5 * (left + right), (right - left) / self._drive.track_width_m)
+        return Twist2D(0.5 * (left + right), (right - left) / self._robot.track_width_m)
 
     @staticmethod
     def saturate(wheels: WheelSpeeds, max_rpm: float) -> WheelSpeeds:
@@ -288,8 +291,8 @@ class DriveLogic:
     lowers it (the real drive does so with the Velocity Limit register read at start-up).
     """
 
-    def __init__(self, drive: DriveConfig) -> None:
-        self.kinematics = DifferentialKinematics(drive)
+    def __init__(self, drive: DriveConfig, robot: RobotConfig) -> None:
+        self.kinematics = DifferentialKinematics(drive, robot)
         self.gate = CommandGate(drive.command_timeout_s)
         self._max_rpm = drive.motor_max_rpm
 
@@ -347,8 +350,8 @@ class WheelOdometry:
     :meth:`integrate` takes side distances directly (for a simulated robot).
     """
 
-    def __init__(self, drive: DriveConfig, start: Pose2D | None = None) -> None:
-        self.kinematics = DifferentialKinematics(drive)
+    def __init__(self, drive: DriveConfig, robot: RobotConfig, start: Pose2D | None = None) -> None:
+        self.kinematics = DifferentialKinematics(drive, robot)
         self._drive = drive
         self.dropped: Counter[str] = Counter()
         self.reset(start or Pose2D(0.0, 0.0, 0.0))
@@ -405,7 +408,7 @@ class WheelOdometry:
         self, s_left_m: float, s_right_m: float, wheels: WheelSpeeds, stamp_s: float
     ) -> OdometryEstimate:
         """Advance the pose by the side travels ``s_left_m``, ``s_right_m`` and propagate covariance."""
-        track = self._drive.track_width_m
+        track = self.kinematics.robot.track_width_m
         ds = 0.5 * (s_left_m + s_right_m)
         dtheta = (s_right_m - s_left_m) / track
         heading = self._yaw + 0.5 * dtheta
@@ -429,7 +432,7 @@ class WheelOdometry:
         return self._publish(stamp_s, wheels)
 
     def _publish(self, stamp_s: float, wheels: WheelSpeeds) -> OdometryEstimate:
-        track = self._drive.track_width_m
+        track = self.kinematics.robot.track_width_m
         speed_var = self._drive.odom_wheel_speed_variance_m2_s2
         to_twist = np.array([[0.5, 0.5], [-1.0 / track, 1.0 / track]])
         twist_covariance = to_twist @ (speed_var * np.eye(2)) @ to_twist.T

@@ -96,7 +96,7 @@ def simulate_map(seed: int, recipe: TerrainRecipe, config: M4Config) -> Simulate
         seed, recipe, training.terrain_size_m, training.terrain_resolution_m, (start, end)
     )
     elevation_map = ElevationMap(config.elevation_map, "cpu")
-    lidar = Mid360(config.sim, seed=seed)
+    lidar = Mid360(config.sim, config.robot, seed=seed)
     low, high = training.scans_per_map
     scans = int(rng.integers(low, high + 1))
     scan_spacing_s = travel_m / max(scans - 1, 1) / config.energy.drive_speed_mps
@@ -136,7 +136,7 @@ def simulate_map(seed: int, recipe: TerrainRecipe, config: M4Config) -> Simulate
 def capability_limits(config: M4Config) -> CapabilityLimits:
     """The capability rules with M4's track width and ground clearance."""
     return CapabilityLimits.of(
-        config.traversability.capability, config.drive.track_width_m, config.sim.ground_clearance_m
+        config.traversability.capability, config.robot.track_width_m, config.robot.ground_clearance_m
     )
 
 

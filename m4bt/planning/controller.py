@@ -52,7 +52,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from m4bt.config import ControllerConfig, DriveConfig, M4Config, PlannerConfig
+from m4bt.config import ControllerConfig, DriveConfig, M4Config, PlannerConfig, RobotConfig
 from m4bt.planning import geometry
 from m4bt.planning.energy import COST_MAX, cost_table, value_codes
 from m4bt.planning.footprint import (
@@ -66,9 +66,9 @@ from m4bt.planning.raster import UNKNOWN_CODE
 from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCode, Twist2D
 
 
-def wheel_speed_limit_mps(drive: DriveConfig) -> float:
+def wheel_speed_limit_mps(drive: DriveConfig, robot: RobotConfig) -> float:
     """Highest wheel rim speed (m/s) the motors allow: RPM = 60 v / (2 pi r G) solved for v."""
-    return drive.motor_max_rpm * 2.0 * math.pi * drive.wheel_radius_m * drive.gear_ratio / 60.0
+    return drive.motor_max_rpm * 2.0 * math.pi * robot.wheel_radius_m * drive.gear_ratio / 60.0
 
 
 def escaping(hits: npt.NDArray[np.int32], hits_now: int) -> npt.NDArray[np.bool_]:
@@ -87,8 +87,8 @@ class LocalController:
     ``planner`` gives the lethal threshold and the unknown-cell policy of the costmap (the
     defaults when None); pass the mission's planner section so both read the map alike.
     ``footprint`` is the robot's rectangle and ``label_radius`` the traversability labels' disc
-    radius (m); both default to those of the default configuration (:meth:`from_config` takes a
-    mission's).
+    radius (m), ``robot`` the track and wheels; all default to those of the default configuration
+    (:meth:`from_config` takes a mission's).
     """
 
     def __init__(
@@ -98,6 +98,7 @@ class LocalController:
         planner: PlannerConfig | None = None,
         footprint: Footprint | None = None,
         label_radius: float | None = None,
+        robot: RobotConfig | None = None,
     ) -> None:
         positive = {
             "rate_hz": controller.rate_hz,
@@ -135,8 +136,9 @@ class LocalController:
         self.footprint = footprint or Footprint.from_config(defaults)
         """The padded rectangle the trajectories are checked with."""
         self.label_radius_m = label_radius_m(defaults) if label_radius is None else label_radius
-        self._half_track_m = drive.track_width_m / 2.0
-        self._wheel_limit_mps = wheel_speed_limit_mps(drive)
+        robot = robot or defaults.robot
+        self._half_track_m = robot.track_width_m / 2.0
+        self._wheel_limit_mps = wheel_speed_limit_mps(drive, robot)
         self.max_speed_mps = min(controller.max_speed_mps, drive.max_speed_mps, self._wheel_limit_mps)
         """v_max actually used: the configured one clamped to the drive's limits."""
         self.max_yaw_rate_rad_s = min(
@@ -159,6 +161,7 @@ class LocalController:
             config.planner,
             footprint=Footprint.from_config(config),
             label_radius=label_radius_m(config),
+            robot=config.robot,
         )
 
     def reset(self) -> None:

@@ -2,7 +2,7 @@
 
 What a lethal cell means. The costmap's cells are the traversability network's verdict on "the
 robot *centred* here, in any heading": its labels judge a disc of radius
-``drive.track_width_m / 2 + traversability.capability.footprint_margin_m`` (0.285 m,
+``robot.track_width_m / 2 + traversability.capability.footprint_margin_m`` (0.285 m,
 :func:`label_radius_m`). A lethal cell is therefore the centre of such a disc that meets an
 obstacle, and the obstacle itself lies about a label radius inside the lethal band's edge.
 Checking the robot's rectangle against the lethal cells as they are would count that radius
@@ -41,7 +41,7 @@ from m4bt.types import CostGrid
 
 def label_radius_m(config: M4Config) -> float:
     """Radius (m) of the disc that the traversability labels judge at every cell (0.285 m)."""
-    return config.drive.track_width_m / 2.0 + config.traversability.capability.footprint_margin_m
+    return config.robot.track_width_m / 2.0 + config.traversability.capability.footprint_margin_m
 
 
 @dataclass(frozen=True)
@@ -58,8 +58,8 @@ class Footprint:
     @classmethod
     def from_config(cls, config: M4Config) -> Footprint:
         return cls(
-            length_m=config.sim.wheelbase_m + 2.0 * config.drive.wheel_radius_m,
-            width_m=config.drive.track_width_m + config.sim.wheel_width_m,
+            length_m=config.robot.length_m,
+            width_m=config.robot.width_m,
             padding_m=config.controller.footprint_padding_m,
         )
 

@@ -98,7 +98,7 @@ class RosRobot:
         self._clock = clock
         self._commands = commands
         self.drops = DropCounter(f"{node.get_name()} robot", clock, config.ros.drop_warning_period_s)
-        self.estimator = StateEstimator(config.estimation, config.drive)
+        self.estimator = StateEstimator(config.estimation, config.drive, config.robot)
         self._scans = LioScans(mount, config.ros, self.drops)
         self._measured = False
         self.commands_sent = 0

@@ -292,7 +292,7 @@ def main(argv: list[str]) -> int:
         config = dataclasses.replace(config, drive=drive_config)
         bus = DynamixelBus.from_config(drive_config)
         clock = WallClock()
-        drive = GroundDrive(drive_config, bus, clock)
+        drive = GroundDrive(drive_config, config.robot, bus, clock)
         morphology = None
         if not args.no_joints:
             morphology = Morphology(config.morphology, bus, clock, drive.wheels_moving, external_loop=True)

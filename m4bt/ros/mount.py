@@ -15,8 +15,8 @@ with the mount, the rigid transform ``M`` from the sensor frame to ``base_link``
   so that heights stay right when the body rolls, pitches or leaves the ground.
 
 The inverse direction serves the simulator node, which publishes like FAST-LIO. The mount's
-figures are the simulator's (``sim.lidar_mount_xyz_m``, ``sim.lidar_tilt_from_inverted_vertical_rad``,
-``sim.lidar_tilt_direction_rad``): one robot, one mount.
+figures are the robot section's (``robot.lidar_mount_xyz_m``, ``robot.lidar_tilt_from_inverted_vertical_rad``,
+``robot.lidar_tilt_direction_rad``), which the simulator reads too: one robot, one mount.
 """
 
 from __future__ import annotations
@@ -161,8 +161,8 @@ class LidarMount:
 
 
 def lidar_mount(config: M4Config) -> LidarMount:
-    """The MID-360's mount of the configuration: ``sim.lidar_mount_xyz_m`` and the tilt of
+    """The MID-360's mount of the configuration: ``robot.lidar_mount_xyz_m`` and the tilt of
     :func:`m4bt.sim.lidar.mount_rotation` (the simulator and the robot share one mount)."""
     from m4bt.sim.lidar import mount_rotation
 
-    return LidarMount(mount_rotation(config.sim), config.sim.lidar_mount_xyz_m)
+    return LidarMount(mount_rotation(config.robot), config.robot.lidar_mount_xyz_m)

@@ -361,7 +361,7 @@ class SimBackend:
             self.mosaic,
             self.robot_on_ground,
             self.robot.pose,
-            footprint_radius_m=config.drive.track_width_m / 2.0,
+            footprint_radius_m=config.robot.track_width_m / 2.0,
         )
         self.planner = KeepingPlanner(
             GroundPlanner(config.planner, config.energy, clock=self.wall),
@@ -481,7 +481,7 @@ class SimBackend:
             world_name=self.world.name,
             start=self.world.start,
             goals=self.mission.goals,
-            obstacle_height_m=config.sim.ground_clearance_m,
+            obstacle_height_m=config.robot.ground_clearance_m,
             world_height=GridLayer(
                 terrain.height_m, terrain.resolution_m, terrain.origin_x_m, terrain.origin_y_m
             ),

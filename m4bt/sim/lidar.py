@@ -34,7 +34,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from m4bt.config import SimConfig
+from m4bt.config import RobotConfig, SimConfig
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.sim.terrain import Terrain
 from m4bt.types import Pose2D
@@ -57,11 +57,11 @@ def rotation_matrix(roll_rad: float, pitch_rad: float, yaw_rad: float) -> npt.ND
     )
 
 
-def mount_rotation(config: SimConfig) -> npt.NDArray[np.float64]:
+def mount_rotation(robot: RobotConfig) -> npt.NDArray[np.float64]:
     """Sensor-to-body rotation: upside down, axis tilted from straight down toward the tilt direction."""
     inverted = rotation_matrix(math.pi, 0.0, 0.0)
-    tilt = config.lidar_tilt_from_inverted_vertical_rad
-    direction = config.lidar_tilt_direction_rad
+    tilt = robot.lidar_tilt_from_inverted_vertical_rad
+    direction = robot.lidar_tilt_direction_rad
     # Tilting the downward axis toward azimuth `direction` is a rotation by -tilt about the
     # horizontal axis at azimuth direction + 90 deg (Rodrigues' formula).
     axis = np.array([-math.sin(direction), math.cos(direction), 0.0])
@@ -77,14 +77,14 @@ class Mid360:
     ``seed`` fixes the range noise, so that a run is reproducible.
     """
 
-    def __init__(self, config: SimConfig, seed: int = 0) -> None:
+    def __init__(self, config: SimConfig, robot: RobotConfig, seed: int = 0) -> None:
         if config.lidar_points_per_scan <= 0:
             raise ValueError(f"lidar_points_per_scan must be positive, found {config.lidar_points_per_scan}")
         if not config.lidar_elevation_min_rad < config.lidar_elevation_max_rad:
             raise ValueError("lidar_elevation_min_rad must be below lidar_elevation_max_rad")
         self.config = config
-        self.mount_rotation = mount_rotation(config)
-        self.sensor_origin = tuple(float(v) for v in config.lidar_mount_xyz_m)
+        self.mount_rotation = mount_rotation(robot)
+        self.sensor_origin = tuple(float(v) for v in robot.lidar_mount_xyz_m)
         self._rng = np.random.default_rng(seed)
         self._next_beam = 0
         self.last_lost = 0

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from m4bt.config import DriveConfig, SimConfig
+from m4bt.config import DriveConfig, RobotConfig, SimConfig
 from m4bt.hardware.kinematics import LEFT_MOTORS, DifferentialKinematics, wrap_angle
 from m4bt.types import Pose2D
 
@@ -110,9 +110,10 @@ class SimulatedEncoders:
     mounting signs (``DriveConfig.motor_directions``), so the readings are what the bus returns.
     """
 
-    def __init__(self, drive: DriveConfig) -> None:
-        self._kinematics = DifferentialKinematics(drive)
+    def __init__(self, drive: DriveConfig, robot: RobotConfig) -> None:
+        self._kinematics = DifferentialKinematics(drive, robot)
         self._drive = drive
+        self._wheel_radius_m = robot.wheel_radius_m
         self._metres_per_pulse = self._kinematics.pulses_to_m(1.0)
         self._signs = np.array(drive.motor_directions, dtype=np.float64)
         self._is_left = np.isin(np.arange(4), LEFT_MOTORS)
@@ -125,7 +126,7 @@ class SimulatedEncoders:
         travel = np.where(self._is_left, left_m, right_m)
         self._pulses += self._signs * travel / self._metres_per_pulse
         speed = np.where(self._is_left, left_mps, right_mps)
-        self._velocity_rpm = self._signs * 60.0 * speed / (2.0 * math.pi * self._drive.wheel_radius_m)
+        self._velocity_rpm = self._signs * 60.0 * speed / (2.0 * math.pi * self._wheel_radius_m)
 
     def positions_pulse(self) -> tuple[int, int, int, int]:
         """Present Position of the four servos (motor_ids order), whole pulses."""

@@ -42,7 +42,7 @@ import numpy as np
 import numpy.typing as npt
 
 from m4bt.clock import ManualClock
-from m4bt.config import M4Config
+from m4bt.config import M4Config, RobotConfig
 from m4bt.hardware.estimation import StateEstimate, StateEstimator
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.hardware.kinematics import DriveLogic, OdometryEstimate, WheelOdometry, wrap_angle
@@ -50,7 +50,7 @@ from m4bt.planning.energy import drive_energy_per_m
 from m4bt.sim.lidar import Mid360
 from m4bt.sim.localization import LioPose, SimulatedEncoders, SimulatedLio
 from m4bt.sim.terrain import Material
-from m4bt.sim.world import Footprint, World
+from m4bt.sim.world import World
 from m4bt.types import Mode, Pose2D, Twist2D
 
 _WHEEL_OFFSETS = np.array([[0.5, 0.5], [0.5, -0.5], [-0.5, 0.5], [-0.5, -0.5]])
@@ -103,7 +103,7 @@ class GroundContact:
         self._rows, self._cols = terrain.shape
         fp = world.footprint
         self.footprint = fp
-        self.wheel_centres = _WHEEL_OFFSETS * np.array([fp.wheelbase_m, fp.track_m])
+        self.wheel_centres = _WHEEL_OFFSETS * np.array([fp.wheelbase_m, fp.track_width_m])
         res = terrain.resolution_m
 
         def axis(half_m: float, spacing_m: float) -> npt.NDArray[np.float64]:
@@ -173,13 +173,13 @@ class GroundContact:
         return material
 
     @staticmethod
-    def slopes(wheel_heights: npt.NDArray[np.float64], fp: Footprint) -> tuple[float, float]:
+    def slopes(wheel_heights: npt.NDArray[np.float64], fp: RobotConfig) -> tuple[float, float]:
         """Rise per metre forward and to the left of the plane through the wheel contacts."""
         fl, fr, bl, br = (float(h) for h in wheel_heights)
-        return (fl + fr - bl - br) / (2.0 * fp.wheelbase_m), (fl + bl - fr - br) / (2.0 * fp.track_m)
+        return (fl + fr - bl - br) / (2.0 * fp.wheelbase_m), (fl + bl - fr - br) / (2.0 * fp.track_width_m)
 
     @staticmethod
-    def attitude(wheel_heights: npt.NDArray[np.float64], fp: Footprint) -> tuple[float, float, float]:
+    def attitude(wheel_heights: npt.NDArray[np.float64], fp: RobotConfig) -> tuple[float, float, float]:
         """Body height (m), roll and pitch (rad, REP-103: pitch > 0 is nose down) from wheel heights."""
         forward, left = GroundContact.slopes(wheel_heights, fp)
         return float(wheel_heights.mean()), math.atan(left), -math.atan(forward)
@@ -302,9 +302,9 @@ class SimRobot:
         lidar: Mid360 | None = None,
     ) -> None:
         self.config = config = config or M4Config()
-        sim = config.sim
+        sim, robot = config.sim, config.robot
         self._validate()
-        if world.footprint != Footprint.from_config(config) or world.clearance_m != sim.ground_clearance_m:
+        if world.footprint != robot or world.clearance_m != robot.ground_clearance_m:
             raise ValueError(
                 "the world was built for another robot (footprint or ground clearance differ from this "
                 "configuration): build it with the same M4Config"
@@ -312,17 +312,17 @@ class SimRobot:
         self.world = world
         self._clock = clock
         self._rng = np.random.default_rng(sim.seed)
-        self._drive = DriveLogic(config.drive)
+        self._drive = DriveLogic(config.drive, robot)
         self._kinematics = self._drive.kinematics
         self._dt_s = 1.0 / config.drive.loop_rate_hz
-        self._contact = GroundContact(world, sim.ground_clearance_m, sim.slope_stall_rad)
+        self._contact = GroundContact(world, robot.ground_clearance_m, sim.slope_stall_rad)
         self._footprint = world.footprint
-        self._lidar = lidar or Mid360(sim, seed=sim.seed)
+        self._lidar = lidar or Mid360(sim, robot, seed=sim.seed)
         self._lio = SimulatedLio(sim, np.random.default_rng([sim.seed, 1]))
-        self._encoders = SimulatedEncoders(config.drive)
+        self._encoders = SimulatedEncoders(config.drive, robot)
         start = world.start
-        self._odometry = WheelOdometry(config.drive, start)
-        self._estimator = StateEstimator(config.estimation, config.drive)
+        self._odometry = WheelOdometry(config.drive, robot, start)
+        self._estimator = StateEstimator(config.estimation, config.drive, robot)
         self._time_s = clock.now()
         self._x, self._y, self._yaw = start.x, start.y, wrap_angle(start.yaw)
         self._wheel_heights, _ = self._contact.wheel_heights(self._x, self._y, self._yaw)
@@ -362,9 +362,6 @@ class SimRobot:
     def _validate(self) -> None:
         sim, energy = self.config.sim, self.config.energy
         positive = {
-            "sim.ground_clearance_m": sim.ground_clearance_m,
-            "sim.wheelbase_m": sim.wheelbase_m,
-            "sim.wheel_width_m": sim.wheel_width_m,
             "sim.wheel_accel_limit_mps2": sim.wheel_accel_limit_mps2,
             "sim.slope_stall_rad": sim.slope_stall_rad,
             "sim.transform_duration_s": sim.transform_duration_s,
@@ -619,7 +616,7 @@ class SimRobot:
             self._blocked = self._stalled = False
             return
         ground_travel, yaw_noise = self._traction(travel, dt_s)
-        track = self.config.drive.track_width_m
+        track = self.config.robot.track_width_m
         forward = 0.5 * float(ground_travel.sum())
         turn = float(ground_travel[1] - ground_travel[0]) / track + yaw_noise
         heading = self._yaw + 0.5 * turn

@@ -23,7 +23,7 @@ ramp, plank, rubble, cloth, gap) plus ``wall`` and ``table`` (:data:`FEATURE_TYP
 error names the file, line and column of the offending value (:class:`WorldError`).
 
 Impassable cells are those within one wheel radius of a height change larger than the
-ground clearance (``SimConfig.ground_clearance_m``): vertical faces of boxes, walls, tall
+ground clearance (``RobotConfig.ground_clearance_m``): vertical faces of boxes, walls, tall
 steps, ramp sides and trench walls. Gap cells are never free (a start or a landing point
 must not lie in a trench).
 """
@@ -43,7 +43,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
-from m4bt.config import M4Config
+from m4bt.config import M4Config, RobotConfig
 from m4bt.sim.terrain import FEATURE_TYPES as TERRAIN_FEATURE_TYPES
 from m4bt.sim.terrain import (
     Box,
@@ -483,38 +483,6 @@ def recipe_from_yaml(data: Any, where: Location) -> WorldRecipe:
 
 
 @dataclass(frozen=True)
-class Footprint:
-    """The robot's ground footprint: the rectangle over its four wheels (body frame, x forward)."""
-
-    wheelbase_m: float
-    track_m: float
-    wheel_radius_m: float
-    wheel_width_m: float
-
-    @classmethod
-    def from_config(cls, config: M4Config) -> Footprint:
-        return cls(
-            wheelbase_m=config.sim.wheelbase_m,
-            track_m=config.drive.track_width_m,
-            wheel_radius_m=config.drive.wheel_radius_m,
-            wheel_width_m=config.sim.wheel_width_m,
-        )
-
-    @property
-    def length_m(self) -> float:
-        return self.wheelbase_m + 2.0 * self.wheel_radius_m
-
-    @property
-    def width_m(self) -> float:
-        return self.track_m + self.wheel_width_m
-
-    @property
-    def circumradius_m(self) -> float:
-        """Distance from the centre to a corner: the footprint fits in this disc in any heading."""
-        return 0.5 * math.hypot(self.length_m, self.width_m)
-
-
-@dataclass(frozen=True)
 class WorldSpec:
     """A world before it is built: the grid, the features in order, and the start (if given)."""
 
@@ -541,9 +509,9 @@ class World:
     free: npt.NDArray[np.bool_]
     """Cells where the footprint fits in any heading: no impassable or gap cell within the
     footprint's circumradius, and the footprint inside the world."""
-    footprint: Footprint
+    footprint: RobotConfig
     clearance_m: float
-    """The ground clearance the masks were made with (``SimConfig.ground_clearance_m``)."""
+    """The ground clearance the masks were made with (``RobotConfig.ground_clearance_m``)."""
     features: tuple[Feature, ...] = field(default=())
     name: str = "world"
 
@@ -628,7 +596,7 @@ def impassable_mask(terrain: Terrain, clearance_m: float, reach_m: float) -> npt
 
 
 def free_mask(
-    terrain: Terrain, impassable: npt.NDArray[np.bool_], footprint: Footprint
+    terrain: Terrain, impassable: npt.NDArray[np.bool_], footprint: RobotConfig
 ) -> npt.NDArray[np.bool_]:
     """Cells whose centre is farther than the footprint's circumradius from every impassable or gap
     cell and from the world's edge."""
@@ -666,8 +634,8 @@ def build_world(
         terrain.apply(spec.features)
     except TerrainError as error:
         raise WorldError.at(where, str(error)) from None
-    footprint = Footprint.from_config(config)
-    impassable = impassable_mask(terrain, config.sim.ground_clearance_m, footprint.wheel_radius_m)
+    footprint = config.robot
+    impassable = impassable_mask(terrain, config.robot.ground_clearance_m, footprint.wheel_radius_m)
     free = free_mask(terrain, impassable, footprint)
     world = World(
         terrain,
@@ -675,14 +643,14 @@ def build_world(
         impassable,
         free,
         footprint,
-        config.sim.ground_clearance_m,
+        config.robot.ground_clearance_m,
         spec.features,
         spec.name,
     )
     x_min, x_max, y_min, y_max = terrain.extent_m
     centre_x, centre_y = (x_min + x_max) / 2.0, (y_min + y_max) / 2.0
     if spec.start is None:
-        nearest = world.nearest_free(centre_x, centre_y, floor_level_m=config.sim.ground_clearance_m)
+        nearest = world.nearest_free(centre_x, centre_y, floor_level_m=config.robot.ground_clearance_m)
         if nearest is None:
             raise WorldError.at(
                 where,

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from m4bt.clock import ManualClock, WallClock
-from m4bt.config import DriveConfig, M4Config
+from m4bt.config import DriveConfig, M4Config, RobotConfig
 from m4bt.hardware.drive import DriveStartupError, DriveState, GroundDrive
 from m4bt.hardware.dynamixel import DynamixelBus
 from m4bt.hardware.emulator import DynamixelEmulator, FaultKind
@@ -64,7 +64,7 @@ def emulator(link: str) -> Iterator[DynamixelEmulator]:
 
 def make_drive(config: DriveConfig, clock: WallClock | ManualClock) -> tuple[GroundDrive, DynamixelBus]:
     bus = DynamixelBus.from_config(config)
-    return GroundDrive(config, bus, clock), bus
+    return GroundDrive(config, RobotConfig(), bus, clock), bus
 
 
 @pytest.fixture

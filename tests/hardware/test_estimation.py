@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from m4bt.config import ControllerConfig, DetectorConfig, DriveConfig, EstimationConfig
+from m4bt.config import ControllerConfig, DetectorConfig, DriveConfig, EstimationConfig, RobotConfig
 from m4bt.hardware.estimation import StateEstimate, StateEstimator
 from m4bt.hardware.kinematics import DifferentialKinematics, WheelSpeeds, wrap_angle
 from m4bt.types import Pose2D
@@ -30,7 +30,7 @@ YAW_TOLERANCE_RAD = 0.03
 SPEED_TOLERANCE_MPS = 0.04
 YAW_RATE_TOLERANCE_RAD_S = 0.08
 
-KINEMATICS = DifferentialKinematics(DriveConfig())
+KINEMATICS = DifferentialKinematics(DriveConfig(), RobotConfig())
 ORIGIN = Pose2D(0.0, 0.0, 0.0)
 SEEDS = (0, 1, 2)
 """Noise seeds for the tracking scenarios (each passes for every seed from 0 to 24)."""
@@ -71,7 +71,7 @@ def drive(
     arrival order; a LIO pose arrives ``lio_latency_s`` after its stamp.
     """
     rng = np.random.default_rng(seed)
-    run = Run(estimator or StateEstimator(EstimationConfig(), DriveConfig()))
+    run = Run(estimator or StateEstimator(EstimationConfig(), DriveConfig(), RobotConfig()))
     dt_s = 1.0 / WHEEL_RATE_HZ
     lio_every = round(WHEEL_RATE_HZ / LIO_RATE_HZ)
     x, y, yaw = start.x, start.y, start.yaw
@@ -227,7 +227,7 @@ def test_accelerations_at_the_controller_limits_are_tracked_without_gating(seed:
 
 
 def test_outlier_lio_pose_is_gated_and_counted() -> None:
-    estimator = StateEstimator(EstimationConfig(), DriveConfig())
+    estimator = StateEstimator(EstimationConfig(), DriveConfig(), RobotConfig())
     run = drive(3.0, body=lambda t: (0.2, 0.0), estimator=estimator)
     before = estimator.estimate(3.0)
     truth = run.truth[-1]
@@ -244,7 +244,7 @@ def test_outlier_lio_pose_is_gated_and_counted() -> None:
 def test_lio_that_relocalises_is_followed_after_repeated_rejections() -> None:
     """A LIO that jumps for good (relocalisation) is gated N - 1 times, then re-initialises the pose."""
     config = EstimationConfig()
-    estimator = StateEstimator(config, DriveConfig())
+    estimator = StateEstimator(config, DriveConfig(), RobotConfig())
     drive(2.0, body=lambda t: (0.0, 0.0), estimator=estimator)
     moved = Pose2D(5.0, 5.0, 1.0)
     results = [
@@ -307,7 +307,7 @@ def test_slip_learned_before_a_dropout_is_kept_while_coasting() -> None:
 
 def test_wheel_odometry_stopping_sets_wheel_stale() -> None:
     config = EstimationConfig()
-    estimator = StateEstimator(config, DriveConfig())
+    estimator = StateEstimator(config, DriveConfig(), RobotConfig())
     drive(2.0, body=lambda t: (0.1, 0.0), estimator=estimator)
     assert not estimator.estimate(2.0).wheel_stale
     assert not estimator.estimate(2.0 + config.wheel_stale_timeout_s * 0.9).wheel_stale
@@ -315,7 +315,7 @@ def test_wheel_odometry_stopping_sets_wheel_stale() -> None:
 
 
 def test_nothing_received_is_stale_and_at_the_origin() -> None:
-    estimate = StateEstimator(EstimationConfig(), DriveConfig()).estimate(5.0)
+    estimate = StateEstimator(EstimationConfig(), DriveConfig(), RobotConfig()).estimate(5.0)
     assert estimate.lio_stale and estimate.wheel_stale
     assert (estimate.pose.x, estimate.pose.y, estimate.twist.v_mps) == (0.0, 0.0, 0.0)
 
@@ -333,7 +333,7 @@ def test_yaw_wraps_across_plus_minus_pi_without_a_jump() -> None:
 
 
 def test_yaw_innovation_across_the_wrap_is_small() -> None:
-    estimator = StateEstimator(EstimationConfig(), DriveConfig())
+    estimator = StateEstimator(EstimationConfig(), DriveConfig(), RobotConfig())
     assert estimator.add_lio_pose(0.0, Pose2D(0.0, 0.0, math.pi - 0.01))
     assert estimator.add_lio_pose(0.1, Pose2D(0.0, 0.0, -math.pi + 0.01))
     estimate = estimator.estimate(0.1)
@@ -356,7 +356,7 @@ def test_late_lio_poses_are_replayed_to_the_same_result_as_in_order() -> None:
 
 def test_a_pose_older_than_the_replay_window_is_dropped_and_counted() -> None:
     config = EstimationConfig()
-    estimator = StateEstimator(config, DriveConfig())
+    estimator = StateEstimator(config, DriveConfig(), RobotConfig())
     drive(2.0, body=lambda t: (0.1, 0.0), lio_available=lambda t: t < 0.5, estimator=estimator)
     before = estimator.estimate(2.0)
     # Newer than the last LIO pose (0.4 s), but older than the wheel odometry by more than the window.
@@ -394,7 +394,7 @@ def test_a_pose_older_than_the_replay_window_is_dropped_and_counted() -> None:
     ],
 )
 def test_bad_input_is_dropped_and_counted(feed: Callable[[StateEstimator], bool], counter: str) -> None:
-    estimator = StateEstimator(EstimationConfig(), DriveConfig())
+    estimator = StateEstimator(EstimationConfig(), DriveConfig(), RobotConfig())
     drive(1.0, body=lambda t: (0.1, 0.0), estimator=estimator)
     before = estimator.estimate(1.0)
     assert feed(estimator) is False
@@ -410,14 +410,14 @@ def test_bad_input_is_dropped_and_counted(feed: Callable[[StateEstimator], bool]
 
 
 def test_all_zero_lio_covariance_is_floored_not_trusted_blindly() -> None:
-    estimator = StateEstimator(EstimationConfig(), DriveConfig())
+    estimator = StateEstimator(EstimationConfig(), DriveConfig(), RobotConfig())
     assert estimator.add_lio_pose(0.0, Pose2D(0.0, 0.0, 0.0), np.zeros((3, 3)))
     covariance = estimator.estimate(0.0).pose_covariance
     assert np.all(np.diag(covariance) > 0.0)
 
 
 def test_estimate_does_not_change_the_filter_and_rejects_a_non_finite_stamp() -> None:
-    estimator = StateEstimator(EstimationConfig(), DriveConfig())
+    estimator = StateEstimator(EstimationConfig(), DriveConfig(), RobotConfig())
     drive(1.0, body=lambda t: (0.2, 0.0), estimator=estimator)
     ahead = estimator.estimate(1.5)
     assert ahead.pose.x > estimator.estimate(1.0).pose.x  # predicted forward at v = 0.2
@@ -429,7 +429,7 @@ def test_estimate_does_not_change_the_filter_and_rejects_a_non_finite_stamp() ->
 
 def test_update_cost_is_reported() -> None:
     """Information only (no timed assertion): microseconds per measurement and per estimate()."""
-    estimator = StateEstimator(EstimationConfig(), DriveConfig())
+    estimator = StateEstimator(EstimationConfig(), DriveConfig(), RobotConfig())
     updates = 2000
     started = time.perf_counter()
     for i in range(updates):

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from m4bt.config import DriveConfig
+from m4bt.config import DriveConfig, RobotConfig
 from m4bt.hardware.kinematics import (
     CommandGate,
     DifferentialKinematics,
@@ -21,7 +21,8 @@ from m4bt.hardware.kinematics import (
 from m4bt.types import Pose2D, Twist2D
 
 DRIVE = DriveConfig()
-KIN = DifferentialKinematics(DRIVE)
+ROBOT = RobotConfig()
+KIN = DifferentialKinematics(DRIVE, ROBOT)
 RPM_PER_MPS = 60.0 / (2 * math.pi * 0.076)
 PULSES_PER_M = 4096 / (2 * math.pi * 0.076)
 
@@ -84,7 +85,6 @@ def test_velocity_units_carry_the_mirrored_left_side_and_the_register_limit() ->
     ("change", "message"),
     [
         ({"motor_directions": (1, 1, 0, 1)}, "motor_directions"),
-        ({"track_width_m": 0.0}, "track_width_m"),
         ({"bus_watchdog_ms": 30}, "multiple of 20"),
         ({"bus_watchdog_ms": 20}, "exceed one loop period"),
         ({"motor_ids": (9, 9, 11, 12)}, "distinct"),
@@ -92,7 +92,7 @@ def test_velocity_units_carry_the_mirrored_left_side_and_the_register_limit() ->
 )
 def test_unworkable_drive_config_is_named(change: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
-        DifferentialKinematics(dataclasses.replace(DRIVE, **change))
+        DifferentialKinematics(dataclasses.replace(DRIVE, **change), ROBOT)
 
 
 def test_command_gate_times_out_after_300_ms_and_refuses_bad_commands() -> None:
@@ -109,7 +109,7 @@ def test_command_gate_times_out_after_300_ms_and_refuses_bad_commands() -> None:
 
 
 def test_drive_logic_saturates_at_the_lower_limit_and_stops_when_stale() -> None:
-    logic = DriveLogic(DRIVE)
+    logic = DriveLogic(DRIVE, ROBOT)
     logic.set_max_rpm(128 * 0.229)
     logic.submit(Twist2D(1.0, 0.0), 0.0, 0.0)
     assert logic.wheel_speeds(0.1) == WheelSpeeds(pytest.approx(29.312), pytest.approx(29.312))
@@ -133,7 +133,7 @@ def _drive_straight(odometry: WheelOdometry, start: int, metres: float, steps: i
 
 
 def test_straight_line_across_the_int32_wrap() -> None:
-    odometry = WheelOdometry(DRIVE)
+    odometry = WheelOdometry(DRIVE, ROBOT)
     odometry.update([-(2**31) + 100, 2**31 - 100, -(2**31) + 100, 2**31 - 100], [0] * 4, stamp_s=0.0)
     pulses = PULSES_PER_M
     for k in range(1, 201):  # 1 m in 4 s
@@ -154,7 +154,7 @@ def test_straight_line_across_the_int32_wrap() -> None:
 
 
 def test_turn_in_place_and_covariance_growth() -> None:
-    odometry = WheelOdometry(DRIVE)
+    odometry = WheelOdometry(DRIVE, ROBOT)
     arc = math.pi * 0.47  # each side travels half the circle of diameter L -> a full turn
     side = arc * PULSES_PER_M
     odometry.update([0, 0, 0, 0], [0] * 4, 0.0)
@@ -171,7 +171,7 @@ def test_turn_in_place_and_covariance_growth() -> None:
 
 
 def test_encoder_discontinuity_and_stale_stamps_are_dropped_and_counted() -> None:
-    odometry = WheelOdometry(DRIVE)
+    odometry = WheelOdometry(DRIVE, ROBOT)
     _drive_straight(odometry, start=10_000_000, metres=0.5, steps=100)
     before = odometry.estimate()
     assert before is not None
@@ -187,7 +187,7 @@ def test_encoder_discontinuity_and_stale_stamps_are_dropped_and_counted() -> Non
 
 
 def test_integrate_accepts_side_distances_for_a_simulated_robot() -> None:
-    odometry = WheelOdometry(DRIVE, start=Pose2D(1.0, 2.0, math.pi / 2))
+    odometry = WheelOdometry(DRIVE, ROBOT, start=Pose2D(1.0, 2.0, math.pi / 2))
     estimate = odometry.integrate(0.1, 0.1, WheelSpeeds(10.0, 10.0), stamp_s=0.1)
     assert estimate.pose.x == pytest.approx(1.0) and estimate.pose.y == pytest.approx(2.1)
     with pytest.raises(ValueError, match="non-finite"):

@@ -17,7 +17,7 @@ from m4bt.sim.terrain import Box, Cloth, Gap, Ramp, Rubble, Terrain
 
 CONFIG = M4Config()
 LIMITS = CapabilityLimits.of(
-    CONFIG.traversability.capability, CONFIG.drive.track_width_m, CONFIG.sim.ground_clearance_m
+    CONFIG.traversability.capability, CONFIG.robot.track_width_m, CONFIG.robot.ground_clearance_m
 )
 
 

@@ -277,7 +277,7 @@ def test_robot_ground_removes_the_rough_patch_a_standing_robot_maps_round_itself
         elevation_map = ElevationMap(
             dataclasses.replace(config.elevation_map, robot_ground_radius_m=radius_m), "cpu"
         )
-        lidar = Mid360(config.sim, seed=0)
+        lidar = Mid360(config.sim, config.robot, seed=0)
         for k in range(30):
             frame = lidar.scan(terrain, Pose2D(0.0, 0.0, 0.0), stamp_s=0.1 * k)
             elevation_map.update(frame.points, frame.sensor_origin, frame.pose, frame.stamp_s)

@@ -172,7 +172,7 @@ def test_the_simulated_mid360_and_the_map_agree_on_frames() -> None:
     terrain = Terrain.flat(12.0, 12.0, 0.02).apply(
         [Box(x=1.2, y=0.3, length_m=0.4, width_m=0.4, height_m=0.2)]
     )
-    lidar = Mid360(config.sim, seed=0)
+    lidar = Mid360(config.sim, config.robot, seed=0)
     pipeline = PerceptionPipeline(config, device="cpu", model=HeightRangeStandIn())
     for scan in range(24):
         pose = Pose2D(0.02 * scan, 0.0, 0.3)

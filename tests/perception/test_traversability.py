@@ -35,7 +35,7 @@ def scanned_map(features: list, scans: int = 12, seed: int = 0) -> ElevationMap:
     """A fused map of a terrain, scanned by the simulated MID-360 while driving 1.5 m along +x."""
     terrain = Terrain.flat(7.0, 7.0, 0.02).apply(features)
     elevation_map = ElevationMap(CONFIG.elevation_map, "cpu")
-    lidar = Mid360(CONFIG.sim, seed=seed)
+    lidar = Mid360(CONFIG.sim, CONFIG.robot, seed=seed)
     for k in range(scans):
         pose = Pose2D(-0.75 + 1.5 * k / (scans - 1), 0.0, 0.0)
         frame = lidar.scan(terrain, pose, stamp_s=0.4 * k)
@@ -134,7 +134,7 @@ def test_incremental_inference_equals_full_inference_while_driving(
         [FloorNoise(0.002, 0.3, 1), Box(1.0, 0.5, 0.5, 0.4, 0.2), Box(-0.8, -0.9, 0.3, 0.6, 0.1)]
     )
     elevation_map = ElevationMap(CONFIG.elevation_map, "cpu")
-    lidar = Mid360(CONFIG.sim, seed=3)
+    lidar = Mid360(CONFIG.sim, CONFIG.robot, seed=3)
     full_cells = elevation_map.cells**2
     evaluated_small: list[int] = []
     for k in range(10):

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from m4bt.config import ControllerConfig, DriveConfig, M4Config
+from m4bt.config import ControllerConfig, DriveConfig, M4Config, RobotConfig
 from m4bt.planning.controller import LocalController, wheel_speed_limit_mps
 from m4bt.planning.footprint import (
     Footprint,
@@ -22,6 +22,7 @@ from m4bt.types import ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCod
 
 CONTROLLER = ControllerConfig()
 DRIVE = DriveConfig()
+ROBOT = RobotConfig()
 DT_S = 1.0 / CONTROLLER.rate_hz
 
 
@@ -53,7 +54,7 @@ def drive(
 def test_speed_is_clamped_to_the_motor_no_load_speed() -> None:
     controller = LocalController(CONTROLLER, DRIVE)
     expected = 30.0 * 2 * math.pi * 0.076 / 60
-    assert wheel_speed_limit_mps(DRIVE) == pytest.approx(expected)
+    assert wheel_speed_limit_mps(DRIVE, ROBOT) == pytest.approx(expected)
     assert controller.max_speed_mps == pytest.approx(expected)
     assert controller.max_speed_mps < CONTROLLER.max_speed_mps
     faster = LocalController(CONTROLLER, dataclasses.replace(DRIVE, motor_max_rpm=200.0))
@@ -74,13 +75,13 @@ def test_every_command_is_within_the_drive_limits() -> None:
     controller = LocalController(CONTROLLER, DRIVE)
     grid = open_floor()
     path = np.array([[0.0, 0.0], [2.0, 1.0]])
-    limit = wheel_speed_limit_mps(DRIVE)
+    limit = wheel_speed_limit_mps(DRIVE, ROBOT)
     window = (CONTROLLER.max_accel_mps2 * DT_S, CONTROLLER.max_yaw_accel_rad_s2 * DT_S)
     for v_now, w_now in [(0.0, 0.0), (0.23, 0.0), (0.1, 0.5), (0.0, -1.0), (0.5, 0.5), (0.1, 0.9)]:
         twist = controller.compute(Pose2D(0.0, 0.0, 2.0), Twist2D(v_now, w_now), path, grid, 0.0).twist
-        assert abs(twist.v_mps) + abs(twist.w_rad_s) * DRIVE.track_width_m / 2 <= limit + 1e-12
+        assert abs(twist.v_mps) + abs(twist.w_rad_s) * ROBOT.track_width_m / 2 <= limit + 1e-12
         assert abs(twist.w_rad_s) <= CONTROLLER.max_yaw_rate_rad_s
-        if abs(v_now) + abs(w_now) * DRIVE.track_width_m / 2 <= limit:
+        if abs(v_now) + abs(w_now) * ROBOT.track_width_m / 2 <= limit:
             assert abs(twist.v_mps - v_now) <= window[0] + 1e-12
             assert abs(twist.w_rad_s - w_now) <= window[1] + 1e-12
 

@@ -52,7 +52,8 @@ def test_the_mount_turns_fastlio_frames_into_base_link_and_back() -> None:
     np.testing.assert_allclose(mount.points_to_sensor(mount.points_to_base(points)), points, atol=1e-5)
     # The MID-360 looks down: the sensor's -z (upside down, tilted 30 deg forward) points below.
     down = mount.points_to_base(np.array([[0.0, 0.0, -1.0]], dtype=np.float32))[0] - mount.translation
-    assert down[2] == pytest.approx(math.cos(M4Config().sim.lidar_tilt_from_inverted_vertical_rad), abs=1e-6)
+    tilt_rad = M4Config().robot.lidar_tilt_from_inverted_vertical_rad
+    assert down[2] == pytest.approx(math.cos(tilt_rad), abs=1e-6)
 
 
 def test_a_scan_in_the_level_frame_keeps_map_heights_when_the_body_is_in_the_air() -> None:

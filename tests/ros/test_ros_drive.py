@@ -43,7 +43,7 @@ def test_cmd_vel_drives_the_wheels_and_a_dead_command_source_stops_them_within_t
     config = M4Config()
     ids = config.drive.motor_ids
     link = str(tmp_path / "dxl")
-    kinematics = DifferentialKinematics(config.drive)
+    kinematics = DifferentialKinematics(config.drive, config.robot)
     drops = DropCounter("test", ManualClock(), config.ros.drop_warning_period_s)
     odometry: list[Odometry2D] = []
     health: list[dict[str, Any]] = []

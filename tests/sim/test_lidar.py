@@ -6,17 +6,18 @@ import math
 import numpy as np
 import pytest
 
-from m4bt.config import SimConfig
+from m4bt.config import RobotConfig, SimConfig
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.sim.lidar import Mid360, cast_rays, mount_rotation
 from m4bt.sim.terrain import Box, Terrain
 from m4bt.types import Pose2D
 
 CONFIG = SimConfig()
+ROBOT = RobotConfig()
 
 
 def test_beams_cover_the_datasheet_field_and_never_repeat() -> None:
-    lidar = Mid360(CONFIG)
+    lidar = Mid360(CONFIG, ROBOT)
     first = lidar.beam_directions(20_000)
     second = lidar.beam_directions(20_000)
     elevation = np.degrees(np.arcsin(first[:, 2]))
@@ -32,11 +33,11 @@ def test_beams_cover_the_datasheet_field_and_never_repeat() -> None:
 
 
 def test_mount_is_inverted_and_tilted_30_degrees_forward() -> None:
-    rotation = mount_rotation(CONFIG)
+    rotation = mount_rotation(ROBOT)
     axis = rotation @ np.array([0.0, 0.0, 1.0])  # the sensor's up, now pointing down and forward
     assert axis == pytest.approx([math.sin(math.radians(30)), 0.0, -math.cos(math.radians(30))])
     assert np.allclose(rotation @ rotation.T, np.eye(3)) and np.linalg.det(rotation) == pytest.approx(1.0)
-    sideways = mount_rotation(dataclasses.replace(CONFIG, lidar_tilt_direction_rad=math.pi / 2))
+    sideways = mount_rotation(dataclasses.replace(ROBOT, lidar_tilt_direction_rad=math.pi / 2))
     assert sideways @ np.array([0.0, 0.0, 1.0]) == pytest.approx([0.0, 0.5, -math.cos(math.radians(30))])
 
 
@@ -59,7 +60,7 @@ def test_ray_casting_is_exact_on_floors_and_walls() -> None:
 
 def test_scan_of_a_floor_is_in_the_body_frame_with_range_noise() -> None:
     terrain = Terrain.flat(12.0, 12.0, 0.02)
-    lidar = Mid360(CONFIG, seed=1)
+    lidar = Mid360(CONFIG, ROBOT, seed=1)
     frame = lidar.scan(terrain, Pose2D(1.0, -2.0, 0.7), stamp_s=3.5)
     assert (
         isinstance(frame, PointCloudFrame) and frame.stamp_s == 3.5 and frame.pose == Pose2D(1.0, -2.0, 0.7)
@@ -85,10 +86,10 @@ def test_scan_of_a_floor_is_in_the_body_frame_with_range_noise() -> None:
 
 def test_a_tilted_body_sees_the_floor_tilted_and_a_box_at_its_height() -> None:
     terrain = Terrain.flat(12.0, 12.0, 0.02).apply([Box(1.5, 0.0, 0.6, 2.0, 0.25)])
-    frame = Mid360(CONFIG, seed=2).scan(terrain, Pose2D(0.0, 0.0, 0.0), 0.0)
+    frame = Mid360(CONFIG, ROBOT, seed=2).scan(terrain, Pose2D(0.0, 0.0, 0.0), 0.0)
     on_top = frame.points[(np.abs(frame.points[:, 0] - 1.5) < 0.25) & (np.abs(frame.points[:, 1]) < 0.9)]
     assert len(on_top) > 50 and np.median(on_top[:, 2]) == pytest.approx(0.25, abs=0.01)
-    pitched = Mid360(CONFIG, seed=2).scan(
+    pitched = Mid360(CONFIG, ROBOT, seed=2).scan(
         Terrain.flat(12.0, 12.0, 0.02), Pose2D(0.0, 0.0, 0.0), 0.0, pitch_rad=0.1
     )
     # Nose down by 0.1 rad: the floor ahead rises in the body frame by x tan(0.1).
@@ -99,6 +100,6 @@ def test_a_tilted_body_sees_the_floor_tilted_and_a_box_at_its_height() -> None:
 
 def test_bad_configuration_is_refused() -> None:
     with pytest.raises(ValueError, match="lidar_points_per_scan"):
-        Mid360(dataclasses.replace(CONFIG, lidar_points_per_scan=0))
+        Mid360(dataclasses.replace(CONFIG, lidar_points_per_scan=0), ROBOT)
     with pytest.raises(ValueError, match="elevation"):
-        Mid360(dataclasses.replace(CONFIG, lidar_elevation_min_rad=1.0, lidar_elevation_max_rad=0.5))
+        Mid360(dataclasses.replace(CONFIG, lidar_elevation_min_rad=1.0, lidar_elevation_max_rad=0.5), ROBOT)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from m4bt.clock import ManualClock
-from m4bt.config import DriveConfig, M4Config, SimConfig
+from m4bt.config import DriveConfig, M4Config, RobotConfig, SimConfig
 from m4bt.hardware.kinematics import DifferentialKinematics, WheelOdometry
 from m4bt.sim.localization import SimulatedEncoders, SimulatedLio
 from m4bt.sim.robot import SimRobot
@@ -50,13 +50,13 @@ def test_lio_drift_spreads_with_the_square_root_of_distance() -> None:
 
 
 def test_encoders_read_like_the_servos_and_integrate_back_to_the_arc() -> None:
-    drive = DriveConfig()
-    kinematics = DifferentialKinematics(drive)
-    encoders = SimulatedEncoders(drive)
-    odometry = WheelOdometry(drive)
+    drive, robot = DriveConfig(), RobotConfig()
+    kinematics = DifferentialKinematics(drive, robot)
+    encoders = SimulatedEncoders(drive, robot)
+    odometry = WheelOdometry(drive, robot)
     odometry.update(encoders.positions_pulse(), encoders.velocities_units(), 0.0)
     v, w, dt = 0.2, 0.3, 0.02
-    left, right = v - w * drive.track_width_m / 2, v + w * drive.track_width_m / 2
+    left, right = v - w * robot.track_width_m / 2, v + w * robot.track_width_m / 2
     for k in range(1, 501):  # 10 s on an arc
         encoders.advance(left * dt, right * dt, left, right)
         estimate = odometry.update(encoders.positions_pulse(), encoders.velocities_units(), k * dt)

@@ -68,9 +68,9 @@ def test_the_motor_limit_saturates_speed_and_keeps_the_curvature(floor: World) -
     robot = SimRobot(floor, ManualClock(), config)
     drive(robot, Twist2D(0.3, 0.5), 3.0)
     left, right = robot.wheel_speeds_mps()
-    top = config.drive.motor_max_rpm * 2 * math.pi * config.drive.wheel_radius_m / 60.0
+    top = config.drive.motor_max_rpm * 2 * math.pi * config.robot.wheel_radius_m / 60.0
     assert max(abs(left), abs(right)) == pytest.approx(top, rel=1e-3)  # 0.239 m/s, not 0.3 + w L / 2
-    v, w = (left + right) / 2.0, (right - left) / config.drive.track_width_m
+    v, w = (left + right) / 2.0, (right - left) / config.robot.track_width_m
     assert w / v == pytest.approx(0.5 / 0.3, rel=1e-3)
     # The estimator reports the body's motion, as on the robot.
     assert robot.velocity().v_mps == pytest.approx(v, abs=0.02)
@@ -347,7 +347,7 @@ def test_bad_input_is_refused(floor: World) -> None:
     bad = dataclasses.replace(M4Config().sim, wheel_accel_limit_mps2=0.0)
     with pytest.raises(ValueError, match="wheel_accel_limit_mps2"):
         SimRobot(floor, ManualClock(), dataclasses.replace(M4Config(), sim=bad))
-    wider = apply_overrides(M4Config(), {"sim": {"wheelbase_m": 0.5}})
+    wider = apply_overrides(M4Config(), {"robot": {"wheelbase_m": 0.5}})
     with pytest.raises(ValueError, match="built for another robot"):
         SimRobot(floor, ManualClock(), wider)
     bad = dataclasses.replace(M4Config().sim, cloth_slip_fraction=1.5)
