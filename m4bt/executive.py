@@ -39,7 +39,7 @@ from py_trees.common import Status
 from m4bt.behaviours.services import LeafContext, Services
 from m4bt.behaviours.signals import Point2D
 from m4bt.clock import Clock
-from m4bt.config import ConfigError, M4Config, apply_overrides
+from m4bt.config import ConfigProblem, M4Config, apply_overrides, override_problems
 from m4bt.exits import EXIT_INTERRUPTED, bad_input_errors
 from m4bt.tree import (
     LeafOverride,
@@ -523,28 +523,25 @@ def _config_errors(data: YamlMap) -> tuple[M4Config, list[TreeError]]:
         return M4Config(), [
             _error(data.value_loc("config"), "'config' must be a mapping", expected="section: {...}")
         ]
-    errors: list[TreeError] = []
+    config, problems = override_problems(overrides)
+    errors = [_error(_override_loc(overrides, problem), f"config: {problem.message}") for problem in problems]
+    return (M4Config(), errors) if errors else (config, [])
 
-    def check(section: Any, entries: YamlMap, prefix: tuple[str, ...]) -> None:
-        field_names = {f.name for f in dataclasses.fields(section)}
-        for key, value in entries.items():
-            current = getattr(section, key) if key in field_names else None
-            if dataclasses.is_dataclass(current) and isinstance(value, YamlMap):
-                check(current, value, (*prefix, key))
-                continue
-            single: Any = value
-            for part in reversed((*prefix, key)):
-                single = {part: single}
-            try:
-                apply_overrides(M4Config(), single)
-            except ConfigError as error:
-                where = entries.value_loc(key) if key in field_names else entries.key_loc(key)
-                errors.append(_error(where, f"config: {error}"))
 
-    check(M4Config(), overrides, ())
-    if errors:
-        return M4Config(), errors
-    return apply_overrides(M4Config(), overrides), []
+def _override_loc(overrides: YamlMap, problem: ConfigProblem) -> Location:
+    """Where the file gives the first field of ``problem`` that it overrides (its key when the key is
+    unknown): the deepest entry of the dotted path that the file holds."""
+    for dotted in problem.paths:
+        entries, where = overrides, None
+        for depth, key in enumerate(parts := dotted.split(".")):
+            if not isinstance(entries, YamlMap) or key not in entries:
+                break
+            last = depth == len(parts) - 1
+            where = entries.key_loc(key) if last and problem.unknown_key else entries.value_loc(key)
+            entries = entries[key]
+        else:
+            return where if where is not None else overrides.loc
+    return overrides.loc
 
 
 def _config_section(data: YamlMap, name: str) -> Mapping[str, Any]:
@@ -653,7 +650,7 @@ def load_mission(path: str | Path, *, trees_root: Path | None = None) -> Mission
     errors += import_plugins(plugins, locations, mission_path.parent)
     if "time_limit_s" in data:
         limit = data["time_limit_s"]
-        if isinstance(limit, bool) or not isinstance(limit, int | float) or not limit > 0:
+        if isinstance(limit, bool) or not isinstance(limit, int | float) or not 0 < limit < math.inf:
             errors.append(
                 _error(data.value_loc("time_limit_s"), "'time_limit_s' must be a positive number of seconds")
             )

@@ -39,17 +39,17 @@ def mission(tmp_path: Path, config: str) -> Path:
     [
         (
             "executive: {tick_rate_hz: 0}",
-            "m.yaml:6:29: config: 'executive.tick_rate_hz': expected a positive",
+            "m.yaml:6:29: config: 'executive.tick_rate_hz': expected a number > 0 and <= 1000 (Hz)",
         ),
         (
             "controller: {max_speed_mps: .inf}",
-            "m.yaml:6:31: config: 'controller.max_speed_mps': expected a finite",
+            "m.yaml:6:31: config: 'controller.max_speed_mps': expected a number > 0 (m/s), found inf",
         ),
         (
             "planner: {replan_rate_hz: -1}",
-            "m.yaml:6:29: config: 'planner.replan_rate_hz': expected a positive",
+            "m.yaml:6:29: config: 'planner.replan_rate_hz': expected a number > 0 and <= 1000 (Hz)",
         ),
-        ("executive: {mission_timeout_s: -5}", "'executive.mission_timeout_s': expected a duration >= 0 s"),
+        ("executive: {mission_timeout_s: -5}", "'executive.mission_timeout_s': expected a number > 0 (s)"),
     ],
 )
 def test_a_config_value_out_of_range_is_bad_input(
