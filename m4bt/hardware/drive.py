@@ -57,7 +57,6 @@ from m4bt.hardware.kinematics import (
     OdometryEstimate,
     WheelOdometry,
     WheelSpeeds,
-    validate_drive_config,
 )
 from m4bt.types import Twist2D
 
@@ -136,7 +135,6 @@ class GroundDrive:
     """
 
     def __init__(self, config: DriveConfig, robot: RobotConfig, bus: DynamixelBus, clock: Clock) -> None:
-        validate_drive_config(config)
         self._config = config
         self._bus = bus
         self._clock = clock

@@ -66,55 +66,10 @@ class WheelSpeeds:
 ZERO_WHEELS = WheelSpeeds(0.0, 0.0)
 
 
-def validate_drive_config(drive: DriveConfig) -> None:
-    """Raise ``ValueError`` naming the first ``drive.*`` parameter that cannot work."""
-    positive = {
-        "gear_ratio": drive.gear_ratio,
-        "loop_rate_hz": drive.loop_rate_hz,
-        "max_speed_mps": drive.max_speed_mps,
-        "max_yaw_rate_rad_s": drive.max_yaw_rate_rad_s,
-        "motor_max_rpm": drive.motor_max_rpm,
-        "command_timeout_s": drive.command_timeout_s,
-        "velocity_unit_rpm": drive.velocity_unit_rpm,
-        "encoder_pulses_per_rev": drive.encoder_pulses_per_rev,
-        "read_timeout_ms": drive.read_timeout_ms,
-        "write_timeout_ms": drive.write_timeout_ms,
-        "startup_attempts": drive.startup_attempts,
-        "max_consecutive_failures": drive.max_consecutive_failures,
-        "fault_retry_period_s": drive.fault_retry_period_s,
-        "state_check_period_s": drive.state_check_period_s,
-        "odom_max_wheel_rpm": drive.odom_max_wheel_rpm,
-    }
-    for name, value in positive.items():
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"drive.{name} must be a positive number, found {value!r}")
-    for name, value in {
-        "rpm_deadband": drive.rpm_deadband,
-        "odom_wheel_variance_m2_per_m": drive.odom_wheel_variance_m2_per_m,
-        "odom_wheel_speed_variance_m2_s2": drive.odom_wheel_speed_variance_m2_s2,
-    }.items():
-        if not (math.isfinite(value) and value >= 0):
-            raise ValueError(f"drive.{name} must be zero or positive, found {value!r}")
-    if any(sign not in (-1, 1) for sign in drive.motor_directions):
-        raise ValueError(f"drive.motor_directions must hold +1 or -1, found {drive.motor_directions}")
-    if len(set(drive.motor_ids)) != len(drive.motor_ids) or not all(0 <= i <= 252 for i in drive.motor_ids):
-        raise ValueError(f"drive.motor_ids must be four distinct IDs in 0..252, found {drive.motor_ids}")
-    if drive.bus_watchdog_ms % 20 or not 20 <= drive.bus_watchdog_ms <= 127 * 20:
-        raise ValueError(
-            f"drive.bus_watchdog_ms must be a multiple of 20 in 20..2540, found {drive.bus_watchdog_ms}"
-        )
-    if drive.bus_watchdog_ms <= 1000.0 / drive.loop_rate_hz:
-        raise ValueError(
-            f"drive.bus_watchdog_ms ({drive.bus_watchdog_ms}) must exceed one loop period "
-            f"({1000.0 / drive.loop_rate_hz:.1f} ms), or the servos stop between cycles"
-        )
-
-
 class DifferentialKinematics:
     """Inverse and forward kinematics of the skid-steer drive, and the unit conversions."""
 
     def __init__(self, drive: DriveConfig, robot: RobotConfig) -> None:
-        validate_drive_config(drive)
         self._drive = drive
         self._robot = robot
         self._metres_per_rev = 2.0 * math.pi * robot.wheel_radius_m * drive.gear_ratio

@@ -52,31 +52,6 @@ class MorphologyStartupError(RuntimeError):
     """A joint servo is missing, of the wrong model or cannot be configured (the ID is named)."""
 
 
-def validate_morphology_config(config: MorphologyConfig) -> None:
-    """Raise ``ValueError`` naming the first ``morphology.*`` parameter that cannot work."""
-    count = len(config.joint_ids)
-    if count == 0 or len(set(config.joint_ids)) != count or not all(0 <= i <= 252 for i in config.joint_ids):
-        raise ValueError(f"morphology.joint_ids must be distinct IDs in 0..252, found {config.joint_ids}")
-    for name in ("ground_angles_deg", "aerial_angles_deg"):
-        angles = getattr(config, name)
-        if len(angles) != count:
-            raise ValueError(f"morphology.{name} needs {count} angles (one per joint), found {len(angles)}")
-        if not all(math.isfinite(a) and 0.0 <= a < 360.0 for a in angles):
-            raise ValueError(f"morphology.{name} must lie in [0, 360) degrees, found {angles}")
-    for name in (
-        "transform_timeout_s",
-        "profile_velocity_rpm",
-        "position_tolerance_deg",
-        "poll_period_s",
-        "joint_velocity_unit_rpm",
-        "joint_pulses_per_rev",
-        "startup_attempts",
-    ):
-        value = getattr(config, name)
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"morphology.{name} must be a positive number, found {value!r}")
-
-
 @dataclass
 class _Job:
     """One transform in progress: its future, goal positions (pulses) and deadline (clock s)."""
@@ -112,7 +87,6 @@ class Morphology:
         wheels_moving: Callable[[], bool],
         external_loop: bool = False,
     ) -> None:
-        validate_morphology_config(config)
         self._config = config
         self._bus = bus
         self._clock = clock

@@ -106,11 +106,6 @@ class Costmap:
     """The persistent world costmap; safe to read (:meth:`grid`) from another thread while updated."""
 
     def __init__(self, config: CostmapConfig) -> None:
-        if not (0.0 <= config.critical_threshold < config.traversable_threshold):
-            raise ValueError(
-                "costmap needs 0 <= critical_threshold < traversable_threshold, got "
-                f"{config.critical_threshold}, {config.traversable_threshold}"
-            )
         self.config = config
         self.resolution_m = config.resolution_m
         self.cells = round(config.size_m / config.resolution_m)

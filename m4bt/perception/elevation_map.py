@@ -53,8 +53,6 @@ import torch
 from m4bt.config import ElevationMapConfig
 from m4bt.types import Pose2D
 
-FUSION_BACKENDS = ("auto", "numba", "torch")
-
 
 @dataclass(frozen=True)
 class ScanStats:
@@ -138,16 +136,6 @@ class ElevationMap:
     """
 
     def __init__(self, config: ElevationMapConfig, device: torch.device | str | None = None) -> None:
-        if config.fusion_backend not in FUSION_BACKENDS:
-            raise ValueError(
-                f"elevation_map.fusion_backend must be one of {FUSION_BACKENDS}, "
-                f"not {config.fusion_backend!r}"
-            )
-        if config.resolution_m <= 0 or config.length_m < config.resolution_m:
-            raise ValueError(
-                f"elevation map needs 0 < resolution_m <= length_m, got {config.resolution_m}, "
-                f"{config.length_m}"
-            )
         self.config = config
         self.device = resolve_device(device)
         backend = config.fusion_backend

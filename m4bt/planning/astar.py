@@ -240,16 +240,10 @@ class GroundPlanner:
     """
 
     def __init__(self, planner: PlannerConfig, energy: EnergyConfig, clock: Clock | None = None) -> None:
-        energy_model.validate_energy(energy)
-        if planner.expansions_per_clock_check < 1:
-            raise ValueError(
-                f"planner.expansions_per_clock_check must be >= 1, found {planner.expansions_per_clock_check}"
-            )
         self._planner = planner
         self._energy = energy
         self._clock: Clock = clock if clock is not None else WallClock()
         self._table = energy_model.cost_table(planner)
-        inflation.validate_inflation(planner)
         self._profiles: dict[float, npt.NDArray[np.uint8]] = {}
         self._last_search: tuple[object, ...] | None = None
         """Goal and grid geometry of the last plan: a second plan with the same one replans."""

@@ -100,37 +100,6 @@ class LocalController:
         label_radius: float | None = None,
         robot: RobotConfig | None = None,
     ) -> None:
-        positive = {
-            "rate_hz": controller.rate_hz,
-            "max_speed_mps": controller.max_speed_mps,
-            "max_yaw_rate_rad_s": controller.max_yaw_rate_rad_s,
-            "lookahead_m": controller.lookahead_m,
-            "alignment_distance_m": controller.alignment_distance_m,
-            "sim_time_s": controller.sim_time_s,
-            "trajectory_step_s": controller.trajectory_step_s,
-            "linear_samples": controller.linear_samples,
-            "angular_samples": controller.angular_samples,
-            "rotate_to_heading_lookahead_m": controller.rotate_to_heading_lookahead_m,
-            "slowdown_distance_m": controller.slowdown_distance_m,
-        }
-        for name, value in positive.items():
-            if not value > 0:
-                raise ValueError(f"controller.{name} must be positive, found {value}")
-        non_negative = {
-            "footprint_padding_m": controller.footprint_padding_m,
-            "rotate_to_heading_angle_rad": controller.rotate_to_heading_angle_rad,
-            "slowdown_min_speed_mps": controller.slowdown_min_speed_mps,
-            "min_check_distance_m": controller.min_check_distance_m,
-            "backup_speed_mps": controller.backup_speed_mps,
-            "backup_distance_m": controller.backup_distance_m,
-        }
-        for name, value in non_negative.items():
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"controller.{name} must be >= 0, found {value}")
-        if not 0 <= controller.min_speed_mps <= controller.max_speed_mps:
-            raise ValueError(
-                f"controller.min_speed_mps must be in [0, max_speed_mps], found {controller.min_speed_mps}"
-            )
         defaults = M4Config()
         self._config = controller
         self.footprint = footprint or Footprint.from_config(defaults)

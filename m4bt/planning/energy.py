@@ -53,34 +53,14 @@ def aerial_energy_j(distance_m: float, energy: EnergyConfig) -> float:
     return distance_m * energy.flight_power_w / energy.flight_speed_mps + 2.0 * energy.transform_energy_j
 
 
-def validate_energy(energy: EnergyConfig) -> None:
-    """Raise ValueError unless the ground model is well defined (positive C_d, w_t >= 0)."""
-    if not (energy.drive_power_w > 0 and energy.drive_speed_mps > 0):
-        raise ValueError(
-            f"energy: drive_power_w ({energy.drive_power_w}) and drive_speed_mps "
-            f"({energy.drive_speed_mps}) must be positive"
-        )
-    if not energy.terrain_weight >= 0:
-        raise ValueError(f"energy.terrain_weight must be >= 0, found {energy.terrain_weight}")
-
-
 def cost_table(planner: PlannerConfig) -> npt.NDArray[np.float64]:
     """The 256-entry table from a cell's int8 value (viewed as uint8) to its effective cost.
 
     0..lethal_cost-1 map to themselves; lethal values map to -1 (never entered); -1
     (unknown) maps to ``unknown_cost`` or to -1 under the 'lethal' policy; every other value
-    (below -1 or above 100) is invalid and maps to -1. Raises ValueError for a bad policy.
+    (below -1 or above 100) is invalid and maps to -1. The configuration guarantees the policy and
+    ``0 <= unknown_cost < lethal_cost <= 100`` (``m4bt.config``).
     """
-    if planner.unknown_policy not in ("cost", "lethal"):
-        raise ValueError(
-            f"planner.unknown_policy must be 'cost' or 'lethal', found {planner.unknown_policy!r}"
-        )
-    if not 0 < planner.lethal_cost <= COST_MAX:
-        raise ValueError(f"planner.lethal_cost must be in 1..{COST_MAX}, found {planner.lethal_cost}")
-    if not 0 <= planner.unknown_cost < planner.lethal_cost:
-        raise ValueError(
-            f"planner.unknown_cost must be in 0..{planner.lethal_cost - 1}, found {planner.unknown_cost}"
-        )
     table = np.full(256, -1.0)
     table[: planner.lethal_cost] = np.arange(planner.lethal_cost, dtype=np.float64)
     if planner.unknown_policy == "cost":

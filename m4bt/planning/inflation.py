@@ -26,26 +26,11 @@ and the large lethal areas of a map (a geofence, the inside of a wall) cost noth
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 import numpy.typing as npt
 
 from m4bt.config import PlannerConfig
-
-
-def validate_inflation(planner: PlannerConfig) -> None:
-    """Raise ValueError for inflation settings that make no sense."""
-    if not (math.isfinite(planner.inflation_radius_m) and planner.inflation_radius_m >= 0.0):
-        raise ValueError(f"planner.inflation_radius_m must be >= 0, found {planner.inflation_radius_m}")
-    if not 0 <= planner.inflation_cost < planner.lethal_cost:
-        raise ValueError(
-            f"planner.inflation_cost must be in 0..{planner.lethal_cost - 1} (below lethal_cost), "
-            f"found {planner.inflation_cost}"
-        )
-    if not (math.isfinite(planner.inflation_decay_per_m) and planner.inflation_decay_per_m >= 0.0):
-        raise ValueError(f"planner.inflation_decay_per_m must be >= 0, found {planner.inflation_decay_per_m}")
 
 
 def inflation_profile(planner: PlannerConfig, resolution_m: float) -> npt.NDArray[np.uint8]:

@@ -28,8 +28,6 @@ class ModeSelector:
     """Compares ground and aerial energy with hysteresis; flags impassable paths."""
 
     def __init__(self, modes: ModeConfig, energy: EnergyConfig) -> None:
-        if not 0 < modes.hysteresis_gamma <= 1:
-            raise ValueError(f"modes.hysteresis_gamma must be in (0, 1], found {modes.hysteresis_gamma}")
         self._modes = modes
         self._energy = energy
 

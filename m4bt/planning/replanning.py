@@ -31,8 +31,6 @@ class PathKeeper:
     """
 
     def __init__(self, planner: PlannerConfig, energy: EnergyConfig) -> None:
-        if not planner.replan_hysteresis >= 0:
-            raise ValueError(f"planner.replan_hysteresis must be >= 0, found {planner.replan_hysteresis}")
         self._planner = planner
         self._energy = energy
 

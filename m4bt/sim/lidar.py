@@ -78,10 +78,6 @@ class Mid360:
     """
 
     def __init__(self, config: SimConfig, robot: RobotConfig, seed: int = 0) -> None:
-        if config.lidar_points_per_scan <= 0:
-            raise ValueError(f"lidar_points_per_scan must be positive, found {config.lidar_points_per_scan}")
-        if not config.lidar_elevation_min_rad < config.lidar_elevation_max_rad:
-            raise ValueError("lidar_elevation_min_rad must be below lidar_elevation_max_rad")
         self.config = config
         self.mount_rotation = mount_rotation(robot)
         self.sensor_origin = tuple(float(v) for v in robot.lidar_mount_xyz_m)

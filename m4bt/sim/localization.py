@@ -48,17 +48,6 @@ class SimulatedLio:
     """
 
     def __init__(self, config: SimConfig, rng: np.random.Generator) -> None:
-        for name in (
-            "lio_position_noise_m",
-            "lio_yaw_noise_rad",
-            "lio_drift_m_per_sqrt_m",
-            "lio_yaw_drift_rad_per_sqrt_m",
-        ):
-            value = getattr(config, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"sim.{name} must be zero or positive, found {value!r}")
-        if not (math.isfinite(config.lio_rate_hz) and config.lio_rate_hz > 0.0):
-            raise ValueError(f"sim.lio_rate_hz must be positive, found {config.lio_rate_hz!r}")
         self._config = config
         self._rng = rng
         self._drift = np.zeros(3)

@@ -303,7 +303,6 @@ class SimRobot:
     ) -> None:
         self.config = config = config or M4Config()
         sim, robot = config.sim, config.robot
-        self._validate()
         if world.footprint != robot or world.clearance_m != robot.ground_clearance_m:
             raise ValueError(
                 "the world was built for another robot (footprint or ground clearance differ from this "
@@ -358,41 +357,6 @@ class SimRobot:
         self.scans_skipped = 0
         """Scans replaced by a newer one before :meth:`point_cloud` asked (never ray-cast)."""
         self._sample_sensors()
-
-    def _validate(self) -> None:
-        sim, energy = self.config.sim, self.config.energy
-        positive = {
-            "sim.wheel_accel_limit_mps2": sim.wheel_accel_limit_mps2,
-            "sim.slope_stall_rad": sim.slope_stall_rad,
-            "sim.transform_duration_s": sim.transform_duration_s,
-            "sim.flight_vertical_speed_mps": sim.flight_vertical_speed_mps,
-            "sim.lidar_scan_rate_hz": sim.lidar_scan_rate_hz,
-            "sim.trajectory_period_s": sim.trajectory_period_s,
-            "energy.drive_power_w": energy.drive_power_w,
-            "energy.drive_speed_mps": energy.drive_speed_mps,
-            "energy.flight_power_w": energy.flight_power_w,
-            "energy.flight_speed_mps": energy.flight_speed_mps,
-        }
-        for name, value in positive.items():
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be a positive number, found {value!r}")
-        for name in ("cloth_slip_fraction", "rubble_slip_fraction"):
-            value = getattr(sim, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"sim.{name} must lie in [0, 1], found {value!r}")
-        for name in (
-            "slip_fraction_std",
-            "cloth_yaw_noise_rad_s",
-            "rubble_yaw_noise_rad_s",
-            "flight_clearance_m",
-        ):
-            value = getattr(sim, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"sim.{name} must be zero or positive, found {value!r}")
-        if not 0.0 <= energy.transform_energy_j < math.inf:
-            raise ValueError(
-                f"energy.transform_energy_j must be zero or positive, found {energy.transform_energy_j!r}"
-            )
 
     # ------------------------------------------------------------------ Robot protocol
 

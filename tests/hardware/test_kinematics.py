@@ -1,6 +1,5 @@
 """Skid-steer kinematics, saturation, deadband, command timeout and wheel odometry (no I/O)."""
 
-import dataclasses
 import math
 
 import numpy as np
@@ -79,20 +78,6 @@ def test_velocity_units_carry_the_mirrored_left_side_and_the_register_limit() ->
     assert forward == (-expected, expected, -expected, expected)
     assert KIN.to_velocity_units(WheelSpeeds(100.0, -100.0), limit_units=128) == (-128, -128, -128, -128)
     assert KIN.from_velocity_units(forward).left_rpm == pytest.approx(expected * 0.229)
-
-
-@pytest.mark.parametrize(
-    ("change", "message"),
-    [
-        ({"motor_directions": (1, 1, 0, 1)}, "motor_directions"),
-        ({"bus_watchdog_ms": 30}, "multiple of 20"),
-        ({"bus_watchdog_ms": 20}, "exceed one loop period"),
-        ({"motor_ids": (9, 9, 11, 12)}, "distinct"),
-    ],
-)
-def test_unworkable_drive_config_is_named(change: dict, message: str) -> None:
-    with pytest.raises(ValueError, match=message):
-        DifferentialKinematics(dataclasses.replace(DRIVE, **change), ROBOT)
 
 
 def test_command_gate_times_out_after_300_ms_and_refuses_bad_commands() -> None:

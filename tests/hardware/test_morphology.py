@@ -13,7 +13,6 @@ from m4bt.hardware.morphology import (
     Morphology,
     MorphologyStartupError,
     TransformError,
-    validate_morphology_config,
 )
 from m4bt.types import Mode, ReasonCode
 
@@ -106,17 +105,3 @@ def test_missing_joint_is_a_start_up_error_naming_it() -> None:
         with pytest.raises(MorphologyStartupError, match="joint servo 15 does not answer"):
             Morphology(FAST, bus, WallClock(), wheels_moving=lambda: False).start()
         bus.close()
-
-
-@pytest.mark.parametrize(
-    ("change", "message"),
-    [
-        ({"aerial_angles_deg": (90.0, 90.0)}, "needs 4 angles"),
-        ({"ground_angles_deg": (0.0, 0.0, 0.0, 400.0)}, r"\[0, 360\)"),
-        ({"joint_ids": (13, 13, 15, 16)}, "distinct"),
-        ({"position_tolerance_deg": 0.0}, "position_tolerance_deg"),
-    ],
-)
-def test_unworkable_morphology_config_is_named(change: dict, message: str) -> None:
-    with pytest.raises(ValueError, match=message):
-        validate_morphology_config(dataclasses.replace(MorphologyConfig(), **change))

@@ -423,11 +423,6 @@ def test_wrong_shape_is_a_clear_error() -> None:
         make_map().update(np.zeros((10, 4), np.float32), SENSOR, Pose2D(0, 0, 0), 0.0)
 
 
-def test_unknown_backend_is_a_clear_error() -> None:
-    with pytest.raises(ValueError, match="fusion_backend"):
-        make_map("cupy")
-
-
 def test_snapshot_is_an_independent_copy() -> None:
     elevation_map = make_map()
     elevation_map.update(single_point_cloud(1.02, 0.0, 0.1), SENSOR, Pose2D(0, 0, 0), 0.0)

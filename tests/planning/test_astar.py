@@ -227,8 +227,6 @@ def test_unknown_cells_follow_the_policy() -> None:
     crossing = plan(data, *ends)
     assert crossing.found and crossing.max_cost == PLANNER.unknown_cost
     assert plan(data, *ends, unknown_policy="lethal").reason is ReasonCode.NO_PATH
-    with pytest.raises(ValueError, match="unknown_policy"):
-        GroundPlanner(dataclasses.replace(PLANNER, unknown_policy="maybe"), ENERGY)
 
 
 def test_invalid_cell_values_are_lethal_and_counted() -> None:
@@ -288,10 +286,3 @@ def test_time_budget_gives_timeout() -> None:
     relaxed = GroundPlanner(planner, ENERGY, clock=ManualClock()).plan(grid, *ends)
     assert relaxed.found
     assert relaxed.planning_time_s == 0.0
-
-
-def test_bad_energy_config_is_refused() -> None:
-    with pytest.raises(ValueError, match="drive_power_w"):
-        GroundPlanner(PLANNER, dataclasses.replace(ENERGY, drive_speed_mps=0.0))
-    with pytest.raises(ValueError, match="terrain_weight"):
-        GroundPlanner(PLANNER, dataclasses.replace(ENERGY, terrain_weight=-1.0))

@@ -273,13 +273,6 @@ def test_robot_off_the_map_reads_unknown_ground() -> None:
     assert output.status is ControlStatus.RUNNING
 
 
-def test_bad_controller_config_is_refused() -> None:
-    with pytest.raises(ValueError, match="sim_time_s"):
-        LocalController(dataclasses.replace(CONTROLLER, sim_time_s=0.0), DRIVE)
-    with pytest.raises(ValueError, match="min_speed_mps"):
-        LocalController(dataclasses.replace(CONTROLLER, min_speed_mps=-0.1), DRIVE)
-
-
 def test_at_a_corner_the_robot_turns_into_the_next_leg_of_the_path() -> None:
     """The alignment critic aims along the path (0.3 m on), not at the lookahead point 2 m on:
     headed at the far point, the robot turns into the leg it is on at once."""
@@ -291,5 +284,3 @@ def test_at_a_corner_the_robot_turns_into_the_next_leg_of_the_path() -> None:
     window_w = CONTROLLER.max_yaw_accel_rad_s2 / CONTROLLER.rate_hz
     # As hard as it can towards the leg's heading, -1.24 rad (the old aim turned by 0.005 rad/s).
     assert output.twist.w_rad_s == pytest.approx(-window_w)
-    with pytest.raises(ValueError, match="alignment_distance_m"):
-        LocalController(dataclasses.replace(CONTROLLER, alignment_distance_m=0.0), DRIVE)

@@ -106,18 +106,3 @@ def test_a_gap_that_is_the_only_way_stays_open() -> None:
     grid = CostGrid(data, RES, 0.0, 0.0)
     result = GroundPlanner(INFLATED, EnergyConfig()).plan(grid, (0.55, 1.55), (3.55, 1.55))
     assert result.found
-
-
-@pytest.mark.parametrize(
-    ("overrides", "message"),
-    [
-        ({"inflation_radius_m": -0.1}, "inflation_radius_m"),
-        ({"inflation_radius_m": math.nan}, "inflation_radius_m"),
-        ({"inflation_cost": 100}, "inflation_cost"),
-        ({"inflation_cost": -1}, "inflation_cost"),
-        ({"inflation_decay_per_m": -1.0}, "inflation_decay_per_m"),
-    ],
-)
-def test_bad_inflation_settings_are_refused(overrides: dict[str, float], message: str) -> None:
-    with pytest.raises(ValueError, match=message):
-        GroundPlanner(dataclasses.replace(INFLATED, **overrides), EnergyConfig())

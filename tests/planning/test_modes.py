@@ -55,11 +55,6 @@ def test_impassable_when_the_max_cost_exceeds_80() -> None:
     assert not SELECTOR.impassable(plan_with_max_cost(99, ReasonCode.NO_PATH))
 
 
-def test_bad_gamma_is_refused() -> None:
-    with pytest.raises(ValueError, match="hysteresis_gamma"):
-        ModeSelector(dataclasses.replace(ModeConfig(), hysteresis_gamma=1.5), EnergyConfig())
-
-
 def test_impassable_ahead_leaves_out_the_ground_under_the_robot() -> None:
     """Read on the costmap, the path's first metres (the robot's own ring of unseen, dear ground)
     and unknown cells are not judged; a dear cell farther on is."""

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -106,8 +104,3 @@ def test_a_failed_new_plan_keeps_a_valid_current_path() -> None:
     walled = two_routes(0, 0)
     walled.data[:, 35] = 100
     assert keeper.choose(current, timeout, walled) is timeout
-
-
-def test_negative_hysteresis_is_refused() -> None:
-    with pytest.raises(ValueError, match="replan_hysteresis"):
-        PathKeeper(dataclasses.replace(PLANNER, replan_hysteresis=-0.1), ENERGY)

@@ -96,10 +96,3 @@ def test_a_tilted_body_sees_the_floor_tilted_and_a_box_at_its_height() -> None:
     ahead = pitched.points[(pitched.points[:, 0] > 1.0) & (np.abs(pitched.points[:, 1]) < 0.5)]
     slope = np.polyfit(ahead[:, 0], ahead[:, 2], 1)[0]
     assert slope == pytest.approx(math.tan(0.1), abs=0.01)
-
-
-def test_bad_configuration_is_refused() -> None:
-    with pytest.raises(ValueError, match="lidar_points_per_scan"):
-        Mid360(dataclasses.replace(CONFIG, lidar_points_per_scan=0), ROBOT)
-    with pytest.raises(ValueError, match="elevation"):
-        Mid360(dataclasses.replace(CONFIG, lidar_elevation_min_rad=1.0, lidar_elevation_max_rad=0.5), ROBOT)

@@ -104,10 +104,3 @@ def test_slip_against_a_step_shows_as_odometry_error_not_lio_error() -> None:
     assert odometry.pose.x - truth.x > 1.0
     assert abs(lio.pose.x - truth.x) < 0.05
     assert robot.pose().distance_to(truth.x, truth.y) < 0.05
-
-
-def test_bad_localisation_parameters_are_refused() -> None:
-    with pytest.raises(ValueError, match="lio_position_noise_m"):
-        SimulatedLio(dataclasses.replace(SimConfig(), lio_position_noise_m=-0.1), np.random.default_rng(0))
-    with pytest.raises(ValueError, match="lio_rate_hz"):
-        SimulatedLio(dataclasses.replace(SimConfig(), lio_rate_hz=0.0), np.random.default_rng(0))

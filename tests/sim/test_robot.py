@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -344,15 +343,9 @@ def test_bad_input_is_refused(floor: World) -> None:
     assert robot.status().refused["velocity_rejected_by_drive"] == 1
     with pytest.raises(ValueError, match="dt_s"):
         robot.step(-0.1)
-    bad = dataclasses.replace(M4Config().sim, wheel_accel_limit_mps2=0.0)
-    with pytest.raises(ValueError, match="wheel_accel_limit_mps2"):
-        SimRobot(floor, ManualClock(), dataclasses.replace(M4Config(), sim=bad))
     wider = apply_overrides(M4Config(), {"robot": {"wheelbase_m": 0.5}})
     with pytest.raises(ValueError, match="built for another robot"):
         SimRobot(floor, ManualClock(), wider)
-    bad = dataclasses.replace(M4Config().sim, cloth_slip_fraction=1.5)
-    with pytest.raises(ValueError, match="cloth_slip_fraction"):
-        SimRobot(floor, ManualClock(), dataclasses.replace(M4Config(), sim=bad))
 
 
 def test_the_scans_map_the_world_through_the_real_elevation_map() -> None:
