@@ -118,6 +118,10 @@ def test_every_field_but_a_flag_declares_its_unit_and_bounds_and_its_default_obe
             "'sim.lidar_elevation_min_rad'",
         ),
         ({"sim": {"lidar_min_range_m": 50.0}}, "'sim.lidar_min_range_m': must be below"),
+        (
+            {"drive": {"bus_watchdog_ms": 10}},
+            "'drive.bus_watchdog_ms': expected a number >= 20 and <= 2540 (ms)",
+        ),
         ({"drive": {"bus_watchdog_ms": 30}}, "'drive.bus_watchdog_ms': 30 is not a multiple of 20"),
         ({"drive": {"bus_watchdog_ms": 20}}, "must exceed one loop period (20.0 ms)"),
         (

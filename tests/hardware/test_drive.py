@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from m4bt.clock import ManualClock, WallClock
-from m4bt.config import DriveConfig, M4Config, RobotConfig
+from m4bt.config import DriveConfig, RobotConfig
 from m4bt.hardware.drive import DriveStartupError, DriveState, GroundDrive
 from m4bt.hardware.dynamixel import DynamixelBus
 from m4bt.hardware.emulator import DynamixelEmulator, FaultKind
@@ -310,9 +310,3 @@ def test_odometry_follows_the_wheels_at_the_loop_rate(running_drive: GroundDrive
     assert estimate.twist.v_mps == pytest.approx(0.2, abs=0.01)
     assert len(received) >= 20
     assert all(b.stamp_s > a.stamp_s for a, b in itertools.pairwise(received))
-
-
-def test_drive_config_must_be_workable(emulator: DynamixelEmulator) -> None:
-    config = dataclasses.replace(M4Config().drive, bus_watchdog_ms=10)
-    with pytest.raises(ValueError, match="bus_watchdog_ms"):
-        make_drive(config, WallClock())
