@@ -26,6 +26,9 @@ _GRID_CELLS = 24
 """Side of the warm-up costmap, in cells: large enough for every kernel's code path to run."""
 _WARMUP_INFLATION_M = 0.2
 """Inflation radius of the second warm-up plan, so that the inflation kernel compiles too (m)."""
+_WARMUP_PLAN_BUDGET_S = 3600.0
+"""Time budget of the warm-up plans: far beyond any compile time, so they never end TIMEOUT (the
+configuration's numbers are finite, so "unlimited" is an hour)."""
 
 
 def _warmup_grid(resolution_m: float) -> CostGrid:
@@ -40,7 +43,7 @@ def _warmup_grid(resolution_m: float) -> CostGrid:
 def warm_up_kernels(config: M4Config, clock: Clock | None = None) -> float:
     """Run every numba kernel of planning, control and map fusion once; returns the seconds taken.
 
-    The plans get an unlimited budget here: their point is to compile, not to be quick.
+    The plans get a budget they never reach here: their point is to compile, not to be quick.
     """
     clock = clock or WallClock()
     started_s = clock.now()
@@ -48,7 +51,7 @@ def warm_up_kernels(config: M4Config, clock: Clock | None = None) -> float:
     grid = _warmup_grid(resolution_m)
     start_xy = (0.5 * resolution_m, 0.5 * resolution_m)
     goal_xy = ((_GRID_CELLS - 0.5) * resolution_m, (_GRID_CELLS - 0.5) * resolution_m)
-    unlimited = dataclasses.replace(config.planner, timeout_s=math.inf)
+    unlimited = dataclasses.replace(config.planner, timeout_s=_WARMUP_PLAN_BUDGET_S)
     planner = GroundPlanner(unlimited, config.energy)
     plan = planner.plan(grid, start_xy, goal_xy)
     planner.plan(grid, start_xy, goal_xy)  # again: a planner asked for the same goal keeps its search
