@@ -67,8 +67,9 @@ log = logging.getLogger(__name__)
 _AGES_KEPT = 200
 """Commands whose age at arrival (DDS source stamp to callback) the health report summarises."""
 
-CONFIG_SECTIONS = ("drive", "morphology", "ros")
-"""Configuration sections that the drive node declares as ROS parameters."""
+CONFIG_SECTIONS = ("robot", "drive", "morphology", "ros")
+"""Configuration sections that the drive node declares as ROS parameters (``robot``: the track and
+wheels, the LiDAR mount it publishes)."""
 
 
 class MessageInfo(TypedDict):

@@ -52,8 +52,8 @@ from m4bt.ros.scans import LioScans
 
 log = logging.getLogger(__name__)
 
-CONFIG_SECTIONS = ("perception", "elevation_map", "traversability", "costmap", "sim", "ros")
-"""Configuration sections that the perception node declares as ROS parameters (``sim``: the mount)."""
+CONFIG_SECTIONS = ("perception", "elevation_map", "traversability", "costmap", "robot", "ros")
+"""Configuration sections that the perception node declares as ROS parameters (``robot``: the mount)."""
 _TIMINGS_KEPT = 100
 """Updates over which the timing medians and p95 are taken."""
 

@@ -61,7 +61,7 @@ LIO_FRAME = "camera_init"
 """FAST-LIO's world frame: the LiDAR's frame at start-up."""
 SENSOR_FRAME = "body"
 """FAST-LIO's body frame: the LiDAR's (IMU's) frame."""
-CONFIG_SECTIONS = ("sim", "drive", "energy", "estimation", "morphology", "ros")
+CONFIG_SECTIONS = ("sim", "robot", "drive", "energy", "estimation", "morphology", "ros")
 """Configuration sections that the sim node declares as ROS parameters."""
 
 

@@ -215,6 +215,5 @@ def test_the_executive_refuses_a_bad_mission_and_a_bad_parameter(tmp_path: Path)
     assert missing.returncode == 2 and "none.yaml" in missing.stderr
     mission = str(MISSIONS / "ros_executive.yaml")
     bad = run("--mission", mission, "--ros-args", "-p", "ros.executive_perception:=telepathy")
-    assert (
-        bad.returncode == 2 and "'ros.executive_perception': expected one of remote, in_process" in bad.stderr
-    )
+    expected = "'ros.executive_perception': expected one of 'remote', 'in_process', found 'telepathy'"
+    assert bad.returncode == 2 and expected in bad.stderr

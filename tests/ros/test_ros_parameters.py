@@ -24,7 +24,7 @@ def test_ros_parameters_override_the_mission_config_and_are_coerced_like_it() ->
     ]
     with RosRuntime("test_parameters", arguments=arguments) as ros:
         config = declare_config_parameters(ros.node, M4Config(), ["controller", "drive", "traversability"])
-        assert ros.node.has_parameter("robot.track_width_m")
+        assert ros.node.has_parameter("drive.gear_ratio")
         assert not ros.node.has_parameter("planner.lethal_cost")
     assert config.controller.max_speed_mps == 1.0 and isinstance(config.controller.max_speed_mps, float)
     assert config.drive.motor_ids == (1, 2, 3, 4) and config.drive.port == "/dev/ttyACM0"
