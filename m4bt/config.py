@@ -108,9 +108,9 @@ def number(
     return field(default=default, metadata={BOUNDS: bounds})
 
 
-def choice(default: str, *choices: str) -> str:
-    """A string field that must be one of ``choices``."""
-    return field(default=default, metadata={BOUNDS: Bounds("choice", one_of=choices)})
+def choice(default: str, among: tuple[str, ...]) -> str:
+    """A string field that must be one of ``among``."""
+    return field(default=default, metadata={BOUNDS: Bounds("choice", one_of=among)})
 
 
 def text(default: str) -> str:
@@ -260,7 +260,7 @@ class PlannerConfig(_Checked):
 
     lethal_cost: int = number(100, "cost", ge=1, le=100)
     """Cells with cost >= this are never entered."""
-    unknown_policy: str = choice("cost", "cost", "lethal")
+    unknown_policy: str = choice("cost", among=("cost", "lethal"))
     """Unknown cells (-1): 'cost' treats them as ``unknown_cost``; 'lethal' never enters them."""
     unknown_cost: int = number(50, "cost", ge=0, le=100)
     """Cost given to unknown cells under the 'cost' policy (the thesis's optimistic map)."""
@@ -417,7 +417,7 @@ class ElevationMapConfig(_Checked):
     max_points_per_scan: int = number(100_000, "count", ge=1, le=10_000_000)
     """Larger clouds are subsampled with a fixed stride to at most this many points (five
     MID-360 scans), so that a 2 M-point cloud costs bounded time; the cut is counted."""
-    fusion_backend: str = choice("auto", "auto", "numba", "torch")
+    fusion_backend: str = choice("auto", among=("auto", "numba", "torch"))
     """'auto': a compiled (numba) kernel on CPU maps, torch ops on CUDA; 'torch' or 'numba' force one."""
 
 
@@ -512,7 +512,7 @@ class TraversabilityConfig(_Checked):
     weights_path: str = file_path("")
     """Trained weights (``torch.load(..., weights_only=True)``); empty: the file shipped in
     ``m4bt/data``."""
-    runtime: str = choice("auto", "auto", "torch", "onnxruntime")
+    runtime: str = choice("auto", among=("auto", "torch", "onnxruntime"))
     """What runs the dense network: 'torch', 'onnxruntime' (CPU only, one thread: the same graph
     built from the weights, run by ONNX Runtime, faster than torch on one thread here), or
     'auto' (onnxruntime on CPU when perception runs one intra-op thread, else torch). Both give
@@ -881,11 +881,11 @@ class RosConfig(_Checked):
     retransmission) counts as old as it is and cannot extend the 300 ms timeout. Needs the
     machines' clocks synchronised (NTP, chrony) when the command source runs on another machine:
     set False there to date commands on arrival."""
-    executive_perception: str = choice("remote", "remote", "in_process")
+    executive_perception: str = choice("remote", among=("remote", "in_process"))
     """Where the ROS executive's costmap comes from: 'remote' subscribes ``/m4bt/costmap`` from a
     perception node (on the GPU laptop, as in the thesis); 'in_process' runs the perception
     pipeline inside the executive on ``/cloud_registered_body`` and ``/Odometry``."""
-    executive_controller: str = choice("builtin", "builtin", "nav2")
+    executive_controller: str = choice("builtin", among=("builtin", "nav2"))
     """What follows the path: 'builtin' (m4bt.planning's local controller, publishing ``/cmd_vel``)
     or 'nav2' (Nav2's controller server through its FollowPath action; needs nav2_msgs)."""
     cloud_pose_tolerance_s: float = number(0.05, "s", ge=0)
