@@ -57,7 +57,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from m4bt.config import ControllerConfig, DriveConfig, M4Config, PlannerConfig
+from m4bt.config import ControllerConfig, DriveConfig, M4Config, PlannerConfig, RobotConfig
 from m4bt.planning import geometry
 from m4bt.planning.energy import COST_MAX, cost_table, value_codes
 from m4bt.planning.footprint import (
@@ -71,9 +71,9 @@ from m4bt.planning.raster import UNKNOWN_CODE
 from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCode, Twist2D
 
 
-def wheel_speed_limit_mps(drive: DriveConfig) -> float:
+def wheel_speed_limit_mps(drive: DriveConfig, robot: RobotConfig) -> float:
     """Highest wheel rim speed (m/s) the motors allow: RPM = 60 v / (2 pi r G) solved for v."""
-    return drive.motor_max_rpm * 2.0 * math.pi * drive.wheel_radius_m * drive.gear_ratio / 60.0
+    return drive.motor_max_rpm * 2.0 * math.pi * robot.wheel_radius_m * drive.gear_ratio / 60.0
 
 
 def escaping(hits: npt.NDArray[np.int32], hits_now: int) -> npt.NDArray[np.bool_]:
@@ -92,8 +92,8 @@ class LocalController:
     ``planner`` gives the lethal threshold and the unknown-cell policy of the costmap (the
     defaults when None); pass the mission's planner section so both read the map alike.
     ``footprint`` is the robot's rectangle and ``label_radius`` the traversability labels' disc
-    radius (m); both default to those of the default configuration (:meth:`from_config` takes a
-    mission's).
+    radius (m), ``robot`` the track and wheels; all default to those of the default configuration
+    (:meth:`from_config` takes a mission's).
     """
 
     def __init__(
@@ -103,45 +103,16 @@ class LocalController:
         planner: PlannerConfig | None = None,
         footprint: Footprint | None = None,
         label_radius: float | None = None,
+        robot: RobotConfig | None = None,
     ) -> None:
-        positive = {
-            "rate_hz": controller.rate_hz,
-            "max_speed_mps": controller.max_speed_mps,
-            "max_yaw_rate_rad_s": controller.max_yaw_rate_rad_s,
-            "lookahead_m": controller.lookahead_m,
-            "alignment_distance_m": controller.alignment_distance_m,
-            "sim_time_s": controller.sim_time_s,
-            "trajectory_step_s": controller.trajectory_step_s,
-            "linear_samples": controller.linear_samples,
-            "angular_samples": controller.angular_samples,
-            "rotate_to_heading_lookahead_m": controller.rotate_to_heading_lookahead_m,
-            "slowdown_distance_m": controller.slowdown_distance_m,
-        }
-        for name, value in positive.items():
-            if not value > 0:
-                raise ValueError(f"controller.{name} must be positive, found {value}")
-        non_negative = {
-            "footprint_padding_m": controller.footprint_padding_m,
-            "rotate_to_heading_angle_rad": controller.rotate_to_heading_angle_rad,
-            "slowdown_min_speed_mps": controller.slowdown_min_speed_mps,
-            "min_check_distance_m": controller.min_check_distance_m,
-            "backup_speed_mps": controller.backup_speed_mps,
-            "backup_distance_m": controller.backup_distance_m,
-        }
-        for name, value in non_negative.items():
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"controller.{name} must be >= 0, found {value}")
-        if not 0 <= controller.min_speed_mps <= controller.max_speed_mps:
-            raise ValueError(
-                f"controller.min_speed_mps must be in [0, max_speed_mps], found {controller.min_speed_mps}"
-            )
         defaults = M4Config()
         self._config = controller
         self.footprint = footprint or Footprint.from_config(defaults)
         """The padded rectangle the trajectories are checked with."""
         self.label_radius_m = label_radius_m(defaults) if label_radius is None else label_radius
-        self._half_track_m = drive.track_width_m / 2.0
-        self._wheel_limit_mps = wheel_speed_limit_mps(drive)
+        robot = robot or defaults.robot
+        self._half_track_m = robot.track_width_m / 2.0
+        self._wheel_limit_mps = wheel_speed_limit_mps(drive, robot)
         self.max_speed_mps = min(controller.max_speed_mps, drive.max_speed_mps, self._wheel_limit_mps)
         """v_max actually used: the configured one clamped to the drive's limits."""
         self.max_yaw_rate_rad_s = min(
@@ -164,6 +135,7 @@ class LocalController:
             config.planner,
             footprint=Footprint.from_config(config),
             label_radius=label_radius_m(config),
+            robot=config.robot,
         )
 
     def reset(self) -> None:

@@ -34,9 +34,6 @@ class PathKeeper:
     """
 
     def __init__(self, planner: PlannerConfig, energy: EnergyConfig) -> None:
-        for name in ("replan_hysteresis", "replan_reversal_hysteresis"):
-            if not getattr(planner, name) >= 0:
-                raise ValueError(f"planner.{name} must be >= 0, found {getattr(planner, name)}")
         self._planner = planner
         self._energy = energy
 

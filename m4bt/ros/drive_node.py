@@ -67,8 +67,9 @@ log = logging.getLogger(__name__)
 _AGES_KEPT = 200
 """Commands whose age at arrival (DDS source stamp to callback) the health report summarises."""
 
-CONFIG_SECTIONS = ("drive", "morphology", "ros")
-"""Configuration sections that the drive node declares as ROS parameters."""
+CONFIG_SECTIONS = ("robot", "drive", "morphology", "ros")
+"""Configuration sections that the drive node declares as ROS parameters (``robot``: the track and
+wheels, the LiDAR mount it publishes)."""
 
 
 class MessageInfo(TypedDict):
@@ -292,7 +293,7 @@ def main(argv: list[str]) -> int:
         config = dataclasses.replace(config, drive=drive_config)
         bus = DynamixelBus.from_config(drive_config)
         clock = WallClock()
-        drive = GroundDrive(drive_config, bus, clock)
+        drive = GroundDrive(drive_config, config.robot, bus, clock)
         morphology = None
         if not args.no_joints:
             morphology = Morphology(config.morphology, bus, clock, drive.wheels_moving, external_loop=True)

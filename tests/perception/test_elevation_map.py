@@ -277,7 +277,7 @@ def test_robot_ground_removes_the_rough_patch_a_standing_robot_maps_round_itself
         elevation_map = ElevationMap(
             dataclasses.replace(config.elevation_map, robot_ground_radius_m=radius_m), "cpu"
         )
-        lidar = Mid360(config.sim, seed=0)
+        lidar = Mid360(config.sim, config.robot, seed=0)
         for k in range(30):
             frame = lidar.scan(terrain, Pose2D(0.0, 0.0, 0.0), stamp_s=0.1 * k)
             elevation_map.update(frame.points, frame.sensor_origin, frame.pose, frame.stamp_s)
@@ -421,11 +421,6 @@ def test_a_fifty_metre_jump_recentres_and_clears_the_map(backend: str) -> None:
 def test_wrong_shape_is_a_clear_error() -> None:
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
         make_map().update(np.zeros((10, 4), np.float32), SENSOR, Pose2D(0, 0, 0), 0.0)
-
-
-def test_unknown_backend_is_a_clear_error() -> None:
-    with pytest.raises(ValueError, match="fusion_backend"):
-        make_map("cupy")
 
 
 def test_snapshot_is_an_independent_copy() -> None:

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from m4bt.config import ControllerConfig, DriveConfig, M4Config
+from m4bt.config import ControllerConfig, DriveConfig, M4Config, RobotConfig
 from m4bt.planning.controller import LocalController, wheel_speed_limit_mps
 from m4bt.planning.footprint import (
     Footprint,
@@ -22,6 +22,7 @@ from m4bt.types import ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCod
 
 CONTROLLER = ControllerConfig()
 DRIVE = DriveConfig()
+ROBOT = RobotConfig()
 DT_S = 1.0 / CONTROLLER.rate_hz
 
 
@@ -53,7 +54,7 @@ def drive(
 def test_speed_is_clamped_to_the_motor_no_load_speed() -> None:
     controller = LocalController(CONTROLLER, DRIVE)
     expected = 30.0 * 2 * math.pi * 0.076 / 60
-    assert wheel_speed_limit_mps(DRIVE) == pytest.approx(expected)
+    assert wheel_speed_limit_mps(DRIVE, ROBOT) == pytest.approx(expected)
     assert controller.max_speed_mps == pytest.approx(expected)
     assert controller.max_speed_mps < CONTROLLER.max_speed_mps
     faster = LocalController(CONTROLLER, dataclasses.replace(DRIVE, motor_max_rpm=200.0))
@@ -74,13 +75,13 @@ def test_every_command_is_within_the_drive_limits() -> None:
     controller = LocalController(CONTROLLER, DRIVE)
     grid = open_floor()
     path = np.array([[0.0, 0.0], [2.0, 1.0]])
-    limit = wheel_speed_limit_mps(DRIVE)
+    limit = wheel_speed_limit_mps(DRIVE, ROBOT)
     window = (CONTROLLER.max_accel_mps2 * DT_S, CONTROLLER.max_yaw_accel_rad_s2 * DT_S)
     for v_now, w_now in [(0.0, 0.0), (0.23, 0.0), (0.1, 0.5), (0.0, -1.0), (0.5, 0.5), (0.1, 0.9)]:
         twist = controller.compute(Pose2D(0.0, 0.0, 2.0), Twist2D(v_now, w_now), path, grid, 0.0).twist
-        assert abs(twist.v_mps) + abs(twist.w_rad_s) * DRIVE.track_width_m / 2 <= limit + 1e-12
+        assert abs(twist.v_mps) + abs(twist.w_rad_s) * ROBOT.track_width_m / 2 <= limit + 1e-12
         assert abs(twist.w_rad_s) <= CONTROLLER.max_yaw_rate_rad_s
-        if abs(v_now) + abs(w_now) * DRIVE.track_width_m / 2 <= limit:
+        if abs(v_now) + abs(w_now) * ROBOT.track_width_m / 2 <= limit:
             assert abs(twist.v_mps - v_now) <= window[0] + 1e-12
             assert abs(twist.w_rad_s - w_now) <= window[1] + 1e-12
 
@@ -292,13 +293,6 @@ def test_robot_off_the_map_reads_unknown_ground() -> None:
     assert output.status is ControlStatus.RUNNING
 
 
-def test_bad_controller_config_is_refused() -> None:
-    with pytest.raises(ValueError, match="sim_time_s"):
-        LocalController(dataclasses.replace(CONTROLLER, sim_time_s=0.0), DRIVE)
-    with pytest.raises(ValueError, match="min_speed_mps"):
-        LocalController(dataclasses.replace(CONTROLLER, min_speed_mps=-0.1), DRIVE)
-
-
 def test_at_a_corner_the_robot_turns_into_the_next_leg_of_the_path() -> None:
     """The alignment critic aims along the path (0.3 m on), not at the lookahead point 2 m on:
     headed at the far point, the robot turns into the leg it is on at once."""
@@ -310,8 +304,6 @@ def test_at_a_corner_the_robot_turns_into_the_next_leg_of_the_path() -> None:
     window_w = CONTROLLER.max_yaw_accel_rad_s2 / CONTROLLER.rate_hz
     # As hard as it can towards the leg's heading, -1.24 rad (the old aim turned by 0.005 rad/s).
     assert output.twist.w_rad_s == pytest.approx(-window_w)
-    with pytest.raises(ValueError, match="alignment_distance_m"):
-        LocalController(dataclasses.replace(CONTROLLER, alignment_distance_m=0.0), DRIVE)
 
 
 def test_a_robot_on_an_unobserved_map_is_held_at_rest() -> None:

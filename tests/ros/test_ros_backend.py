@@ -52,7 +52,8 @@ def test_the_mount_turns_fastlio_frames_into_base_link_and_back() -> None:
     np.testing.assert_allclose(mount.points_to_sensor(mount.points_to_base(points)), points, atol=1e-5)
     # The MID-360 looks down: the sensor's -z (upside down, tilted 30 deg forward) points below.
     down = mount.points_to_base(np.array([[0.0, 0.0, -1.0]], dtype=np.float32))[0] - mount.translation
-    assert down[2] == pytest.approx(math.cos(M4Config().sim.lidar_tilt_from_inverted_vertical_rad), abs=1e-6)
+    tilt_rad = M4Config().robot.lidar_tilt_from_inverted_vertical_rad
+    assert down[2] == pytest.approx(math.cos(tilt_rad), abs=1e-6)
 
 
 def test_a_scan_in_the_level_frame_keeps_map_heights_when_the_body_is_in_the_air() -> None:
@@ -214,6 +215,5 @@ def test_the_executive_refuses_a_bad_mission_and_a_bad_parameter(tmp_path: Path)
     assert missing.returncode == 2 and "none.yaml" in missing.stderr
     mission = str(MISSIONS / "ros_executive.yaml")
     bad = run("--mission", mission, "--ros-args", "-p", "ros.executive_perception:=telepathy")
-    assert (
-        bad.returncode == 2 and "'ros.executive_perception': expected one of remote, in_process" in bad.stderr
-    )
+    expected = "'ros.executive_perception': expected one of 'remote', 'in_process', found 'telepathy'"
+    assert bad.returncode == 2 and expected in bad.stderr
