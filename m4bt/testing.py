@@ -30,7 +30,7 @@ import fnmatch
 import json
 import re
 from collections.abc import Callable, Iterable, Mapping
-from concurrent.futures import Executor, Future
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +39,7 @@ from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
 from m4bt.behaviours.services import LeafContext, Services
+from m4bt.behaviours.worker import InlineExecutor
 from m4bt.clock import ManualClock
 from m4bt.config import M4Config
 from m4bt.executive import Event, EventLog, Executive, NodeStats, TreeRunner
@@ -82,22 +83,6 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- workers
-
-
-class InlineExecutor(Executor):
-    """Runs each submitted job at once, on the calling thread: workers finish within the tick.
-
-    Gives a leaf's worker a deterministic outcome on the next poll, for unit tests.
-    """
-
-    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
-        future: Future[Any] = Future()
-        future.set_running_or_notify_cancel()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except BaseException as error:
-            future.set_exception(error)
-        return future
 
 
 # --------------------------------------------------------------------------- event patterns

@@ -35,6 +35,23 @@ def shared_executor() -> Executor:
         return _shared_pool
 
 
+class InlineExecutor(Executor):
+    """Runs each submitted job at once, on the calling thread: workers finish within the tick.
+
+    Gives a leaf's worker a deterministic outcome on the next poll: the simulator runs the
+    leaves' jobs so, so that simulated time waits for them, and so do unit tests.
+    """
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        future: Future[Any] = Future()
+        future.set_running_or_notify_cancel()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as error:
+            future.set_exception(error)
+        return future
+
+
 @dataclass(frozen=True)
 class JobOutcome(Generic[T]):
     """How a job ended: its return ``value``, or the exception it raised as ``error``."""

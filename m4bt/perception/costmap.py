@@ -251,3 +251,44 @@ class Costmap:
         taps = int((hi - lo).max()) if len(coarse_cells) else 1
         index = np.minimum(lo[:, None] + np.arange(taps, dtype=np.int64)[None, :], hi[:, None] - 1)
         return coarse_cells, np.clip(index, 0, crop_cells - 1)
+
+
+class FootprintClearing:
+    """Clears the robot's footprint from costmaps, as Nav2's costmap does.
+
+    :meth:`apply` gives the grid with every cell whose centre lies within ``radius_m`` of the
+    robot at 0: the robot stands on them. The LiDAR sees little right under the robot, and a
+    false obstacle there would leave the planner without a start (START_LETHAL) and the
+    controller without a valid arc. The last result is kept, so a grid asked for again with the
+    robot in the same cell costs nothing.
+    """
+
+    def __init__(self, radius_m: float) -> None:
+        self.radius_m = radius_m
+        self._last: tuple[CostGrid, tuple[int, int], CostGrid] | None = None
+
+    def apply(self, grid: CostGrid, x_m: float, y_m: float) -> CostGrid:
+        """``grid`` with the footprint at (x_m, y_m) cleared (``grid`` itself when nothing there
+        is above 0, or the position is not finite: no pose yet)."""
+        if not (math.isfinite(x_m) and math.isfinite(y_m)):
+            return grid
+        cell = grid.world_to_cell(x_m, y_m)
+        if self._last is not None and self._last[0] is grid and self._last[1] == cell:
+            return self._last[2]
+        reach = math.ceil(self.radius_m / grid.resolution_m)
+        rows, cols = grid.shape
+        r0, r1 = max(cell[0] - reach, 0), min(cell[0] + reach + 1, rows)
+        c0, c1 = max(cell[1] - reach, 0), min(cell[1] + reach + 1, cols)
+        cleared = grid
+        if r0 < r1 and c0 < c1:
+            centre_y = grid.origin_y_m + (np.arange(r0, r1) + 0.5) * grid.resolution_m
+            centre_x = grid.origin_x_m + (np.arange(c0, c1) + 0.5) * grid.resolution_m
+            under = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= self.radius_m
+            window = grid.data[r0:r1, c0:c1]
+            if np.any(window[under] > 0):
+                data = grid.data.copy()
+                data[r0:r1, c0:c1][under] = 0
+                data.flags.writeable = False
+                cleared = CostGrid(data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
+        self._last = (grid, cell, cleared)
+        return cleared

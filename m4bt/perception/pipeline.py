@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from typing import Protocol
 
 import torch
@@ -55,7 +56,14 @@ class PerceptionPipeline:
     """Runs every scan through the elevation map, then the traversability model and the costmap.
 
     ``config.perception.traversability_period_s`` > 0 refreshes traversability and the costmap
-    at most that often (by scan stamps); every accepted scan is fused. ``device`` overrides
+    at most that often (by scan stamps); every accepted scan is fused.
+
+    A scan taken while ``on_ground()`` is False is dropped and counted (:attr:`scans_off_ground`):
+    the elevation map reads a scan's heights as heights above the ground under the robot (its
+    frame carries a planar pose only), which a flying robot's scan is not; even the first tenths
+    of a second of a climb would map a pit under the whole field of view. Every backend gives it
+    (:func:`m4bt.stack.build_services`, the ROS perception node); None: the robot never leaves
+    the ground. ``device`` overrides
     ``config.perception.device``; ``model`` defaults to the shipped CNN; ``timer`` (default:
     the wall clock) only measures :attr:`last_timings`. torch's intra-op threads for the process
     become :func:`perception_threads` of ``config.perception.torch_threads``.
@@ -67,8 +75,12 @@ class PerceptionPipeline:
         device: torch.device | str | None = None,
         model: TraversabilityModel | None = None,
         timer: Clock | None = None,
+        on_ground: Callable[[], bool] | None = None,
     ) -> None:
         self.config = config
+        self.on_ground = on_ground
+        self.scans_off_ground = 0
+        """Scans dropped because the robot was off the ground when they came."""
         torch.set_num_threads(perception_threads(config.perception.torch_threads))
         self.device = resolve_device(device if device is not None else config.perception.device)
         self.elevation_map = ElevationMap(config.elevation_map, self.device)
@@ -88,7 +100,11 @@ class PerceptionPipeline:
         (0 when the stage did not run), total_ms."""
 
     def update(self, frame: PointCloudFrame) -> None:
-        """Fuse one scan; refresh traversability and the costmap when due. Bad scans are counted."""
+        """Fuse one scan; refresh traversability and the costmap when due. Bad scans, and scans
+        taken off the ground, are counted and dropped."""
+        if self.on_ground is not None and not self.on_ground():
+            self.scans_off_ground += 1
+            return
         start_s = self._timer.now()
         stats = self.elevation_map.update(frame.points, frame.sensor_origin, frame.pose, frame.stamp_s)
         self.last_scan_stats = stats

@@ -14,9 +14,11 @@ subscriptions, the timer and the tree never run at once and need no locks.
 * Perception: in-process (:class:`~m4bt.perception.pipeline.PerceptionPipeline`) or
   :class:`RemoteCostmap`, the latest ``/m4bt/costmap`` of a perception node
   (``ros.executive_perception``).
-* Planner, controller and mode selector from :mod:`m4bt.planning`; the planner's chosen path
-  goes to ``/m4bt/path``. With ``ros.executive_controller: nav2`` the path is followed by Nav2's
-  controller server instead (:mod:`m4bt.ros.nav2`, untested here).
+* Perception, planner, controller and mode selector from :func:`m4bt.stack.build_services`,
+  as on the simulator (the same rules: scans off the ground dropped, the robot's footprint
+  cleared from the costmap, plans fenced in ``planner.geofence_m`` and ending at the goal);
+  the planner's chosen path goes to ``/m4bt/path``. With ``ros.executive_controller: nav2``
+  the path is followed by Nav2's controller server instead (:mod:`m4bt.ros.nav2`, untested here).
 """
 
 from __future__ import annotations
@@ -29,27 +31,22 @@ from concurrent.futures import Future
 
 import numpy as np
 import numpy.typing as npt
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from sensor_msgs.msg import PointCloud2
 
-from m4bt.behaviours.services import ControllerService, PerceptionService, Services
+from m4bt.behaviours.services import ControllerService
 from m4bt.config import ConfigError, M4Config
 from m4bt.executive import Mission
 from m4bt.hardware.estimation import StateEstimator
 from m4bt.hardware.interfaces import PointCloudFrame
-from m4bt.planning.astar import GroundPlanner
-from m4bt.planning.controller import LocalController
-from m4bt.planning.footprint import FootprintSearch
-from m4bt.planning.modes import ModeSelector
-from m4bt.planning.replanning import PathKeeper
+from m4bt.planning.service import PlanAttempt
 from m4bt.ros import topics
 from m4bt.ros.clock import RosClock
 from m4bt.ros.conversions import (
     occupancy_grid_to_costgrid,
     odometry_to_2d,
-    pose2d_to_pose,
-    seconds_to_stamp,
+    path_message,
     twist2d_to_twist,
 )
 from m4bt.ros.drops import DropCounter
@@ -60,7 +57,8 @@ from m4bt.ros.robot_commands import RobotCommandClient
 from m4bt.ros.runtime import RosRuntime
 from m4bt.ros.scans import LioScans
 from m4bt.ros.tf import map_to_odom, planar_transform, tf_publisher
-from m4bt.types import CostGrid, Mode, PlanResult, Pose2D, Twist2D
+from m4bt.stack import build_services
+from m4bt.types import CostGrid, Mode, Pose2D, Twist2D
 from m4bt.warmup import warm_up_kernels
 
 PERCEPTION_SOURCES = ("remote", "in_process")
@@ -222,60 +220,28 @@ class RemoteCostmap:
         self._grid = CostGrid(data, res, grid.origin_x_m, grid.origin_y_m)
 
 
-class PathKeepingPlanner:
-    """The A* planner behind :class:`PathKeeper`, publishing the path it chooses on ``/m4bt/path``.
+class PathPublisher:
+    """Publishes each path the planner chooses on ``/m4bt/path`` (a listener of the planning service).
 
-    With ``planner.footprint_search`` each request plans on the grid made the search's (the
-    robot's footprint, :class:`~m4bt.planning.footprint.FootprintSearch`), as on the simulator.
-    The path being followed is kept unless a new one is clearly better (docs/planning.md);
-    each chosen path that differs from the one before is published (latched, so a late RViz
-    gets it). ``plan`` runs in the leaves' worker thread; rclpy's ``publish`` is thread-safe.
+    Each found path that differs from the one before is published (latched, so a late RViz gets
+    it). Called in the leaves' worker thread; rclpy's ``publish`` is thread-safe.
     """
 
     def __init__(self, runtime: RosRuntime, config: M4Config) -> None:
-        self._planner = GroundPlanner(config.planner, config.energy)
-        self._keeper = PathKeeper(config.planner, config.energy)
-        self._footprint_search = (
-            FootprintSearch.from_config(config) if config.planner.footprint_search else None
-        )
         self._frame = config.ros.map_frame
         self._clock = RosClock(runtime.node.get_clock())
         self._publisher = runtime.node.create_publisher(Path, topics.PATH, latched_qos())
-        self._current: PlanResult | None = None
-        self._current_goal: tuple[float, float] | None = None
         self._published: npt.NDArray[np.float64] | None = None
         self.paths_published = 0
 
-    def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
-        if self._footprint_search is not None:
-            grid = self._footprint_search.apply(grid, start_xy)
-        fresh = self._planner.plan(grid, start_xy, goal_xy)
-        current = self._current if goal_xy == self._current_goal else None
-        chosen = self._keeper.choose(current, fresh, grid)
-        self._current, self._current_goal = (chosen, goal_xy) if chosen.found else (None, None)
+    def __call__(self, attempt: PlanAttempt) -> None:
+        chosen = attempt.chosen
         if chosen.found and (
             self._published is None or not np.array_equal(self._published, chosen.waypoints)
         ):
             self._published = np.array(chosen.waypoints, dtype=np.float64, copy=True)
             self._publisher.publish(path_message(self._published, self._frame, self._clock.now()))
             self.paths_published += 1
-        return chosen
-
-
-def path_message(path_xy: npt.NDArray[np.float64], frame_id: str, stamp_s: float) -> Path:
-    """A ``nav_msgs/Path`` of (K, 2) waypoints, each facing the next one (the last as the one before)."""
-    msg = Path()
-    msg.header.frame_id = frame_id
-    msg.header.stamp = seconds_to_stamp(stamp_s)
-    steps = np.diff(path_xy, axis=0)
-    headings = np.arctan2(steps[:, 1], steps[:, 0]) if len(steps) else np.zeros(0)
-    headings = np.append(headings, headings[-1] if len(headings) else 0.0)
-    for (x, y), yaw in zip(path_xy, headings, strict=True):
-        pose = PoseStamped()
-        pose.header = msg.header
-        pose.pose = pose2d_to_pose(Pose2D(float(x), float(y), float(yaw)))
-        msg.poses.append(pose)
-    return msg
 
 
 class RosBackend:
@@ -313,30 +279,22 @@ class RosBackend:
         commands = RobotCommandClient(node, config.ros)
         in_process = config.ros.executive_perception == "in_process"
         self.robot = RosRobot(self.runtime, config, self.clock, lidar_mount(config), commands, in_process)
-        self.perception: PerceptionService
-        if in_process:
-            from m4bt.perception.pipeline import PerceptionPipeline
-
-            self.perception = PerceptionPipeline(config)
-        else:
-            self.perception = RemoteCostmap(self.runtime, config, self.clock)
-        self.controller: ControllerService
+        remote = None if in_process else RemoteCostmap(self.runtime, config, self.clock)
+        follower: ControllerService | None = None
         if config.ros.executive_controller == "nav2":
             from m4bt.ros.nav2 import Nav2FollowPath
 
             nav2 = Nav2FollowPath(self.runtime, config, self.clock)
             self.robot.external_driver = nav2.driving
-            self.controller = nav2
-        else:
-            self.controller = LocalController.from_config(config)
-        self.planner = PathKeepingPlanner(self.runtime, config)
-        self.services = Services(
-            robot=self.robot,
-            perception=self.perception,
-            planner=self.planner,
-            controller=self.controller,
-            mode_selector=ModeSelector(config.modes, config.energy),
-        )
+            follower = nav2
+        stack = build_services(config, self.robot, perception=remote, controller=follower)
+        self.remote_costmap = remote
+        """The costmap of the perception node (None with in-process perception)."""
+        self.pipeline = stack.pipeline
+        """The in-process perception pipeline (None with a perception node)."""
+        self.path_publisher = PathPublisher(self.runtime, config)
+        stack.planner.add_listener(self.path_publisher)
+        self.services = stack.services
         self._timer_fired = False
         self._tick_period_s = 1.0 / config.executive.tick_rate_hz
         self._tick_timer = node.create_timer(self._tick_period_s, self._on_tick_timer)

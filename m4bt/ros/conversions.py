@@ -8,6 +8,7 @@ and is trusted.
 - ``sensor_msgs/PointCloud2`` <-> ``(N, 3) float32`` (any layout with x, y, z fields)
 - ``nav_msgs/OccupancyGrid`` <-> :class:`~m4bt.types.CostGrid`
 - ``geometry_msgs/Pose``, ``PoseStamped``, ``nav_msgs/Odometry`` <-> :class:`~m4bt.types.Pose2D`
+- (K, 2) waypoints -> ``nav_msgs/Path``
 - ``geometry_msgs/Twist`` <-> :class:`~m4bt.types.Twist2D`
 """
 
@@ -22,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseStamped, Quaternion, Twist
-from nav_msgs.msg import OccupancyGrid, Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from sensor_msgs.msg import PointCloud2, PointField
 
 from m4bt.config import RosConfig
@@ -403,3 +404,19 @@ def _pose_text(pose: Pose) -> str:
         f"position ({p.x:.6g}, {p.y:.6g}, {p.z:.6g}), "
         f"orientation ({q.x:.6g}, {q.y:.6g}, {q.z:.6g}, {q.w:.6g})"
     )
+
+
+def path_message(path_xy: npt.NDArray[np.float64], frame_id: str, stamp_s: float) -> Path:
+    """A ``nav_msgs/Path`` of (K, 2) waypoints, each facing the next one (the last as the one before)."""
+    msg = Path()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = seconds_to_stamp(stamp_s)
+    steps = np.diff(path_xy, axis=0)
+    headings = np.arctan2(steps[:, 1], steps[:, 0]) if len(steps) else np.zeros(0)
+    headings = np.append(headings, headings[-1] if len(headings) else 0.0)
+    for (x, y), yaw in zip(path_xy, headings, strict=True):
+        pose = PoseStamped()
+        pose.header = msg.header
+        pose.pose = pose2d_to_pose(Pose2D(float(x), float(y), float(yaw)))
+        msg.poses.append(pose)
+    return msg

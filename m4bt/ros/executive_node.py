@@ -259,8 +259,8 @@ class ExecutiveNode:
             "tick_jitter_p99_ms": to_json(float(np.percentile(jitter_ms, 99))) if jitter_ms.size else None,
             "tick_intervals": int(intervals_ms.size),
             "cmd_vel_sent": robot.commands_sent,
-            "paths_published": self.backend.planner.paths_published,
-            "costmaps_received": getattr(self.backend.perception, "received", None),
+            "paths_published": self.backend.path_publisher.paths_published,
+            "costmaps_received": remote.received if (remote := self.backend.remote_costmap) else None,
             "dropped": {"goal_pose": self.goal_drops.counts, "robot": robot.drops.counts},
         }
 

@@ -27,6 +27,7 @@ import numpy.typing as npt
 from m4bt.config import ConfigError, M4Config
 from m4bt.planning.controller import LocalController
 from m4bt.ros.clock import RosClock
+from m4bt.ros.conversions import path_message
 from m4bt.ros.runtime import RosRuntime
 from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCode, Twist2D
 
@@ -94,8 +95,6 @@ class Nav2FollowPath:
         return ControlOutput(ZERO_TWIST, ControlStatus.RUNNING)
 
     def _send(self, path_xy: npt.NDArray[np.float64], now_s: float) -> None:
-        from m4bt.ros.backend import path_message
-
         if not self._client.server_is_ready():
             self._outcome = ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
             log.error("Nav2's %s action server is not available", FOLLOW_PATH_ACTION)

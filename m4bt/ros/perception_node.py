@@ -8,6 +8,12 @@ world costmap) in a worker thread. The newest scan waits while one is processed;
 replaced before its turn is counted as ``scans_skipped`` (the map runs at the pipeline's rate,
 not the LiDAR's).
 
+The pipeline has the rules it has in the executive and on the simulator: a scan taken while the
+robot is off the ground (the mode it last reported on ``/m4bt/robot/feedback``,
+:class:`~m4bt.ros.robot_commands.RobotModeListener`) is dropped and counted
+(``scans_off_ground``). The executive clears the robot's footprint from the costmap it receives
+(:func:`m4bt.stack.build_services`).
+
 Publishes, every ``1 / costmap.publish_rate_hz`` (2 Hz):
 
 * ``/m4bt/costmap``: ``nav_msgs/OccupancyGrid``, the persistent 1000 x 1000 world costmap,
@@ -47,6 +53,7 @@ from m4bt.ros.drops import DropCounter
 from m4bt.ros.mount import lidar_mount
 from m4bt.ros.node_main import add_node_arguments, run_node, split_ros_arguments
 from m4bt.ros.qos import latched_qos, sensor_qos, state_qos
+from m4bt.ros.robot_commands import RobotModeListener
 from m4bt.ros.runtime import RosRuntime
 from m4bt.ros.scans import LioScans
 
@@ -124,12 +131,15 @@ class PerceptionNode:
                     self._lock.wait(0.1)
                     continue
                 frame, self._next = self._next, None
+            off_ground = self._pipeline.scans_off_ground
             try:
                 self._pipeline.update(frame)
             except Exception:  # a bad scan or a bug must not stop the map: count, log, go on
                 self.failed_updates += 1
                 log.exception("perception update failed")
                 continue
+            if self._pipeline.scans_off_ground != off_ground:
+                continue  # taken off the ground: dropped (and counted) by the pipeline
             self.updates += 1
             self._timings.append(dict(self._pipeline.last_timings))
             self._newest_stamp_s = frame.stamp_s
@@ -170,6 +180,7 @@ class PerceptionNode:
             "failed_updates": self.failed_updates,
             "scans_received": self.scans_received,
             "scans_skipped": self.scans_skipped,
+            "scans_off_ground": self._pipeline.scans_off_ground,
             "costmaps_published": self.costmaps_published,
             "dropped": self.drops.counts,
             "points_dropped": self.drops.points_dropped,
@@ -195,7 +206,8 @@ def main(argv: list[str]) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
     def serve(ros: RosRuntime, config: M4Config, stop: threading.Event) -> int:
-        pipeline = PerceptionPipeline(config)
+        robot_mode = RobotModeListener(ros.node, config.ros)
+        pipeline = PerceptionPipeline(config, on_ground=robot_mode.on_ground)
         node = PerceptionNode(ros.node, pipeline, config)
         worker = threading.Thread(target=node.process, args=(stop,), name="perception", daemon=True)
         worker.start()

@@ -359,3 +359,35 @@ def _loaded(text: str) -> Any:
         return json.loads(text)
     except ValueError:
         return None
+
+
+class RobotModeListener:
+    """The joints' mode as the robot last reported it to any client, on ``/m4bt/robot/feedback``.
+
+    A node that sends no requests (the perception node) learns the mode this way: each finished
+    transform's feedback carries it. ``initial_mode`` stands until the first report; feedback
+    that cannot be read is counted and ignored.
+    """
+
+    def __init__(self, node: Node, config: RosConfig, initial_mode: Mode = Mode.GROUND) -> None:
+        self._mode = initial_mode
+        self.malformed_feedback = 0
+        node.create_subscription(String, topics.ROBOT_FEEDBACK, self._on_feedback, state_qos(config))
+
+    def mode(self) -> Mode:
+        return self._mode
+
+    def on_ground(self) -> bool:
+        """True while the robot reports ground mode (the perception pipeline's ``on_ground``)."""
+        return self._mode is Mode.GROUND
+
+    def _on_feedback(self, msg: String) -> None:
+        try:
+            feedback = json.loads(msg.data)
+            mode = Mode(feedback["mode"]) if isinstance(feedback, dict) and "mode" in feedback else None
+        except ValueError as error:
+            self.malformed_feedback += 1
+            log.warning("robot feedback dropped (%s): %.200s", error, msg.data)
+            return
+        if mode is not None:
+            self._mode = mode

@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 
 import numpy as np
 import numpy.typing as npt
 import torch
 
-from m4bt.behaviours.services import Services
+from m4bt.behaviours.services import ControllerService, PerceptionService
+from m4bt.behaviours.worker import InlineExecutor
 from m4bt.clock import Clock, ManualClock, WallClock
 from m4bt.config import M4Config
 from m4bt.executive import Mission
@@ -37,19 +37,15 @@ from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception.costmap import traversability_to_cost
 from m4bt.perception.pipeline import PerceptionPipeline
 from m4bt.perception.traversability import TraversabilityEstimator
-from m4bt.planning.astar import GroundPlanner
-from m4bt.planning.controller import LocalController
 from m4bt.planning.energy import path_metrics
-from m4bt.planning.footprint import FootprintSearch
-from m4bt.planning.modes import ModeSelector
-from m4bt.planning.replanning import PathKeeper
+from m4bt.planning.service import PlanAttempt
 from m4bt.report import ENERGY_MODES, GridLayer, PlanRecord, RunRecord, Timeline, TimelinePhase
 from m4bt.sim.robot import SimRobot
 from m4bt.sim.terrain import Material
 from m4bt.sim.world import World, goal_errors, load_world
-from m4bt.testing import InlineExecutor
+from m4bt.stack import build_services
 from m4bt.tree import TreeLoadError
-from m4bt.types import ControlOutput, CostGrid, Mode, PlanResult, Pose2D, Twist2D
+from m4bt.types import ControlOutput, CostGrid, Mode, Pose2D, Twist2D
 from m4bt.warmup import warm_up_kernels
 
 FloatArray = npt.NDArray[np.float64]
@@ -106,42 +102,25 @@ class MapMosaic:
 class RecordingPerception:
     """The perception service, recording stage timings and feeding a :class:`MapMosaic`.
 
-    Scans taken while ``on_ground()`` is False are dropped and counted: the elevation map reads
-    a scan's heights as heights above the ground under the robot (its frame carries a planar
-    pose only), which a flying robot's scan is not; even the first tenths of a second of a climb
-    would map a pit under the whole field of view.
-
-    ``costmap()`` clears the robot's footprint, as Nav2's costmap does: the cells whose centres
-    lie within ``footprint_radius_m`` of ``robot_pose()`` read 0, since the robot stands on them.
-    The LiDAR sees little right under the robot, and a false obstacle there would leave the
-    planner without a start (START_LETHAL) and the controller without a valid arc.
+    ``source`` is the stack's perception (its costmap has the robot's footprint cleared);
+    ``pipeline`` the in-process pipeline behind it, whose timings and layers are recorded. The
+    scans the pipeline drops because the robot was off the ground are neither fused nor recorded.
     """
 
-    def __init__(
-        self,
-        pipeline: PerceptionPipeline,
-        mosaic: MapMosaic,
-        on_ground: Callable[[], bool],
-        robot_pose: Callable[[], Pose2D],
-        footprint_radius_m: float,
-    ) -> None:
+    def __init__(self, source: PerceptionService, pipeline: PerceptionPipeline, mosaic: MapMosaic) -> None:
+        self.source = source
         self.pipeline = pipeline
         self.mosaic = mosaic
-        self.on_ground = on_ground
-        self.robot_pose = robot_pose
-        self.footprint_radius_m = footprint_radius_m
-        self._cleared: tuple[CostGrid, tuple[int, int], CostGrid] | None = None
         self.timings_ms: dict[str, list[float]] = {}
         self.fused_stamps_s: list[float] = []
         self.refresh_stamps_s: list[float] = []
-        self.scans_off_ground = 0
 
     def update(self, frame: PointCloudFrame) -> None:
-        if not self.on_ground():
-            self.scans_off_ground += 1
-            return
         refreshed_before = self.pipeline.last_costmap_stats
-        self.pipeline.update(frame)
+        off_ground_before = self.pipeline.scans_off_ground
+        self.source.update(frame)
+        if self.pipeline.scans_off_ground != off_ground_before:
+            return
         self.fused_stamps_s.append(frame.stamp_s)
         for stage, value in self.pipeline.last_timings.items():
             self.timings_ms.setdefault(stage, []).append(value)
@@ -154,128 +133,41 @@ class RecordingPerception:
                 )
 
     def clear_around(self, x_m: float, y_m: float, radius_m: float) -> None:
-        self.pipeline.clear_around(x_m, y_m, radius_m)
+        self.source.clear_around(x_m, y_m, radius_m)
 
     def costmap(self) -> CostGrid:
-        grid = self.pipeline.costmap()
-        pose = self.robot_pose()
-        cell = grid.world_to_cell(pose.x, pose.y)
-        if self._cleared is not None and self._cleared[0] is grid and self._cleared[1] == cell:
-            return self._cleared[2]
-        reach = math.ceil(self.footprint_radius_m / grid.resolution_m)
-        rows, cols = grid.shape
-        r0, r1 = max(cell[0] - reach, 0), min(cell[0] + reach + 1, rows)
-        c0, c1 = max(cell[1] - reach, 0), min(cell[1] + reach + 1, cols)
-        cleared = grid
-        if r0 < r1 and c0 < c1:
-            centre_y = grid.origin_y_m + (np.arange(r0, r1) + 0.5) * grid.resolution_m
-            centre_x = grid.origin_x_m + (np.arange(c0, c1) + 0.5) * grid.resolution_m
-            under = (
-                np.hypot(centre_x[None, :] - pose.x, centre_y[:, None] - pose.y) <= self.footprint_radius_m
-            )
-            window = grid.data[r0:r1, c0:c1]
-            if np.any(window[under] > 0):
-                data = grid.data.copy()
-                data[r0:r1, c0:c1][under] = 0
-                data.flags.writeable = False
-                cleared = CostGrid(data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
-        self._cleared = (grid, cell, cleared)
-        return cleared
+        return self.source.costmap()
 
 
-class KeepingPlanner:
-    """The ground planner behind the replanning policy and a geofence, recording every result.
+class PlanRecorder:
+    """Keeps a :class:`PlanRecord` of every planning request (a listener of the planning service)."""
 
-    Each request plans afresh on the grid with every cell outside ``fence_m`` (x_min, x_max,
-    y_min, y_max; the simulated world) made lethal (``fence_cost``): the mission area ends at
-    the world's edge, where the LiDAR sees nothing and the costmap would stay unknown, so an
-    optimistic planner would route round walls through the void. :class:`PathKeeper` then keeps
-    the current path to the same goal unless the new one is clearly better or the current one
-    is no longer valid.
-
-    With ``footprint_search`` the grid is then made the search's (the robot's footprint against
-    the controller's obstacle estimate, :class:`~m4bt.planning.footprint.FootprintSearch`).
-
-    A found path ends at the goal itself: the planner's waypoints end at the centre of the goal's
-    cell, up to 0.07 m from the goal, while the controller stops within its goal tolerance of the
-    path's end and GoalReached asks for that tolerance from the goal, so the robot could stop
-    where the tree does not count the goal reached. The added last segment lies inside the goal's
-    cell (its few joules are not added to the plan's energy).
-    """
-
-    def __init__(
-        self,
-        planner: GroundPlanner,
-        keeper: PathKeeper,
-        clock: Clock,
-        fence_m: tuple[float, float, float, float] | None = None,
-        fence_cost: int = 100,
-        footprint_search: FootprintSearch | None = None,
-    ) -> None:
-        self.planner = planner
-        self.keeper = keeper
+    def __init__(self, clock: Clock) -> None:
         self.clock = clock
-        self.fence_m = fence_m
-        self.fence_cost = fence_cost
-        self.footprint_search = footprint_search
         self.records: list[PlanRecord] = []
-        self._current: PlanResult | None = None
-        self._current_goal: tuple[float, float] | None = None
 
-    def fenced(self, grid: CostGrid) -> CostGrid:
-        """``grid`` with the cells outside the fence set to ``fence_cost`` (a copy; ``grid`` itself
-        when there is no fence)."""
-        if self.fence_m is None:
-            return grid
-        x_min, x_max, y_min, y_max = self.fence_m
-        rows, cols = grid.shape
-        centre_x = grid.origin_x_m + (np.arange(cols) + 0.5) * grid.resolution_m
-        centre_y = grid.origin_y_m + (np.arange(rows) + 0.5) * grid.resolution_m
-        outside = ((centre_y < y_min) | (centre_y > y_max))[:, None] | (
-            (centre_x < x_min) | (centre_x > x_max)
-        )[None, :]
-        data = grid.data.copy()
-        data[outside] = self.fence_cost
-        return CostGrid(data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
-
-    def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
-        grid = self.fenced(grid)
-        if self.footprint_search is not None:
-            grid = self.footprint_search.apply(grid, start_xy)
-        fresh = self.planner.plan(grid, start_xy, goal_xy)
-        current = self._current if goal_xy == self._current_goal else None
-        chosen = _ending_at(self.keeper.choose(current, fresh, grid), goal_xy)
-        self._current, self._current_goal = (chosen, goal_xy) if chosen.found else (None, None)
+    def __call__(self, attempt: PlanAttempt) -> None:
+        chosen = attempt.chosen
         self.records.append(
             PlanRecord(
                 stamp_s=self.clock.now(),
-                start_xy=(float(start_xy[0]), float(start_xy[1])),
-                goal_xy=(float(goal_xy[0]), float(goal_xy[1])),
+                start_xy=attempt.start_xy,
+                goal_xy=attempt.goal_xy,
                 reason=chosen.reason,
                 waypoints=np.asarray(chosen.waypoints, dtype=np.float64),
                 length_m=chosen.length_m,
                 energy_j=chosen.energy_j,
                 terrain_cost=chosen.terrain_cost,
                 max_cost=chosen.max_cost,
-                planning_ms=fresh.planning_time_s * 1e3,
+                planning_ms=attempt.fresh.planning_time_s * 1e3,
             )
         )
-        return chosen
-
-
-def _ending_at(plan: PlanResult, goal_xy: tuple[float, float]) -> PlanResult:
-    """``plan`` with ``goal_xy`` appended to its waypoints when it is found and does not end there."""
-    if not plan.found or len(plan.waypoints) == 0 or math.dist(plan.waypoints[-1], goal_xy) == 0.0:
-        return plan
-    waypoints = np.vstack([plan.waypoints, np.asarray(goal_xy, dtype=np.float64)])
-    extra_m = math.dist(plan.waypoints[-1], goal_xy)
-    return dataclasses.replace(plan, waypoints=waypoints, length_m=plan.length_m + extra_m)
 
 
 class RecordingController:
     """The local controller, recording the time (clock) and wall time of every step."""
 
-    def __init__(self, controller: LocalController, timer: Clock) -> None:
+    def __init__(self, controller: ControllerService, timer: Clock) -> None:
         self.controller = controller
         self.timer = timer
         self.step_ms: list[float] = []
@@ -354,30 +246,17 @@ class SimBackend:
         self.robot = SimRobot(world, sim_clock, config)
         estimator = TraversabilityEstimator(config.traversability, device=config.perception.device)
         self.estimator = estimator
-        pipeline = PerceptionPipeline(config, model=estimator, timer=self.wall)
+        stack = build_services(config, self.robot, model=estimator, timer=self.wall, world_m=world.extent_m)
+        assert stack.pipeline is not None  # the simulator perceives in process
         self.mosaic = MapMosaic(world.extent_m, config.elevation_map.resolution_m)
-        self.perception = RecordingPerception(
-            pipeline,
-            self.mosaic,
-            self.robot_on_ground,
-            self.robot.pose,
-            footprint_radius_m=config.drive.track_width_m / 2.0,
-        )
-        self.planner = KeepingPlanner(
-            GroundPlanner(config.planner, config.energy, clock=self.wall),
-            PathKeeper(config.planner, config.energy),
-            self.clock,
-            fence_m=world.extent_m,
-            fence_cost=config.planner.lethal_cost,
-            footprint_search=FootprintSearch.from_config(config) if config.planner.footprint_search else None,
-        )
-        self.controller = RecordingController(LocalController.from_config(config), self.wall)
-        self.services = Services(
-            robot=self.robot,
-            perception=self.perception,
-            planner=self.planner,
-            controller=self.controller,
-            mode_selector=ModeSelector(config.modes, config.energy),
+        self.pipeline = stack.pipeline
+        self.perception = RecordingPerception(stack.perception, stack.pipeline, self.mosaic)
+        self.planner = stack.planner
+        self.plans = PlanRecorder(self.clock)
+        self.planner.add_listener(self.plans)
+        self.controller = RecordingController(stack.controller, self.wall)
+        self.services = dataclasses.replace(
+            stack.services, perception=self.perception, controller=self.controller
         )
         self.warmup_s = warm_up_kernels(config, self.wall)
         """Wall seconds spent compiling (or loading) the numba kernels before the mission's clock."""
@@ -489,7 +368,7 @@ class SimBackend:
             elevation=self.mosaic.layer(self.mosaic.elevation),
             traversability=self.mosaic.layer(self.mosaic.traversability),
             costmap=world_costmap(costmap, self.world.extent_m),
-            plans=tuple(self.planner.records),
+            plans=tuple(self.plans.records),
             timeline=timeline,
             energy_by_mode_j=energy,
             distance_by_mode_m={"ground": status.ground_distance_m, "aerial": status.flight_distance_m},
@@ -501,16 +380,16 @@ class SimBackend:
             stage_stamps_s={
                 "scan_fusion": self.perception.fused_stamps_s,
                 "traversability": self.perception.refresh_stamps_s,
-                "planning": [plan.stamp_s for plan in self.planner.records],
+                "planning": [plan.stamp_s for plan in self.plans.records],
                 "control": self.controller.stamps_s,
             },
             counts={
                 "scans_fused": len(self.perception.fused_stamps_s),
                 "scans_skipped": scans_skipped,
-                "scans_off_ground": self.perception.scans_off_ground,
+                "scans_off_ground": self.pipeline.scans_off_ground,
                 "scans_rejected": self._scans_rejected(),
                 "traversability_refreshes": len(self.perception.refresh_stamps_s),
-                "plans": len(self.planner.records),
+                "plans": len(self.plans.records),
                 "control_steps": len(self.controller.stamps_s),
                 "transforms": status.transforms,
                 "flights": status.flights,
@@ -523,7 +402,7 @@ class SimBackend:
                 "planning_max_rate_hz": min(config.planner.replan_rate_hz, tick_hz),
                 "control_max_rate_hz": min(config.controller.rate_hz, tick_hz),
                 "tick_rate_hz": tick_hz,
-                "device": str(self.perception.pipeline.device),
+                "device": str(self.pipeline.device),
             },
             robot_stopped=stopped,
             stop_time_s=stop_time_s,
@@ -531,7 +410,7 @@ class SimBackend:
         )
 
     def _scans_rejected(self) -> int:
-        totals = self.perception.pipeline.totals
+        totals = self.pipeline.totals
         return int(totals.rejected_stamp + totals.rejected_pose)
 
 

@@ -10,10 +10,10 @@ import numpy.typing as npt
 import py_trees
 
 from m4bt.behaviours.services import LeafContext, Services
+from m4bt.behaviours.worker import InlineExecutor
 from m4bt.clock import ManualClock
 from m4bt.config import M4Config
 from m4bt.hardware.interfaces import PointCloudFrame
-from m4bt.testing import InlineExecutor
 from m4bt.types import (
     ZERO_TWIST,
     ControlOutput,

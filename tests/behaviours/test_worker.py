@@ -7,8 +7,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from m4bt.behaviours.worker import Worker
-from m4bt.testing import InlineExecutor
+from m4bt.behaviours.worker import InlineExecutor, Worker
 
 
 @pytest.fixture

@@ -110,3 +110,22 @@ def test_perception_maps_the_simulated_scans_into_a_2_hz_costmap_and_counts_bad_
         updates = timings[-1]["updates"]
         wait_for(lambda: timings[-1]["updates"] > updates, 10.0, "more updates after the bad cloud")
         assert timings[-1]["failed_updates"] == 0 and perception.process.poll() is None, outputs()
+
+        # While the robot reports aerial mode (the feedback of a transform), scans are dropped and
+        # counted as taken off the ground; back in ground mode, the map is fed again.
+        feedback = node.create_publisher(String, topics.ROBOT_FEEDBACK, state_qos(config.ros))
+        wait_for(lambda: feedback.get_subscription_count() > 0, START_TIMEOUT_S, "the perception's feedback")
+        feedback.publish(String(data=json.dumps({"id": 1, "ok": True, "mode": "aerial", "error": ""})))
+        wait_for(
+            lambda: timings[-1]["scans_off_ground"] >= 3,
+            10.0,
+            lambda: f"scans dropped off the ground ({timings[-1]})",
+        )
+        updates, off_ground = timings[-1]["updates"], timings[-1]["scans_off_ground"]
+        wait_for(lambda: timings[-1]["scans_off_ground"] >= off_ground + 3, 10.0, "more scans off the ground")
+        assert timings[-1]["updates"] == updates, timings[-1]  # none of them reached the map
+        feedback.publish(String(data=json.dumps({"id": 2, "ok": True, "mode": "ground", "error": ""})))
+        wait_for(lambda: timings[-1]["updates"] > updates + 3, 10.0, "updates again on the ground")
+        settled, updates = timings[-1]["scans_off_ground"], timings[-1]["updates"]
+        wait_for(lambda: timings[-1]["updates"] > updates + 3, 10.0, "more updates on the ground")
+        assert timings[-1]["scans_off_ground"] == settled, timings[-1]

@@ -1,4 +1,4 @@
-"""The sim backend's parts: map mosaic, costmap cut, driven terrain cost, replanning recorder, goal checks."""
+"""The sim backend's parts: map mosaic, costmap cut, terrain cost, plan records, the stack's rules, goals."""
 
 from __future__ import annotations
 
@@ -7,15 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from m4bt.clock import ManualClock
 from m4bt.config import M4Config
 from m4bt.executive import load_mission
-from m4bt.planning.astar import GroundPlanner
-from m4bt.planning.replanning import PathKeeper
 from m4bt.report import Timeline, TimelinePhase
-from m4bt.sim.backend import KeepingPlanner, MapMosaic, create_backend, driven_terrain_cost, world_costmap
+from m4bt.sim.backend import MapMosaic, create_backend, driven_terrain_cost, world_costmap
 from m4bt.tree import TreeLoadError
-from m4bt.types import CostGrid
+from m4bt.types import CostGrid, Mode
 
 ROOT = Path(__file__).parents[2]
 
@@ -86,51 +83,6 @@ def test_driven_terrain_cost_counts_ground_stretches_only() -> None:
     assert driven_terrain_cost(line(flying), grid, config) == pytest.approx(0.0, abs=1e-9)
 
 
-def test_keeping_planner_records_results_and_keeps_a_valid_path() -> None:
-    config = M4Config()
-    clock = ManualClock(3.0)
-    planner = KeepingPlanner(
-        GroundPlanner(config.planner, config.energy), PathKeeper(config.planner, config.energy), clock
-    )
-    grid = CostGrid(np.zeros((40, 40), dtype=np.int8), 0.1, 0.0, 0.0)
-    first = planner.plan(grid, (0.5, 0.5), (3.5, 3.5))
-    second = planner.plan(grid, (0.6, 0.6), (3.5, 3.5))
-    assert first.found and second.found
-    assert [record.stamp_s for record in planner.records] == [3.0, 3.0]
-    assert planner.records[1].waypoints[-1].tolist() == [3.5, 3.5]  # the goal, not its cell's centre
-    blocked = grid.data.copy()
-    blocked[:, 20] = 100
-    failed = planner.plan(CostGrid(blocked, 0.1, 0.0, 0.0), (0.6, 0.6), (3.5, 3.5))
-    assert not failed.found and planner.records[-1].reason == failed.reason
-
-
-def test_the_geofence_keeps_plans_inside_the_world() -> None:
-    config = M4Config()
-    planner = KeepingPlanner(
-        GroundPlanner(config.planner, config.energy),
-        PathKeeper(config.planner, config.energy),
-        ManualClock(),
-        fence_m=(0.0, 4.0, 0.0, 2.0),
-        fence_cost=config.planner.lethal_cost,
-    )
-    data = np.full((60, 60), -1, dtype=np.int8)  # unknown everywhere: optimistic
-    data[20:40, 20:30] = 100  # a wall across the world (x 0.5 .. 1.5 m, y 0 .. 2 m)
-    grid = CostGrid(data, 0.1, -1.5, -2.0)
-    fenced = planner.fenced(grid)
-    assert fenced.data[0, 0] == 100 and fenced.data[45, 25] == 100 and fenced.data[25, 35] == -1
-    plan = planner.plan(grid, (0.2, 1.0), (3.0, 1.0))
-    assert not plan.found  # without the fence the path would run round the wall outside the world
-    assert (
-        KeepingPlanner(
-            GroundPlanner(config.planner, config.energy),
-            PathKeeper(config.planner, config.energy),
-            ManualClock(),
-        )
-        .plan(grid, (0.2, 1.0), (3.0, 1.0))
-        .found
-    )
-
-
 def test_the_costmap_clears_the_robots_footprint(tmp_path: Path) -> None:
     backend = create_backend(load_mission(corridor_mission(tmp_path)))
     pipeline = backend.perception.pipeline
@@ -144,6 +96,35 @@ def test_the_costmap_clears_the_robots_footprint(tmp_path: Path) -> None:
     assert seen.data[row + 4, col] == 90 and seen.data[row, col - 4] == 90  # outside it
     assert backend.perception.costmap() is seen  # cached while neither grid nor cell changes
     assert pipeline.costmap().data[row, col] == 90  # the perception's own map is untouched
+
+
+def test_the_backend_records_every_plan_at_its_clock_time(tmp_path: Path) -> None:
+    backend = create_backend(load_mission(corridor_mission(tmp_path)))
+    backend.wait_until(2.5)
+    grid = CostGrid(np.zeros((40, 70), dtype=np.int8), 0.1, 0.0, 0.0)
+    found = backend.planner.plan(grid, (1.0, 1.5), (4.5, 1.5))
+    (record,) = backend.plans.records
+    assert found.found and record.stamp_s == pytest.approx(2.5)
+    assert record.waypoints[-1].tolist() == [4.5, 1.5] and record.reason == found.reason
+    outside = backend.planner.plan(grid, (1.0, 1.5), (6.5, 1.5))  # beyond the world's 6 m edge
+    assert not outside.found and backend.plans.records[-1].reason == outside.reason
+
+
+def test_scans_taken_off_the_ground_are_dropped_and_counted(tmp_path: Path) -> None:
+    backend = create_backend(load_mission(corridor_mission(tmp_path)))
+    frame = None
+    while frame is None:
+        backend.wait_until(backend.clock.now() + 0.05)
+        frame = backend.robot.point_cloud()
+    backend.services.perception.update(frame)
+    assert backend.perception.fused_stamps_s == [frame.stamp_s]
+    transformed = backend.robot.transform(Mode.AERIAL)
+    while not transformed.done():
+        backend.wait_until(backend.clock.now() + 0.1)
+    assert transformed.result() and backend.robot.mode() is Mode.AERIAL
+    backend.services.perception.update(frame)
+    assert backend.pipeline.scans_off_ground == 1 and len(backend.perception.fused_stamps_s) == 1
+    assert backend.pipeline.totals.scans == 1  # the second scan never reached the map
 
 
 def test_a_goal_outside_the_world_is_a_mission_error_with_its_line(tmp_path: Path) -> None:

@@ -1,0 +1,136 @@
+"""The ground planning service of every backend: A* in a geofence, path keeping, the goal as the end.
+
+:class:`PlanningService` is the ``GroundPlannerService`` that :func:`m4bt.stack.build_services`
+gives the leaves on every backend. Each request:
+
+1. fences the grid: every cell whose centre lies outside the mission area is made lethal
+   (:func:`fenced`). The area is ``planner.geofence_m`` (a mission gives it), narrowed to what
+   the backend knows of the world (the simulator's world extent). Beyond the mapped ground the
+   costmap stays unknown, and an optimistic planner would route round walls through the void;
+2. with ``planner.footprint_search``, makes the grid the footprint search's
+   (:class:`~m4bt.planning.footprint.FootprintSearch`);
+3. plans afresh (:class:`~m4bt.planning.astar.GroundPlanner`), and lets
+   :class:`~m4bt.planning.replanning.PathKeeper` keep the current path to the same goal unless
+   the new one is clearly better or the current one is no longer valid;
+4. ends a found path at the goal itself (:func:`ending_at`): the planner's waypoints end at the
+   centre of the goal's cell, up to half a diagonal cell from the goal, while the controller stops
+   within its goal tolerance of the path's end and GoalReached asks for that tolerance from the
+   goal, so the robot could otherwise stop where the tree does not count the goal reached.
+
+Listeners (:meth:`PlanningService.add_listener`) see every request's :class:`PlanAttempt`: the
+simulator records it for the report, the ROS backend publishes the chosen path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from m4bt.clock import Clock
+from m4bt.config import ConfigError, M4Config
+from m4bt.planning.astar import GroundPlanner
+from m4bt.planning.footprint import FootprintSearch
+from m4bt.planning.replanning import PathKeeper
+from m4bt.types import CostGrid, PlanResult
+
+Bounds = tuple[float, float, float, float]
+"""An axis-aligned area: (x_min, x_max, y_min, y_max) in metres, map frame."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanAttempt:
+    """One planning request: where from and to, what the search found, and what was chosen."""
+
+    start_xy: tuple[float, float]
+    goal_xy: tuple[float, float]
+    fresh: PlanResult
+    """The search's own result (its ``planning_time_s`` is the search's wall time)."""
+    chosen: PlanResult
+    """What the leaves got: ``fresh`` or the kept path, ending at the goal."""
+
+
+def mission_area(config: M4Config, world_m: Bounds | None = None) -> Bounds | None:
+    """The area plans must stay in: ``planner.geofence_m`` narrowed to ``world_m`` (either may be
+    absent; None when both are). Raises ConfigError for a fence that is not 4 ordered bounds."""
+    fence = config.planner.geofence_m
+    if fence and (len(fence) != 4 or not (fence[0] < fence[1] and fence[2] < fence[3])):
+        raise ConfigError(
+            f"'planner.geofence_m': expected (x_min, x_max, y_min, y_max) with x_min < x_max and "
+            f"y_min < y_max, found {list(fence)}"
+        )
+    if not fence:
+        return world_m
+    x_min, x_max, y_min, y_max = fence
+    if world_m is None:
+        return (x_min, x_max, y_min, y_max)
+    return (max(x_min, world_m[0]), min(x_max, world_m[1]), max(y_min, world_m[2]), min(y_max, world_m[3]))
+
+
+def fenced(grid: CostGrid, area_m: Bounds, fence_cost: int) -> CostGrid:
+    """``grid`` (a copy) with every cell whose centre lies outside ``area_m`` set to ``fence_cost``."""
+    x_min, x_max, y_min, y_max = area_m
+    rows, cols = grid.shape
+    centre_x = grid.origin_x_m + (np.arange(cols) + 0.5) * grid.resolution_m
+    centre_y = grid.origin_y_m + (np.arange(rows) + 0.5) * grid.resolution_m
+    outside = ((centre_y < y_min) | (centre_y > y_max))[:, None] | ((centre_x < x_min) | (centre_x > x_max))[
+        None, :
+    ]
+    data = grid.data.copy()
+    data[outside] = fence_cost
+    return CostGrid(data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
+
+
+def ending_at(plan: PlanResult, goal_xy: tuple[float, float]) -> PlanResult:
+    """``plan`` with ``goal_xy`` appended to its waypoints when it is found and does not end there.
+
+    The added segment lies inside the goal's cell; its length is added to ``length_m``, its few
+    joules are not added to the plan's energy."""
+    if not plan.found or len(plan.waypoints) == 0 or math.dist(plan.waypoints[-1], goal_xy) == 0.0:
+        return plan
+    waypoints = np.vstack([plan.waypoints, np.asarray(goal_xy, dtype=np.float64)])
+    extra_m = math.dist(plan.waypoints[-1], goal_xy)
+    return dataclasses.replace(plan, waypoints=waypoints, length_m=plan.length_m + extra_m)
+
+
+class PlanningService:
+    """The ground planner of every backend (see the module docstring).
+
+    ``timer`` measures the search's time budget (default: the wall clock); ``area_m`` is the
+    backend's knowledge of the world's extent (the simulator's), combined with the mission's
+    ``planner.geofence_m`` by :func:`mission_area`. ``plan`` runs in the leaves' worker.
+    """
+
+    def __init__(self, config: M4Config, timer: Clock | None = None, area_m: Bounds | None = None) -> None:
+        self.area_m = mission_area(config, area_m)
+        self._fence_cost = config.planner.lethal_cost
+        self._planner = GroundPlanner(config.planner, config.energy, clock=timer)
+        self._keeper = PathKeeper(config.planner, config.energy)
+        self._footprint_search = (
+            FootprintSearch.from_config(config) if config.planner.footprint_search else None
+        )
+        self._listeners: list[Callable[[PlanAttempt], None]] = []
+        self._current: PlanResult | None = None
+        self._current_goal: tuple[float, float] | None = None
+
+    def add_listener(self, listener: Callable[[PlanAttempt], None]) -> None:
+        """Call ``listener`` with each request's :class:`PlanAttempt` (in the planning thread)."""
+        self._listeners.append(listener)
+
+    def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
+        if self.area_m is not None:
+            grid = fenced(grid, self.area_m, self._fence_cost)
+        if self._footprint_search is not None:
+            grid = self._footprint_search.apply(grid, start_xy)
+        fresh = self._planner.plan(grid, start_xy, goal_xy)
+        current = self._current if goal_xy == self._current_goal else None
+        chosen = ending_at(self._keeper.choose(current, fresh, grid), goal_xy)
+        self._current, self._current_goal = (chosen, goal_xy) if chosen.found else (None, None)
+        attempt = PlanAttempt(
+            (float(start_xy[0]), float(start_xy[1])), (float(goal_xy[0]), float(goal_xy[1])), fresh, chosen
+        )
+        for listener in self._listeners:
+            listener(attempt)
+        return chosen
