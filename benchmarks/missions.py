@@ -51,7 +51,9 @@ import yaml
 
 from benchmarks.oracle import oracle_legs
 from m4bt.config import apply_overrides
-from m4bt.executive import Event, EventLog, Mission, load_mission, run_mission
+from m4bt.executive.events import Event, EventLog
+from m4bt.executive.mission import Mission, load_mission
+from m4bt.executive.runner import run_mission
 from m4bt.report import EVENTS_FILE, build_summary, write_run_folder
 
 ROOT = Path(__file__).resolve().parents[1]

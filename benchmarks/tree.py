@@ -32,7 +32,9 @@ import yaml
 from benchmarks.common import median_ms
 from m4bt.behaviours.services import LeafContext
 from m4bt.clock import ManualClock
-from m4bt.executive import GOALS_KEY, EventLog, TreeRunner
+from m4bt.executive.events import EventLog
+from m4bt.executive.mission import GOALS_KEY
+from m4bt.executive.runner import TreeRunner
 from m4bt.testing import FAILURE, RUNNING, SUCCESS, Script, script, substitution
 from m4bt.tree import load_tree, placeholder_leaf
 from m4bt.tree.script import compile_script

@@ -19,7 +19,7 @@ from m4bt.exits import EXIT_BAD_INPUT, EXIT_INTERNAL_ERROR, EXIT_INTERRUPTED, ba
 
 # command -> (module, function, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "run": ("m4bt.executive", "cli_main", "run a mission (simulated unless a robot is attached)"),
+    "run": ("m4bt.run", "cli_main", "run a mission (simulated unless a robot is attached)"),
     "validate": ("m4bt.tree.commands", "validate_main", "check tree and mission files"),
     "show": ("m4bt.tree.commands", "show_main", "render a tree as ascii, unicode, dot, svg or png"),
     "schema": ("m4bt.tree.commands", "schema_main", "write the JSON Schema of the tree format"),

@@ -33,7 +33,9 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from py_trees.behaviour import Behaviour
 
-    from m4bt.executive import Backend, Event, MissionResult
+    from m4bt.executive.backends import Backend
+    from m4bt.executive.events import Event
+    from m4bt.executive.runner import MissionResult
 
 Point2D = tuple[float, float]
 FloatArray = npt.NDArray[np.float64]

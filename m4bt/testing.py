@@ -42,7 +42,8 @@ from m4bt.behaviours.services import LeafContext, Services
 from m4bt.behaviours.worker import InlineExecutor
 from m4bt.clock import ManualClock
 from m4bt.config import M4Config
-from m4bt.executive import Event, EventLog, Executive, NodeStats, TreeRunner
+from m4bt.executive.events import Event, EventLog
+from m4bt.executive.runner import Executive, NodeStats, TreeRunner
 from m4bt.tree import DEFAULT_REGISTRY, LeafOverride, LoadedTree, Registry, load_tree
 from m4bt.tree.substitution import (
     FAILURE,

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from m4bt.executive import cli_main
 from m4bt.perception.training import cli_main as train_main
+from m4bt.run import cli_main
 from m4bt.tree.commands import schema_main, show_main
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,25 +15,15 @@ from py_trees.common import Status
 
 from m4bt.clock import ManualClock, WallClock
 from m4bt.config import ExecutiveConfig, M4Config
-from m4bt.executive import (
-    BACKENDS,
-    BackendUnavailableError,
-    EventLog,
-    Executive,
-    MissionOutcome,
-    TreeRunner,
-    cli_main,
-    failure_reason,
-    load_mission,
-    resolve_backend,
-    run_mission,
-    to_json,
-    validate_mission,
-)
+from m4bt.executive.backends import BackendUnavailableError, resolve_backend
+from m4bt.executive.events import EventLog, to_json
+from m4bt.executive.mission import load_mission, validate_mission
+from m4bt.executive.runner import Executive, MissionOutcome, TreeRunner, failure_reason, run_mission
+from m4bt.run import cli_main
 from m4bt.testing import FAILURE, RUNNING, SUCCESS, script, step
 from m4bt.tree import TreeLoadError
 from m4bt.types import ZERO_TWIST, Mode, Pose2D, ReasonCode
-from tests.behaviours.fakes import FakeBackend, create_backend, found_plan
+from tests.behaviours.fakes import FakeBackend, create_backend, found_plan, with_factory
 
 ROOT = Path(__file__).parents[1]
 DEFAULT_MISSION = ROOT / "missions" / "default.yaml"
@@ -313,7 +303,7 @@ def test_validate_mission_reports_tree_errors(tmp_path: Path) -> None:
 
 
 def test_a_backend_without_its_module_is_not_available(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(BACKENDS, "sim", "m4bt.no_such_backend:create_backend")
+    with_factory(monkeypatch, "sim", "m4bt.no_such_backend:create_backend")
     with pytest.raises(BackendUnavailableError, match="no 'sim' backend is available yet"):
         resolve_backend("sim")
     with pytest.raises(BackendUnavailableError, match="unknown backend"):
@@ -321,14 +311,14 @@ def test_a_backend_without_its_module_is_not_available(monkeypatch: pytest.Monke
 
 
 def test_a_backend_plugs_in_through_the_table(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(BACKENDS, "sim", "tests.behaviours.fakes:create_backend")
+    with_factory(monkeypatch, "sim", "tests.behaviours.fakes:create_backend")
     assert resolve_backend("sim") is create_backend
 
 
 def test_m4bt_run_says_no_backend_is_available(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setitem(BACKENDS, "sim", "m4bt.no_such_backend:create_backend")
+    with_factory(monkeypatch, "sim", "m4bt.no_such_backend:create_backend")
     assert cli_main([str(DEFAULT_MISSION)]) == 3
     err = capsys.readouterr().err
     assert "no 'sim' backend is available yet" in err and "nothing was run" in err
@@ -382,7 +372,7 @@ def test_run_mission_on_a_backend_writes_events(tmp_path: Path) -> None:
 def test_m4bt_run_with_a_backend(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setitem(BACKENDS, "sim", "tests.behaviours.fakes:create_backend")
+    with_factory(monkeypatch, "sim", "tests.behaviours.fakes:create_backend")
     assert cli_main([str(stop_tree_mission(tmp_path)), "--out", str(tmp_path / "out"), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["outcome"] == "SUCCEEDED" and summary["reason"] == "SUCCEEDED"

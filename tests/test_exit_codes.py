@@ -13,7 +13,6 @@ import torch
 
 from m4bt import cli
 from m4bt.config import M4Config
-from m4bt.executive import cli_main
 from m4bt.hardware.drive import cli_main as drive_main
 from m4bt.perception.traversability import (
     TraversabilityNet,
@@ -21,6 +20,7 @@ from m4bt.perception.traversability import (
     load_weights,
     save_weights,
 )
+from m4bt.run import cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
 TREE = ROOT / "trees" / "default.yaml"

@@ -15,7 +15,8 @@ import pytest
 import yaml
 
 from m4bt.config import ReportConfig
-from m4bt.executive import Event, MissionOutcome, MissionResult
+from m4bt.executive.events import Event
+from m4bt.executive.runner import MissionOutcome, MissionResult
 from m4bt.report import write_run_folder
 from m4bt.types import ReasonCode
 from tests.test_report import EVENTS, blackboard, record

@@ -13,7 +13,8 @@ import pytest
 
 from m4bt.clock import ManualClock
 from m4bt.config import ReportConfig
-from m4bt.executive import Event, MissionOutcome, MissionResult
+from m4bt.executive.events import Event
+from m4bt.executive.runner import MissionOutcome, MissionResult
 from m4bt.report import (
     GridLayer,
     PlanRecord,

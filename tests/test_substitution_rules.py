@@ -8,11 +8,12 @@ from pathlib import Path
 import pytest
 
 from m4bt import testing
-from m4bt.executive import BACKENDS, cli_main
+from m4bt.run import cli_main
 from m4bt.testing import FAILURE, RUNNING, SUCCESS
 from m4bt.tree import TreeLoadError
 from m4bt.tree.substitution import load_substitution_rules
 from m4bt.types import ReasonCode
+from tests.behaviours.fakes import with_factory
 
 ROOT = Path(__file__).parents[1]
 SUBTREE = ROOT / "trees" / "transform_to_aerial.yaml"
@@ -82,7 +83,7 @@ def test_bad_rules_files(tmp_path: Path, text: str, line: int, message: str) -> 
 def test_m4bt_run_substitute(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setitem(BACKENDS, "sim", "tests.behaviours.fakes:create_backend")
+    with_factory(monkeypatch, "sim", "tests.behaviours.fakes:create_backend")
     (tmp_path / "tree.yaml").write_text(
         "inputs: {goals: g}\nroot:\n  sequence: M\n  memory: true\n  children:\n"
         "    - behaviour: NextGoal\n    - behaviour: StopRobot\n",

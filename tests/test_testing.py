@@ -11,7 +11,7 @@ import pytest
 from py_trees.common import Status
 
 from m4bt import testing
-from m4bt.executive import Event
+from m4bt.executive.events import Event
 from m4bt.testing import (
     FAILURE,
     RUNNING,

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from m4bt.executive import MAX_GOALS, validate_mission
+from m4bt.executive.mission import MAX_GOALS, validate_mission
 from m4bt.sim.world import MAX_FEATURE_PARTS, MAX_WORLD_CELLS, MAX_WORLD_FEATURES
 from m4bt.tree import TreeLoadError, load_yaml_file
 from m4bt.tree.yaml_source import (

@@ -43,7 +43,8 @@ import zmq
 
 from m4bt.clock import Clock
 from m4bt.config import ObserveConfig
-from m4bt.executive import MissionResult, TreeRunner, to_json
+from m4bt.executive.events import to_json
+from m4bt.executive.runner import MissionResult, TreeRunner
 from m4bt.observe.btxml import PY_TREES_STATUS, TREE_ID, TreeIndex
 
 PROTOCOL_ID = 2

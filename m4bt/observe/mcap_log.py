@@ -50,7 +50,8 @@ from m4bt import __version__
 from m4bt.behaviours.services import GroundPlannerService, PerceptionService, Services
 from m4bt.clock import Clock
 from m4bt.config import ObserveConfig
-from m4bt.executive import Event, MissionResult, TreeRunner
+from m4bt.executive.events import Event
+from m4bt.executive.runner import MissionResult, TreeRunner
 from m4bt.hardware.interfaces import PointCloudFrame, Robot
 from m4bt.observe.msgdefs import schema_text
 from m4bt.report import MODE_KEY, RunRecord

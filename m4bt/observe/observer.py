@@ -13,7 +13,7 @@ from pathlib import Path
 from m4bt.behaviours.services import Services
 from m4bt.clock import Clock
 from m4bt.config import ObserveConfig
-from m4bt.executive import MissionResult, TickObserver, TreeRunner
+from m4bt.executive.runner import MissionResult, TickObserver, TreeRunner
 from m4bt.observe.btlog import BtlogWriter
 from m4bt.observe.btxml import PY_TREES_STATUS, TreeIndex
 from m4bt.observe.mcap_log import MCAP_FILE, McapRunLog, MessageSink

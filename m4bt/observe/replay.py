@@ -25,7 +25,8 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-from m4bt.executive import Event, MissionResult
+from m4bt.executive.events import Event
+from m4bt.executive.runner import MissionResult
 from m4bt.observe.btlog import BtlogError, read_btlog
 from m4bt.observe.mcap_log import FORMAT, MCAP_FILE, METADATA_NAME, RECORD_ATTACHMENT, RESULT_METADATA
 from m4bt.observe.observer import BTLOG_FILE

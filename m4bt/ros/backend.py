@@ -37,7 +37,7 @@ from sensor_msgs.msg import PointCloud2
 
 from m4bt.behaviours.services import ControllerService
 from m4bt.config import ConfigError, M4Config
-from m4bt.executive import Mission
+from m4bt.executive.mission import Mission
 from m4bt.hardware.estimation import StateEstimator
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.planning.service import PlanAttempt
@@ -56,13 +56,12 @@ from m4bt.ros.qos import command_qos, latched_qos, sensor_qos, state_qos
 from m4bt.ros.robot_commands import RobotCommandClient
 from m4bt.ros.runtime import RosRuntime
 from m4bt.ros.scans import LioScans
+from m4bt.ros.spec import config_problems
 from m4bt.ros.tf import map_to_odom, planar_transform, tf_publisher
 from m4bt.stack import build_services
 from m4bt.types import CostGrid, Mode, Pose2D, Twist2D
 from m4bt.warmup import warm_up_kernels
 
-PERCEPTION_SOURCES = ("remote", "in_process")
-CONTROLLERS = ("builtin", "nav2")
 NOT_YET = Pose2D(math.nan, math.nan, math.nan)
 """The pose and velocity before the first measurement: not finite, so ReadOdometry waits."""
 
@@ -266,12 +265,9 @@ class RosBackend:
         node = self.runtime.node
         sections = [item.name for item in dataclasses.fields(mission.config)]
         config = declare_config_parameters(node, mission.config, sections)
-        for name, value, choices in (
-            ("executive_perception", config.ros.executive_perception, PERCEPTION_SOURCES),
-            ("executive_controller", config.ros.executive_controller, CONTROLLERS),
-        ):
-            if value not in choices:
-                raise ConfigError(f"'ros.{name}': expected one of {', '.join(choices)}, found {value!r}")
+        problems = config_problems(config)  # the ROS parameters may have changed the mission's choices
+        if problems:
+            raise ConfigError("; ".join(problems))
         self.mission = dataclasses.replace(mission, config=config)
         self.config = config
         warm_up_kernels(config)  # the first plan must not spend its 1 s budget compiling

@@ -34,27 +34,18 @@ from std_msgs.msg import String
 
 from m4bt.behaviours.services import LeafContext
 from m4bt.behaviours.signals import Point2D
-from m4bt.executive import (
-    GOALS_KEY,
-    EventLog,
-    Executive,
-    Mission,
-    MissionOutcome,
-    MissionResult,
-    TreeRunner,
-    build_tree,
-    load_mission,
-    to_json,
-)
+from m4bt.executive.events import to_json
+from m4bt.executive.mission import GOALS_KEY, Mission, build_tree, load_checked_mission
+from m4bt.executive.runner import Executive, MissionOutcome, MissionResult, TreeRunner
 from m4bt.exits import bad_input_errors
-from m4bt.observe.session import PortInUseError, Watchers, open_logs, open_watchers
+from m4bt.observe.session import Watchers, add_watch_arguments, open_run_logs, watchers_from_arguments
 from m4bt.ros import topics
 from m4bt.ros.backend import RosBackend
 from m4bt.ros.conversions import pose_stamped_to_pose2d
 from m4bt.ros.drops import DropCounter, DropReason
 from m4bt.ros.node_main import add_node_arguments, split_ros_arguments, stop_on_signals
 from m4bt.ros.qos import latched_qos, state_qos
-from m4bt.tree import TreeLoadError, validate_file
+from m4bt.tree import TreeLoadError
 from m4bt.types import Mode, ReasonCode
 
 log = logging.getLogger(__name__)
@@ -120,17 +111,21 @@ class ExecutiveNode:
     def run(self, goals: tuple[Point2D, ...]) -> MissionResult:
         """Run the mission's tree toward ``goals`` until it ends; publish and return its result."""
         backend, mission = self.backend, self.backend.mission
-        events = (
-            EventLog.to_file(backend.clock, self._events_folder / f"events-{self.runs + 1}.jsonl")
-            if self._events_folder is not None
-            else EventLog(backend.clock)
+        folder = self._events_folder
+        run_logs = open_run_logs(
+            folder / f"events-{self.runs + 1}.jsonl" if folder is not None else None,
+            folder / f"run-{self.runs + 1}" if folder is not None else None,
+            mission,
+            backend.services,
+            backend.clock,
+            self._watchers,
         )
-        run_folder = self._events_folder / f"run-{self.runs + 1}" if self._events_folder is not None else None
-        logs = open_logs(run_folder, mission, backend.services, backend.clock, self._watchers)
+        events, logs = run_logs.events, run_logs.logs
+        tap = run_logs.tap_services
         context = LeafContext(
             clock=backend.clock,
             config=mission.config,
-            services=logs.tap(backend.services) if logs is not None else backend.services,
+            services=tap(backend.services) if tap is not None else backend.services,
             events=events.leaf_sink,
         )
         tree = build_tree(mission, context)
@@ -141,7 +136,7 @@ class ExecutiveNode:
             config=mission.config,
             services=backend.services,
             wait_until=self._between_ticks,
-            observers=[*(logs.observers if logs is not None else []), *self._watchers.observers],
+            observers=run_logs.observers,
         )
         self._executive, self._runner = executive, runner
         self._running_goals = goals
@@ -292,38 +287,13 @@ def main(argv: list[str]) -> int:
         default=None,
         help="folder for each run's events-N.jsonl and run-N/ (tree.btlog, run.mcap: m4bt replay DIR/run-N)",
     )
-    parser.add_argument(
-        "--monitor",
-        nargs="?",
-        type=int,
-        const=-1,
-        default=None,
-        metavar="PORT",
-        help="serve the Groot2 live monitor on PORT (default 1667) and PORT+1",
-    )
-    parser.add_argument(
-        "--live",
-        nargs="?",
-        type=int,
-        const=-1,
-        default=None,
-        metavar="PORT",
-        help="serve the runs to Foxglove over WebSocket on PORT (default 8765)",
-    )
+    add_watch_arguments(parser, "the runs")
     args = parser.parse_args(own)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.mission is None:
         parser.error("--mission is required: the tree and parameters come from a mission file")
     try:
-        mission = load_mission(args.mission)
-        problems = validate_file(
-            mission.tree_file,
-            parameters=mission.parameters,
-            supplied_keys=[GOALS_KEY],
-            trees_root=mission.trees_root,
-        )
-        if problems:
-            raise TreeLoadError(problems)
+        mission = load_checked_mission(args.mission)
     except TreeLoadError as error:
         print(f"m4bt ros executive: {error}", file=sys.stderr)
         return EXIT_BAD_MISSION
@@ -333,11 +303,9 @@ def main(argv: list[str]) -> int:
     except bad_input_errors() as error:  # a bad parameter or weights file: no traceback
         print(f"m4bt ros executive: {error}", file=sys.stderr)
         return EXIT_BAD_MISSION
-    try:
-        watchers = open_watchers(mission, backend.clock, monitor_port=args.monitor, live_port=args.live)
-    except PortInUseError as error:
+    watchers = watchers_from_arguments("m4bt ros executive", mission, backend.clock, args)
+    if watchers is None:
         backend.close()
-        print(f"m4bt ros executive: {error}", file=sys.stderr)
         return EXIT_BAD_MISSION
     try:
         return _serve(ExecutiveNode(backend, args.out, watchers), mission, stop, args)

@@ -82,7 +82,7 @@ def mission_config(mission: Path | None) -> M4Config:
     """The configuration of ``mission`` (its ``config:`` overrides applied), or the defaults."""
     if mission is None:
         return M4Config()
-    from m4bt.executive import load_mission
+    from m4bt.executive.mission import load_mission
 
     return load_mission(mission).config
 

@@ -32,7 +32,7 @@ from m4bt.behaviours.services import ControllerService, PerceptionService
 from m4bt.behaviours.worker import InlineExecutor
 from m4bt.clock import Clock, ManualClock, WallClock
 from m4bt.config import M4Config
-from m4bt.executive import Mission
+from m4bt.executive.mission import Mission
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception.costmap import traversability_to_cost
 from m4bt.perception.pipeline import PerceptionPipeline

@@ -41,14 +41,14 @@ def _is_mission(path: Path) -> bool:
 
 
 def _mission_validator() -> tuple[Callable[..., list[TreeError]] | None, str]:
-    """``m4bt.executive.validate_mission`` if it can be imported, else why not."""
+    """``m4bt.executive.mission.validate_mission`` if it can be imported, else why not."""
     try:
-        executive = importlib.import_module("m4bt.executive")
+        executive = importlib.import_module("m4bt.executive.mission")
     except ImportError as error:
-        return None, f"m4bt.executive cannot be imported ({error})"
+        return None, f"m4bt.executive.mission cannot be imported ({error})"
     validator = getattr(executive, "validate_mission", None)
     if validator is None:
-        return None, "m4bt.executive has no validate_mission"
+        return None, "m4bt.executive.mission has no validate_mission"
     return validator, ""
 
 
@@ -58,7 +58,7 @@ def _mission_tree(path: Path, trees_root: Path | None) -> tuple[Path, dict[str, 
     Raises :class:`TreeLoadError` for a bad mission, or when missions cannot be read here.
     """
     try:
-        executive = importlib.import_module("m4bt.executive")
+        executive = importlib.import_module("m4bt.executive.mission")
         load_mission = executive.load_mission
     except (ImportError, AttributeError) as error:
         where = Location(display_path(path))

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 import py_trees
+import pytest
 
 from m4bt.behaviours.services import LeafContext, Services
 from m4bt.behaviours.worker import InlineExecutor
 from m4bt.clock import ManualClock
 from m4bt.config import M4Config
+from m4bt.executive.backends import registry
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.types import (
     ZERO_TWIST,
@@ -216,7 +219,13 @@ class FakeBackend:
 
 
 def create_backend(mission: object) -> FakeBackend:
-    """A backend factory, as the backend table names one (``module:function``)."""
+    """A backend factory, as a backend spec names one (``module:function``)."""
     robot = FakeRobot()
     services = Services(robot, FakePerception(), FakePlanner(), FakeController(), FakeModeSelector())
     return FakeBackend(services, ManualClock())
+
+
+def with_factory(monkeypatch: pytest.MonkeyPatch, name: str, factory: str) -> None:
+    """Make the registered backend ``name`` build with ``factory`` (``module:function``) for one test."""
+    specs = registry()
+    monkeypatch.setitem(specs, name, dataclasses.replace(specs[name], factory=factory))

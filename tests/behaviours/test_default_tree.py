@@ -16,7 +16,7 @@ from py_trees.common import ParallelPolicy, Status
 from m4bt import testing
 from m4bt.behaviours.services import Services
 from m4bt.behaviours.signals import Odometry
-from m4bt.executive import MissionOutcome
+from m4bt.executive.runner import MissionOutcome
 from m4bt.testing import FAILURE, RUNNING, SUCCESS, Script, ScriptedLeaf, TreeHarness, script, step
 from m4bt.tree import LeafRequest
 from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, Mode, Pose2D, ReasonCode

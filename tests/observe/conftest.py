@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from observe_missions import corridor_mission
 
-from m4bt.executive import cli_main
+from m4bt.run import cli_main
 
 
 @pytest.fixture(scope="session")

@@ -20,8 +20,11 @@ import pytest
 import zmq
 from observe_missions import corridor_mission
 
-from m4bt.executive import EventLog, MissionOutcome, MissionResult, cli_main, load_mission, run_mission
+from m4bt.executive.events import EventLog
+from m4bt.executive.mission import load_mission
+from m4bt.executive.runner import MissionOutcome, MissionResult, run_mission
 from m4bt.observe.groot2 import Groot2Monitor
+from m4bt.run import cli_main
 from m4bt.sim.backend import create_backend
 
 BTVIEW = shutil.which("btview") or str(Path(sys.executable).parent / "btview")

@@ -17,9 +17,11 @@ from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 from observe_missions import ROOT, corridor_mission
 
-from m4bt.executive import cli_main, load_mission, run_mission
+from m4bt.executive.mission import load_mission
+from m4bt.executive.runner import run_mission
 from m4bt.observe.live import FoxgloveLive, layout
 from m4bt.observe.observer import RunLogs
+from m4bt.run import cli_main
 from m4bt.sim.backend import create_backend
 
 WATCHED = ("/odom", "/m4bt/tree", "/m4bt/costmap", "/m4bt/cloud")

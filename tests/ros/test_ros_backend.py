@@ -19,7 +19,7 @@ from std_msgs.msg import String
 
 from m4bt.clock import ManualClock
 from m4bt.config import M4Config
-from m4bt.executive import load_mission
+from m4bt.executive.mission import load_mission
 from m4bt.ros import topics
 from m4bt.ros.backend import RosBackend, RosRobot, path_message
 from m4bt.ros.clock import RosClock

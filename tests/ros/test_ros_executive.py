@@ -23,7 +23,7 @@ from nav_msgs.msg import OccupancyGrid
 from ros_system import Observer, ServoLog, world_costmap
 
 from m4bt.config import M4Config
-from m4bt.executive import load_mission
+from m4bt.executive.mission import load_mission
 from m4bt.planning.controller import LocalController
 from m4bt.ros import topics
 from m4bt.ros.conversions import costgrid_to_occupancy_grid, pose2d_to_pose_stamped

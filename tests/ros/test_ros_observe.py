@@ -19,7 +19,8 @@ from conftest import REPO_ROOT, child_environment
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
-from m4bt.executive import MissionResult, load_mission
+from m4bt.executive.mission import load_mission
+from m4bt.executive.runner import MissionResult
 from m4bt.observe.btlog import read_btlog
 from m4bt.observe.replay import read_run, state_at
 from m4bt.observe.session import open_watchers

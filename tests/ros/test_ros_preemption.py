@@ -16,7 +16,7 @@ from ros_system import Observer, world_costmap
 from std_msgs.msg import String
 from test_ros_executive import BLOCKED_GOAL, MISSION, START_TIMEOUT_S, WORLD, send_goal
 
-from m4bt.executive import load_mission
+from m4bt.executive.mission import load_mission
 from m4bt.ros import topics
 from m4bt.ros.conversions import costgrid_to_occupancy_grid
 from m4bt.ros.qos import latched_qos, state_qos

@@ -12,10 +12,10 @@ from nav_msgs.msg import OccupancyGrid, Odometry
 from std_msgs.msg import String
 
 from m4bt.config import M4Config
-from m4bt.executive import cli_main
 from m4bt.observe.replay import read_run
 from m4bt.ros.qos import latched_qos, state_qos
 from m4bt.ros.runtime import RosRuntime
+from m4bt.run import cli_main
 
 WaitFor = Callable[[Callable[[], bool], float, str | Callable[[], str]], None]
 

@@ -21,7 +21,7 @@ from nav_msgs.msg import OccupancyGrid, Odometry
 from ros_system import Observer, ServoLog, world_costmap
 from test_ros_executive import BLOCKED_GOAL, MISSION, WORLD, send_goal
 
-from m4bt.executive import load_mission
+from m4bt.executive.mission import load_mission
 from m4bt.hardware.mavlink_emulator import MavlinkAutopilotEmulator
 from m4bt.ros import topics
 from m4bt.ros.conversions import costgrid_to_occupancy_grid

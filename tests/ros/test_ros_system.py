@@ -22,7 +22,7 @@ from ros_system import Observer
 from test_ros_executive import send_goal
 
 from m4bt.clock import ManualClock
-from m4bt.executive import load_mission
+from m4bt.executive.mission import load_mission
 from m4bt.planning.controller import LocalController
 from m4bt.ros import topics
 from m4bt.ros.conversions import occupancy_grid_to_costgrid

@@ -19,7 +19,7 @@ from conftest import NodeProcess
 from nav_msgs.msg import Odometry
 
 from m4bt.config import M4Config
-from m4bt.executive import load_mission
+from m4bt.executive.mission import load_mission
 from m4bt.ros import topics
 from m4bt.ros.backend import RosBackend
 from m4bt.ros.conversions import seconds_to_stamp

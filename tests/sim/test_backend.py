@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from m4bt.config import M4Config
-from m4bt.executive import load_mission
+from m4bt.executive.mission import load_mission
 from m4bt.report import Timeline, TimelinePhase
 from m4bt.sim.backend import MapMosaic, create_backend, driven_terrain_cost, world_costmap
 from m4bt.tree import TreeLoadError

@@ -21,8 +21,11 @@ import numpy as np
 import pytest
 import yaml
 
-from m4bt.executive import EventLog, MissionOutcome, MissionResult, cli_main, load_mission, run_mission
+from m4bt.executive.events import EventLog
+from m4bt.executive.mission import load_mission
+from m4bt.executive.runner import MissionOutcome, MissionResult, run_mission
 from m4bt.report import RunRecord, TimelinePhase, build_summary
+from m4bt.run import cli_main
 from m4bt.sim.backend import SimBackend, create_backend
 from m4bt.testing import event_matches
 from m4bt.types import Mode
@@ -197,7 +200,7 @@ def short_mission(tmp_path: Path, limit: float = 3.0, goal: tuple[float, float] 
 
 def test_validate_checks_a_simulated_missions_world_and_goals(tmp_path: Path) -> None:
     """``m4bt validate`` reports what the run would refuse, with file:line, without running it."""
-    from m4bt.executive import validate_mission
+    from m4bt.executive.mission import validate_mission
 
     assert validate_mission(MISSIONS / "blocked_goal.yaml") == []
     outside = [str(error) for error in validate_mission(short_mission(tmp_path, goal=(12.0, 1.5)))]

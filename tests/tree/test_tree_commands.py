@@ -147,7 +147,7 @@ def test_validate_delegates_mission_files(files: Path, capsys: pytest.CaptureFix
     err = capsys.readouterr().err
     assert status == 1
     try:
-        import m4bt.executive as executive
+        import m4bt.executive.mission as executive
     except ImportError:
         executive = None
     if executive is None or not hasattr(executive, "validate_mission"):

@@ -231,7 +231,7 @@ def test_timeout_fires_on_the_tick_of_its_deadline(tmp_path: Path, seconds: floa
 
 
 def test_a_fired_timeout_has_the_timeout_reason(tmp_path: Path) -> None:
-    from m4bt.executive import failure_reason
+    from m4bt.executive.runner import failure_reason
     from m4bt.types import ReasonCode
 
     clock = ManualClock()

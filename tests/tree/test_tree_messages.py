@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from m4bt.executive import load_mission, validate_mission
+from m4bt.executive.mission import load_mission, validate_mission
 from m4bt.tree import TreeError, validate_file
 from m4bt.tree.commands import validate_main
 from tests.tree.tree_testing import REGISTRY, write

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from m4bt.executive import validate_mission
+from m4bt.executive.mission import validate_mission
 from m4bt.tree import DEFAULT_REGISTRY, LoadedTree, TreeError, load_tree, placeholder_leaf, validate_file
 from m4bt.tree.commands import convert_main, schema_main, show_main, validate_main
 from m4bt.tree.xml_export import tree_to_xml, tree_to_yaml
@@ -421,9 +421,10 @@ def test_uids_for_groot2_are_written_and_ignored_on_import(tmp_path: Path) -> No
 
 
 def test_m4bt_run_runs_an_xml_tree(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from m4bt.executive import BACKENDS, cli_main
+    from m4bt.run import cli_main
+    from tests.behaviours.fakes import with_factory
 
-    monkeypatch.setitem(BACKENDS, "sim", "tests.behaviours.fakes:create_backend")
+    with_factory(monkeypatch, "sim", "tests.behaviours.fakes:create_backend")
     write(
         tmp_path,
         "tree.xml",
