@@ -15,13 +15,13 @@ from py_trees.common import Status
 
 from m4bt.clock import ManualClock, WallClock
 from m4bt.config import ExecutiveConfig, M4Config
-from m4bt.executive.backends import BackendUnavailableError, resolve_backend
+from m4bt.executive.backends import BackendSpec, BackendUnavailableError, registry, resolve_backend
 from m4bt.executive.events import EventLog, to_json
-from m4bt.executive.mission import load_mission, validate_mission
+from m4bt.executive.mission import Mission, load_mission, validate_mission
 from m4bt.executive.runner import Executive, MissionOutcome, TreeRunner, failure_reason, run_mission
 from m4bt.run import cli_main
 from m4bt.testing import FAILURE, RUNNING, SUCCESS, script, step
-from m4bt.tree import TreeLoadError
+from m4bt.tree import Location, TreeError, TreeLoadError, load_yaml_file
 from m4bt.types import ZERO_TWIST, Mode, Pose2D, ReasonCode
 from tests.behaviours.fakes import FakeBackend, create_backend, found_plan, with_factory
 
@@ -291,6 +291,37 @@ def test_mission_syntax_errors_and_duplicate_keys(tmp_path: Path) -> None:
     duplicate = write(tmp_path / "b.yaml", mission_text() + "goals: [[2, 2]]\n")
     assert any("duplicate key 'goals'" in e for e in errors_of(duplicate))
     assert any("empty mission file" in e for e in errors_of(write(tmp_path / "c.yaml", "")))
+
+
+def test_a_backend_registers_its_keys_and_checks_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    specs = registry()
+    lane = BackendSpec(
+        name="lane",
+        factory="tests.behaviours.fakes:create_backend",
+        summary="a test backend",
+        mission_keys={"lane": "a lane width, m"},
+        check="tests.test_executive:lane_check",
+    )
+    monkeypatch.setitem(specs, "lane", lane)
+    path = write(tmp_path / "m.yaml", mission_text(backend="lane", lane="0.5"))
+    assert load_mission(path).backend == "lane" and validate_mission(path) == []
+    narrow = write(tmp_path / "n.yaml", mission_text(backend="lane", lane="-1"))
+    (error,) = validate_mission(narrow)
+    assert "lane: expected a positive width" in str(error) and str(error).startswith(str(narrow))
+    # A key that no registered backend declares is unknown, as before.
+    monkeypatch.delitem(specs, "lane")
+    with pytest.raises(TreeLoadError, match="unknown mission key 'lane'"):
+        load_mission(path)
+
+
+def lane_check(mission: Mission) -> list[TreeError]:
+    """The ``lane`` backend's check (the test above): its ``lane:`` must be positive."""
+    width = load_yaml_file(mission.file, what="mission file").get("lane")
+    if isinstance(width, int | float) and width > 0:
+        return []
+    return [TreeError.at(Location(str(mission.file)), f"lane: expected a positive width, found {width!r}")]
 
 
 def test_validate_mission_reports_tree_errors(tmp_path: Path) -> None:
