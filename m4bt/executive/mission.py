@@ -21,6 +21,7 @@ from m4bt.behaviours.services import LeafContext
 from m4bt.behaviours.signals import Point2D
 from m4bt.config import ConfigError, M4Config, apply_overrides
 from m4bt.executive.backends import DEFAULT_BACKEND, backend_errors, backend_keys, backend_names
+from m4bt.planning.service import mission_area
 from m4bt.tree import (
     LeafOverride,
     LoadedTree,
@@ -121,6 +122,17 @@ def _config_section(data: YamlMap, name: str) -> Mapping[str, Any]:
     return section if isinstance(section, Mapping) else {}
 
 
+def _geofence_errors(data: YamlMap, config: M4Config) -> list[TreeError]:
+    """A ``planner.geofence_m`` that is not 4 ordered bounds, at its line."""
+    try:
+        mission_area(config)
+    except ConfigError as error:
+        planner = _config_section(data, "planner")
+        where = planner.value_loc("geofence_m") if isinstance(planner, YamlMap) else data.loc
+        return [_error(where, f"config: {error}")]
+    return []
+
+
 def _goal_errors(data: YamlMap) -> tuple[tuple[Point2D, ...], list[TreeError]]:
     goals = data.get("goals")
     expected = "goals: a non-empty list of [x, y] in metres"
@@ -210,7 +222,7 @@ def load_mission(path: str | Path, *, trees_root: Path | None = None) -> Mission
         )
         parameters = {}
     config, config_errors = _config_errors(data)
-    errors += config_errors
+    errors += config_errors or _geofence_errors(data, config)
     goals, goal_errors = _goal_errors(data)
     errors += goal_errors
     plugins = data.get("plugins", YamlList(data.loc))

@@ -1,18 +1,14 @@
 """The ``sim`` backend: a mission's tree drives a simulated M4 in the mission's simulated world.
 
-:func:`create_backend` (named by ``m4bt.executive.BACKENDS``) reads the mission's ``world:``
-(:mod:`m4bt.sim.world`), checks its goals against it, and builds the real services on a
-:class:`~m4bt.sim.robot.SimRobot`:
+:func:`create_backend` (the factory of the ``sim`` spec, :mod:`m4bt.sim.spec`) reads the
+mission's ``world:`` (:mod:`m4bt.sim.world`), checks its goals against it, and builds the
+services of every backend (:func:`m4bt.stack.build_services`: perception, the planning service,
+controller, mode selector, with their rules) on a :class:`~m4bt.sim.robot.SimRobot`, the
+world's extent as the planner's fence.
 
-* perception: :class:`~m4bt.perception.pipeline.PerceptionPipeline` (every scan fused,
-  traversability and costmap every ``perception.traversability_period_s``);
-* planning: :class:`~m4bt.planning.astar.GroundPlanner` behind the replanning policy
-  :class:`~m4bt.planning.replanning.PathKeeper`;
-* control: :class:`~m4bt.planning.controller.LocalController`;
-* mode decision: :class:`~m4bt.planning.modes.ModeSelector`.
-
-Each service is wrapped by a recorder that passes calls through unchanged and keeps what the
-report needs (plans, timings, the maps the robot built). Time is simulated: the executive's
+Perception and control are wrapped by recorders that pass calls through unchanged, and a
+listener of the planning service keeps every plan: what the report needs (plans, timings, the
+maps the robot built). Time is simulated: the executive's
 ``wait_until(t)`` steps the robot (and its world) to ``t``. The leaves' long jobs run inline
 on the ticking thread (:attr:`SimBackend.executor`), so simulated time waits for them: every
 scan is fused, every plan is computed, however long they take in wall time, and a run is

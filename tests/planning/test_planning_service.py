@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from m4bt.config import ConfigError, M4Config, apply_overrides
+from m4bt.executive.mission import validate_mission
 from m4bt.planning.service import PlanAttempt, PlanningService, fenced, mission_area
 from m4bt.types import CostGrid
 
@@ -63,3 +65,14 @@ def test_a_malformed_geofence_is_a_config_error(fence: tuple[float, ...]) -> Non
     config = dataclasses.replace(config, planner=dataclasses.replace(config.planner, geofence_m=fence))
     with pytest.raises(ConfigError, match=r"planner\.geofence_m"):
         PlanningService(config)
+
+
+def test_m4bt_validate_reports_a_malformed_geofence_at_its_line(tmp_path: Path) -> None:
+    tree = Path(__file__).parents[2] / "trees" / "default.yaml"
+    mission = tmp_path / "fenced.yaml"
+    mission.write_text(
+        f"tree: {tree}\ngoals: [[1.0, 0.0]]\nbackend: ros\n"
+        "config:\n  planner:\n    geofence_m: [4.0, 0.0, 0.0, 2.0]\n"
+    )
+    (error,) = validate_mission(mission)
+    assert str(error).startswith(f"{mission}:6:17: config: 'planner.geofence_m'")
