@@ -300,7 +300,6 @@ def test_a_backend_registers_its_keys_and_checks_them(
     lane = BackendSpec(
         name="lane",
         factory="tests.behaviours.fakes:create_backend",
-        summary="a test backend",
         mission_keys={"lane": "a lane width, m"},
         check="tests.test_executive:lane_check",
     )

@@ -60,7 +60,6 @@ class BackendSpec:
     name: str
     factory: str
     """``module:function`` of its :data:`BackendFactory`."""
-    summary: str
     mission_keys: Mapping[str, str] = field(default_factory=dict)
     """The mission keys it adds: key -> what it holds (for readers and error messages)."""
     check: str = ""
@@ -95,6 +94,7 @@ def register_backend(spec: BackendSpec) -> None:
 
 
 def backend_names() -> list[str]:
+    """The names of the registered backends (what a mission's ``backend:`` may say)."""
     return list(registry())
 
 

@@ -36,6 +36,5 @@ def check_mission(mission: Mission) -> list[TreeError]:
 BACKEND = BackendSpec(
     name="ros",
     factory="m4bt.ros.backend:create_backend",
-    summary="a robot (or m4bt ros sim) over ROS 2 topics",
     check="m4bt.ros.spec:check_mission",
 )

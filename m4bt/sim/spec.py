@@ -20,7 +20,6 @@ def check_mission(mission: Mission) -> list[TreeError]:
 BACKEND = BackendSpec(
     name="sim",
     factory="m4bt.sim.backend:create_backend",
-    summary="the simulated M4 in the mission's world, in simulated time",
     mission_keys={"world": "the simulated world: size, features, start; see docs/simulator.md"},
     check="m4bt.sim.spec:check_mission",
 )
