@@ -15,25 +15,15 @@ from py_trees.common import Status
 
 from m4bt.clock import ManualClock, WallClock
 from m4bt.config import ExecutiveConfig, M4Config
-from m4bt.executive import (
-    BACKENDS,
-    BackendUnavailableError,
-    EventLog,
-    Executive,
-    MissionOutcome,
-    TreeRunner,
-    cli_main,
-    failure_reason,
-    load_mission,
-    resolve_backend,
-    run_mission,
-    to_json,
-    validate_mission,
-)
+from m4bt.executive.backends import BackendSpec, BackendUnavailableError, registry, resolve_backend
+from m4bt.executive.events import EventLog, to_json
+from m4bt.executive.mission import Mission, load_mission, validate_mission
+from m4bt.executive.runner import Executive, MissionOutcome, TreeRunner, failure_reason, run_mission
+from m4bt.run import cli_main
 from m4bt.testing import FAILURE, RUNNING, SUCCESS, script, step
-from m4bt.tree import TreeLoadError
+from m4bt.tree import Location, TreeError, TreeLoadError, load_yaml_file
 from m4bt.types import ZERO_TWIST, Mode, Pose2D, ReasonCode
-from tests.behaviours.fakes import FakeBackend, create_backend, found_plan
+from tests.behaviours.fakes import FakeBackend, create_backend, found_plan, with_factory
 
 ROOT = Path(__file__).parents[1]
 DEFAULT_MISSION = ROOT / "missions" / "default.yaml"
@@ -303,6 +293,36 @@ def test_mission_syntax_errors_and_duplicate_keys(tmp_path: Path) -> None:
     assert any("empty mission file" in e for e in errors_of(write(tmp_path / "c.yaml", "")))
 
 
+def test_a_backend_registers_its_keys_and_checks_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    specs = registry()
+    lane = BackendSpec(
+        name="lane",
+        factory="tests.behaviours.fakes:create_backend",
+        mission_keys={"lane": "a lane width, m"},
+        check="tests.test_executive:lane_check",
+    )
+    monkeypatch.setitem(specs, "lane", lane)
+    path = write(tmp_path / "m.yaml", mission_text(backend="lane", lane="0.5"))
+    assert load_mission(path).backend == "lane" and validate_mission(path) == []
+    narrow = write(tmp_path / "n.yaml", mission_text(backend="lane", lane="-1"))
+    (error,) = validate_mission(narrow)
+    assert "lane: expected a positive width" in str(error) and str(error).startswith(str(narrow))
+    # A key that no registered backend declares is unknown, as before.
+    monkeypatch.delitem(specs, "lane")
+    with pytest.raises(TreeLoadError, match="unknown mission key 'lane'"):
+        load_mission(path)
+
+
+def lane_check(mission: Mission) -> list[TreeError]:
+    """The ``lane`` backend's check (the test above): its ``lane:`` must be positive."""
+    width = load_yaml_file(mission.file, what="mission file").get("lane")
+    if isinstance(width, int | float) and width > 0:
+        return []
+    return [TreeError.at(Location(str(mission.file)), f"lane: expected a positive width, found {width!r}")]
+
+
 def test_validate_mission_reports_tree_errors(tmp_path: Path) -> None:
     path = write(tmp_path / "m.yaml", mission_text(parameters="{no_such_parameter: 1}"))
     errors = validate_mission(path)
@@ -313,7 +333,7 @@ def test_validate_mission_reports_tree_errors(tmp_path: Path) -> None:
 
 
 def test_a_backend_without_its_module_is_not_available(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(BACKENDS, "sim", "m4bt.no_such_backend:create_backend")
+    with_factory(monkeypatch, "sim", "m4bt.no_such_backend:create_backend")
     with pytest.raises(BackendUnavailableError, match="no 'sim' backend is available yet"):
         resolve_backend("sim")
     with pytest.raises(BackendUnavailableError, match="unknown backend"):
@@ -321,14 +341,14 @@ def test_a_backend_without_its_module_is_not_available(monkeypatch: pytest.Monke
 
 
 def test_a_backend_plugs_in_through_the_table(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(BACKENDS, "sim", "tests.behaviours.fakes:create_backend")
+    with_factory(monkeypatch, "sim", "tests.behaviours.fakes:create_backend")
     assert resolve_backend("sim") is create_backend
 
 
 def test_m4bt_run_says_no_backend_is_available(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setitem(BACKENDS, "sim", "m4bt.no_such_backend:create_backend")
+    with_factory(monkeypatch, "sim", "m4bt.no_such_backend:create_backend")
     assert cli_main([str(DEFAULT_MISSION)]) == 3
     err = capsys.readouterr().err
     assert "no 'sim' backend is available yet" in err and "nothing was run" in err
@@ -382,7 +402,7 @@ def test_run_mission_on_a_backend_writes_events(tmp_path: Path) -> None:
 def test_m4bt_run_with_a_backend(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setitem(BACKENDS, "sim", "tests.behaviours.fakes:create_backend")
+    with_factory(monkeypatch, "sim", "tests.behaviours.fakes:create_backend")
     assert cli_main([str(stop_tree_mission(tmp_path)), "--out", str(tmp_path / "out"), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["outcome"] == "SUCCEEDED" and summary["reason"] == "SUCCEEDED"

@@ -28,26 +28,6 @@ ROS_PACKAGES = frozenset(
 ModuleEdge = tuple[str, str]
 """(importing module, imported module), dotted names."""
 
-KNOWN_EDGES_REMOVED_BY_HELPER_12A: frozenset[ModuleEdge] = frozenset(
-    {
-        # production code -> the test harness: InlineExecutor
-        ("m4bt.sim.backend", "m4bt.testing"),
-        # the executive <-> report cycle
-        ("m4bt.executive", "m4bt.report"),
-        ("m4bt.report", "m4bt.executive"),
-        # the ros/backend <-> ros/nav2 cycle
-        ("m4bt.ros.backend", "m4bt.ros.nav2"),
-        ("m4bt.ros.nav2", "m4bt.ros.backend"),
-        # "the executive must not name a backend": mission_world_errors for sim missions
-        ("m4bt.executive", "m4bt.sim.world"),
-        # the executive <-> observe cycle: `m4bt run` opens the watchers and logs of m4bt.observe
-        ("m4bt.executive", "m4bt.observe.session"),
-    }
-)
-"""Edges that break the rules today and that helper 12a removes (issue 12, section 2).
-The lead empties this set at merge; a listed edge that is gone fails
-:func:`test_every_listed_known_edge_still_exists`, so that the list cannot go stale."""
-
 KNOWN_EDGES_NOT_YET_ASSIGNED: frozenset[ModuleEdge] = frozenset(
     {
         # observe <-> ros: `m4bt replay --ros` (observe/replay.py) calls ros/replay.py's publish_run,
@@ -58,7 +38,7 @@ KNOWN_EDGES_NOT_YET_ASSIGNED: frozenset[ModuleEdge] = frozenset(
 """Edges that break the rules today that no helper of issue 12 was asked to remove (see
 docs/architecture.md and the note of helper 12b); to be emptied as well."""
 
-KNOWN_EDGES = KNOWN_EDGES_REMOVED_BY_HELPER_12A | KNOWN_EDGES_NOT_YET_ASSIGNED
+KNOWN_EDGES = KNOWN_EDGES_NOT_YET_ASSIGNED
 
 
 @dataclass(frozen=True)
