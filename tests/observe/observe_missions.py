@@ -1,4 +1,9 @@
-"""A short simulated mission for the tests of m4bt.observe: a corridor (the robot flies past its wall)."""
+"""A short simulated mission for the tests of m4bt.observe: a corridor that the robot flies along.
+
+The mission takes the thesis's mode decision (``modes.terrain_energy_weight: null``: the planner's
+objective against flight), under which the unseen corridor (cost 50) is dearer than the hop, so
+the run holds a transform, a flight and a landing for the logs and monitors to show.
+"""
 
 from __future__ import annotations
 
@@ -17,6 +22,7 @@ goals:
   - [4.5, 1.5]
 config:
   executive: {{tick_rate_hz: 20.0}}
+  modes: {{terrain_energy_weight: null}}
 time_limit_s: {limit}
 backend: sim
 """
