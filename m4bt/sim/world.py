@@ -22,10 +22,13 @@ Feature types are those of :data:`m4bt.sim.terrain.FEATURE_TYPES` (floor_noise, 
 ramp, plank, rubble, cloth, gap) plus ``wall`` and ``table`` (:data:`FEATURE_TYPES`). Every
 error names the file, line and column of the offending value (:class:`WorldError`).
 
-Impassable cells are those within one wheel radius of a height change larger than the
-ground clearance (``RobotConfig.ground_clearance_m``): vertical faces of boxes, walls, tall
-steps, ramp sides and trench walls. Gap cells are never free (a start or a landing point
-must not lie in a trench).
+Impassable cells are the two cells of every height change larger than the ground clearance
+(``RobotConfig.ground_clearance_m``): vertical faces of boxes, walls, tall steps, ramp sides
+and trench walls. The robot's rectangle already holds its wheels (its length is the wheelbase
+plus a wheel radius at each end, its width the track plus a wheel width), so the cells are not
+grown by a wheel radius as well: that counted a "contact" with the body still 0.1 m off a face,
+and no gap 0.12 m wider than the robot could be driven without one. Gap cells are never free
+(a start or a landing point must not lie in a trench).
 """
 
 from __future__ import annotations
@@ -504,8 +507,8 @@ class World:
     terrain: Terrain
     start: Pose2D
     impassable: npt.NDArray[np.bool_]
-    """Cells within one wheel radius of a height change above the ground clearance: touching
-    one is a lethal contact."""
+    """The cells of every height change above the ground clearance: the robot's rectangle
+    touching one is a lethal contact."""
     free: npt.NDArray[np.bool_]
     """Cells where the footprint fits in any heading: no impassable or gap cell within the
     footprint's circumradius, and the footprint inside the world."""
@@ -574,12 +577,9 @@ class World:
         return float(xs[k]), float(ys[k])
 
 
-def impassable_mask(terrain: Terrain, clearance_m: float, reach_m: float) -> npt.NDArray[np.bool_]:
-    """Cells within ``reach_m`` (a square window) of a height change above ``clearance_m``.
-
-    A height change is the difference between two 8-neighbouring cells; both cells of such an
-    edge are marked, then the marks grow by ``reach_m``.
-    """
+def impassable_mask(terrain: Terrain, clearance_m: float) -> npt.NDArray[np.bool_]:
+    """The cells of every height change above ``clearance_m``: the difference between two
+    8-neighbouring cells; both cells of such an edge are marked."""
     height = terrain.height_m.astype(np.float64)
     padded = np.pad(height, 1, mode="edge")
     rows, cols = height.shape
@@ -589,9 +589,6 @@ def impassable_mask(terrain: Terrain, clearance_m: float, reach_m: float) -> npt
             if dr or dc:
                 neighbour = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
                 edge |= np.abs(neighbour - height) > clearance_m
-    grow = round(reach_m / terrain.resolution_m)
-    if grow > 0:
-        edge = ndimage.binary_dilation(edge, structure=np.ones((2 * grow + 1, 2 * grow + 1), dtype=bool))
     return edge
 
 
@@ -635,7 +632,7 @@ def build_world(
     except TerrainError as error:
         raise WorldError.at(where, str(error)) from None
     footprint = config.robot
-    impassable = impassable_mask(terrain, config.robot.ground_clearance_m, footprint.wheel_radius_m)
+    impassable = impassable_mask(terrain, config.robot.ground_clearance_m)
     free = free_mask(terrain, impassable, footprint)
     world = World(
         terrain,

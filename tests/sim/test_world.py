@@ -148,8 +148,9 @@ def test_start_defaults_to_the_free_cell_nearest_the_centre() -> None:
     )
     assert world.is_free(world.start.x, world.start.y)
     distance = math.hypot(world.start.x, world.start.y)
-    # Box half-side 0.5, the impassable band of one wheel radius, and the footprint's circumradius.
-    expected = 0.5 + world.footprint.wheel_radius_m + world.footprint.circumradius_m
+    # Box half-side 0.5 (its face cells and the floor cells beside them are impassable) and the
+    # footprint's circumradius.
+    expected = 0.5 + world.footprint.circumradius_m
     assert expected - 0.05 < distance < expected + 0.1
 
 
@@ -197,8 +198,9 @@ def test_first_free_point_past_a_blockage() -> None:
     x, y = landing
     assert y == pytest.approx(2.0)
     assert world.is_free(x, y)
-    # Just past the wall: half its thickness, the impassable band and the footprint's circumradius.
-    expected = 5.0 + 0.05 + world.footprint.wheel_radius_m + world.footprint.circumradius_m
+    # Just past the wall: half its thickness (its face cells are impassable) and the footprint's
+    # circumradius.
+    expected = 5.0 + 0.05 + world.footprint.circumradius_m
     assert expected - 0.05 < x < expected + 0.1
     assert world.first_free_along(1.0, 2.0, 3.0, 2.0) == (3.0, 2.0)
 
