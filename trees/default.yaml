@@ -7,8 +7,7 @@ doc: >
   and confirms the goal. A failed bypass (transform, flight) fails the mission with its
   reason. Ground failures (no path, controller abort) are retried, so that the detectors
   can see them; a controller abort is first met by ground recoveries (clear the map round
-  the robot, keep the planner out of the passage it could not take, back up, turn to face
-  the goal, replan: recovery.max_attempts per goal), and
+  the robot, back up, turn to face the goal, replan: recovery.max_attempts per goal), and
   only when they are spent does it reach the ControllerAborted and RetryLoop detectors.
 
 inputs:
@@ -82,7 +81,6 @@ root:
                             children:
                               - behaviour: RecoveryAllowed
                               - behaviour: ClearCostmapAroundRobot
-                              - behaviour: AvoidBlockedPassage
                               - failure_is_success: TryBackUp
                                 child: {behaviour: BackUp}
                               - failure_is_success: TryTurnToGoal

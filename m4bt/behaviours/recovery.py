@@ -2,9 +2,10 @@
 
 Like Nav2's recovery branch, the default tree's ``GroundRecovery`` runs cheap ground moves when
 the local controller gives up: forget the map round the robot so that the next scans observe it
-afresh, keep the planner out of the passage it could not take, back up a little, turn on the
-spot to face the goal (the tilted LiDAR looks ahead), and then ground navigation starts again
-and replans. :class:`RecoveryAllowed` keeps the budget of
+afresh, back up a little, turn on the spot to face the goal (the tilted LiDAR looks ahead),
+and then ground navigation starts again and replans. :class:`AvoidBlockedPassage` (not in the
+default tree) can also keep the planner out of the passage the controller could not take.
+:class:`RecoveryAllowed` keeps the budget of
 ``recovery.max_attempts`` recoveries within ``recovery.time_budget_s`` per goal; once it is
 spent, the controller abort is passed on to ``/nav_abort``, where the ControllerAborted and
 RetryLoop detectors see it (``max_attempts`` 0: at once, the thesis's behaviour).

@@ -48,7 +48,6 @@ def scripts(**overrides: Script) -> dict[str, Any]:
         "GoalReached": script(FAILURE),
         "RecoveryAllowed": script(FAILURE),
         "ClearCostmapAroundRobot": script(SUCCESS),
-        "AvoidBlockedPassage": script(SUCCESS),
         "BackUp": script(RUNNING, SUCCESS),
         "TurnToGoal": script(RUNNING, SUCCESS),
         "StopRobot": script(SUCCESS),
@@ -308,7 +307,6 @@ def by_hand(leaf: Mapping[str, Behaviour]) -> Behaviour:
         children=[
             leaf["RecoveryAllowed"],
             leaf["ClearCostmapAroundRobot"],
-            leaf["AvoidBlockedPassage"],
             dec.FailureIsSuccess("TryBackUp", leaf["BackUp"]),
             dec.FailureIsSuccess("TryTurnToGoal", leaf["TurnToGoal"]),
         ],
