@@ -195,13 +195,6 @@ class RecoveryConfig(_Checked):
     """Recoveries are allowed only within this time (s) from the first one for the goal."""
     clear_radius_m: float = number(1.0, "m", ge=0)
     """The map within this distance (m) of the robot is forgotten and observed afresh."""
-    keepout_ahead_m: float = number(0.5, "m", gt=0)
-    """Where the controller gave up, the path this far (m) ahead of the robot is marked a keep-out
-    for the rest of the goal (AvoidBlockedPassage), so that the replan looks for another route:
-    the map showed a way there that the footprint could not take."""
-    keepout_radius_m: float = number(0.3, "m", gt=0)
-    """Radius (m) of that keep-out: it closes a passage whose free band for the robot's centre is
-    under twice this, and a wider one the path only bends round."""
     backup_distance_m: float = number(0.3, "m", ge=0)
     """Reverse this far (m), where the footprint stays clear of obstacles (less where it would not)."""
     backup_speed_mps: float = number(0.1, "m/s", gt=0)

@@ -11,15 +11,13 @@ import math
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 from py_trees.common import Status
 
 from m4bt.behaviours.base import Leaf, behaviour
-from m4bt.behaviours.signals import KeepOut, NavigationAbort, Odometry, Point2D, StampedPlan, VelocityCommand
+from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D, StampedPlan, VelocityCommand
 from m4bt.behaviours.worker import Worker
-from m4bt.planning.keepout import point_ahead, with_keepouts
 from m4bt.tree.registry import PortSpec
-from m4bt.types import ZERO_TWIST, ControlStatus, CostGrid, Mode, PlanResult, Pose2D, ReasonCode, Twist2D
+from m4bt.types import ZERO_TWIST, ControlStatus, CostGrid, Mode, PlanResult, ReasonCode, Twist2D
 
 ODOMETRY = PortSpec("/odometry", "the robot's latest Odometry (pose, twist, stamp)")
 GOAL = PortSpec("/goal", "the current goal (x, y) in metres, map frame")
@@ -29,9 +27,6 @@ PATH = PortSpec("/path", "the path being followed: (K, 2) float64 map-frame x, y
 ROBOT_MODE = PortSpec("/mode", "the robot's locomotion Mode after the last transform")
 ABORT = PortSpec("/nav_abort", "the latest NavigationAbort (failed plan or controller abort)")
 COMMAND = PortSpec("/cmd_vel", "the latest VelocityCommand sent to the robot (stamp, twist)")
-KEEPOUT = PortSpec(
-    "/keepout", "discs the ground planner must not enter: a tuple of KeepOut (x, y, radius, goal)"
-)
 
 
 def send_command(leaf: Leaf, twist: Twist2D) -> None:
@@ -119,7 +114,7 @@ class UpdatePerception(Leaf):
 
 @behaviour(
     "ComputeGroundPath",
-    reads={"goal": GOAL, "odometry": ODOMETRY, "keepout": KEEPOUT},
+    reads={"goal": GOAL, "odometry": ODOMETRY},
     writes={"plan": PLAN, "path": PATH, "abort": ABORT},
 )
 class ComputeGroundPath(Leaf):
@@ -129,8 +124,7 @@ class ComputeGroundPath(Leaf):
     and replace it when they arrive), RUNNING while waiting for the first path to a goal.
     A result without a path is written to ``plan``, recorded as a NavigationAbort, drops
     the current path and returns FAILURE with the planner's reason (NO_PATH, ...); the
-    count of such results is ``no_path_count``. Halting cancels the search in flight. The
-    ``keepout`` discs for the current goal are lethal to the search (and in the plan's grid).
+    count of such results is ``no_path_count``. Halting cancels the search in flight.
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
@@ -160,11 +154,7 @@ class ComputeGroundPath(Leaf):
                 failure = self._take_result(StampedPlan(now_s, start_xy, request_goal, outcome.value, grid))
         if self.worker.idle and self.elapsed(self._last_request_s, 1.0 / self.config.planner.replan_rate_hz):
             start_xy = (odometry.pose.x, odometry.pose.y)
-            keepouts: tuple[KeepOut, ...] = self.read("keepout", ())
-            grid = with_keepouts(
-                self.services.perception.costmap(),
-                ((k.x_m, k.y_m, k.radius_m) for k in keepouts if k.goal_xy == goal),
-            )
+            grid = self.services.perception.costmap()
             self._request = (start_xy, goal, grid)
             self._last_request_s = now_s
             self.worker.start(self.services.planner.plan, grid, start_xy, goal)
@@ -235,28 +225,8 @@ class FollowPath(Leaf):
         if output.status == ControlStatus.SUCCEEDED:
             return Status.SUCCESS
         reason = output.reason if output.reason != ReasonCode.NONE else ReasonCode.CONTROLLER_ABORTED
-        blocked = (
-            self._blocked_point(np.asarray(path), odometry.pose)
-            if reason is ReasonCode.CONTROLLER_ABORTED
-            else None
-        )
-        self.write("abort", NavigationAbort(now_s, reason, blocked_xy=blocked))
+        self.write("abort", NavigationAbort(now_s, reason))
         return self.fail(reason)
-
-    def _blocked_point(self, path: npt.NDArray[np.float64], pose: Pose2D) -> Point2D | None:
-        """Where the controller could not go on: the path ``recovery.keepout_ahead_m`` ahead of the
-        robot (None for a path or pose that is not finite)."""
-        points = np.asarray(path, dtype=np.float64)
-        if (
-            points.ndim != 2
-            or points.shape[1:] != (2,)
-            or len(points) == 0
-            or not np.all(np.isfinite(points))
-        ):
-            return None
-        if not pose.is_finite():
-            return None
-        return point_ahead(points, pose.x, pose.y, self.config.recovery.keepout_ahead_m)
 
     def terminate(self, new_status: Status) -> None:
         if self.context is not None and self.context.services is not None:

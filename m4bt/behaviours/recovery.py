@@ -2,10 +2,8 @@
 
 Like Nav2's recovery branch, the default tree's ``GroundRecovery`` runs cheap ground moves when
 the local controller gives up: forget the map round the robot so that the next scans observe it
-afresh, back up a little, turn on the spot to face the goal (the tilted LiDAR looks ahead),
-and then ground navigation starts again and replans. :class:`AvoidBlockedPassage` (not in the
-default tree) can also keep the planner out of the passage the controller could not take.
-:class:`RecoveryAllowed` keeps the budget of
+afresh, back up a little, turn on the spot to face the goal (the tilted LiDAR looks ahead), and
+then ground navigation starts again and replans. :class:`RecoveryAllowed` keeps the budget of
 ``recovery.max_attempts`` recoveries within ``recovery.time_budget_s`` per goal; once it is
 spent, the controller abort is passed on to ``/nav_abort``, where the ControllerAborted and
 RetryLoop detectors see it (``max_attempts`` 0: at once, the thesis's behaviour).
@@ -26,8 +24,8 @@ from py_trees.common import Status
 
 from m4bt.behaviours.aerial import RESET_STAMP
 from m4bt.behaviours.base import Leaf, behaviour
-from m4bt.behaviours.navigation import ABORT, COMMAND, GOAL, KEEPOUT, ODOMETRY, send_command
-from m4bt.behaviours.signals import KeepOut, NavigationAbort, Odometry, Point2D
+from m4bt.behaviours.navigation import ABORT, COMMAND, GOAL, ODOMETRY, send_command
+from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D
 from m4bt.tree.registry import ParamSpec, PortSpec
 from m4bt.types import ZERO_TWIST, Pose2D, Twist2D
 
@@ -120,39 +118,6 @@ class ClearCostmapAroundRobot(Leaf):
         self.services.perception.clear_around(odometry.pose.x, odometry.pose.y, radius_m)
         self.write("recovery", RecoveryState(self.now(), 0))
         self.emit("costmap_cleared", x=odometry.pose.x, y=odometry.pose.y, radius_m=radius_m)
-        return Status.SUCCESS
-
-
-@behaviour(
-    "AvoidBlockedPassage",
-    reads={"controller_abort": CONTROLLER_ABORT, "goal": GOAL, "odometry": ODOMETRY, "keepout": KEEPOUT},
-    writes={"keepout": KEEPOUT},
-)
-class AvoidBlockedPassage(Leaf):
-    """Mark where the controller gave up a keep-out for the ground planner, for the rest of the goal.
-
-    The abort's ``blocked_xy`` (the path ``recovery.keepout_ahead_m`` ahead of the robot) becomes a
-    disc of ``recovery.keepout_radius_m`` in ``keepout``, so the replan after the recovery looks
-    for another route, or finds none (NO_PATH, and the detectors decide), instead of sending the
-    robot back into a passage the map shows open but the footprint could not take. Keep-outs of
-    other goals are dropped. SUCCESS (nothing is marked without a blocked point, or where the disc
-    would hold the robot itself).
-    """
-
-    def update(self) -> Status:
-        goal: Point2D | None = self.read("goal", None)
-        abort: NavigationAbort | None = self.read("controller_abort", None)
-        odometry: Odometry | None = self.read("odometry", None)
-        kept = tuple(k for k in self.read("keepout", ()) if k.goal_xy == goal)
-        if goal is None or abort is None or abort.blocked_xy is None or odometry is None:
-            self.write("keepout", kept)
-            return Status.SUCCESS
-        radius_m = self.config.recovery.keepout_radius_m
-        x_m, y_m = abort.blocked_xy
-        if math.dist((odometry.pose.x, odometry.pose.y), (x_m, y_m)) > radius_m:
-            kept = (*kept, KeepOut(x_m, y_m, radius_m, goal))
-            self.emit("keepout_marked", x=x_m, y=y_m, radius_m=radius_m)
-        self.write("keepout", kept)
         return Status.SUCCESS
 
 

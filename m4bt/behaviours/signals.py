@@ -44,19 +44,6 @@ class NavigationAbort:
 
     stamp_s: float
     reason: ReasonCode
-    blocked_xy: Point2D | None = None
-    """For a controller abort: the point of the path just ahead of the robot, where it could not
-    go on (``recovery.keepout_ahead_m`` along the path); None when not known."""
-
-
-@dataclass(frozen=True)
-class KeepOut:
-    """A disc the ground planner must not enter while heading for ``goal_xy`` (metres, map frame)."""
-
-    x_m: float
-    y_m: float
-    radius_m: float
-    goal_xy: Point2D
 
 
 @dataclass(frozen=True)

@@ -110,11 +110,9 @@ class FakePerception:
 class FakePlanner:
     results: list[PlanResult] = field(default_factory=lambda: [found_plan([[0, 0], [1, 0]])])
     calls: list[tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=list)
-    grids: list[CostGrid] = field(default_factory=list)
 
     def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
         self.calls.append((start_xy, goal_xy))
-        self.grids.append(grid)
         return self.results.pop(0) if len(self.results) > 1 else self.results[0]
 
 

@@ -21,7 +21,7 @@ from m4bt.behaviours.navigation import (
     UpdatePerception,
 )
 from m4bt.behaviours.services import LeafContext
-from m4bt.behaviours.signals import KeepOut, NavigationAbort, Odometry, StampedPlan
+from m4bt.behaviours.signals import NavigationAbort, Odometry, StampedPlan
 from m4bt.clock import ManualClock
 from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, Mode, Pose2D, ReasonCode, Twist2D
 from tests.behaviours.fakes import Rig, found_plan, no_path, scan, tick
@@ -119,24 +119,6 @@ def test_compute_ground_path_fails_with_the_planner_reason_and_records_an_abort(
     assert tick(leaf) == Status.RUNNING
 
 
-def test_compute_ground_path_plans_round_the_keepouts_of_its_goal(rig: Rig) -> None:
-    """Keep-outs of the current goal are lethal in the grid the planner gets (and the plan's);
-    those of another goal are ignored."""
-    leaf = plan_leaf(rig)
-    BB.set("/goal", (1.0, 0.0))
-    BB.set("/keepout", (KeepOut(0.5, 0.0, 0.15, (1.0, 0.0)), KeepOut(0.0, 0.5, 0.15, (9.0, 9.0))))
-    put_odometry(rig)
-    tick(leaf)
-    assert tick(leaf) == Status.SUCCESS
-    sent = rig.planner.grids[-1]
-    row, col = sent.world_to_cell(0.5, 0.0)
-    assert sent.data[row, col] == 100
-    other_row, other_col = sent.world_to_cell(0.0, 0.5)
-    assert sent.data[other_row, other_col] == rig.perception.grid.data[other_row, other_col]
-    assert rig.perception.grid.data[row, col] != 100  # the service's own map is untouched
-    assert BB.get("/plan").grid is sent
-
-
 def test_compute_ground_path_ignores_a_result_for_an_old_goal(rig: Rig) -> None:
     leaf = plan_leaf(rig)
     BB.set("/goal", (1.0, 0.0))
@@ -210,10 +192,7 @@ def test_follow_path_abort_records_a_navigation_abort(rig: Rig) -> None:
     assert tick(leaf) == Status.RUNNING
     rig.clock.advance(0.1)
     assert tick(leaf) == Status.FAILURE and leaf.reason == ReasonCode.CONTROLLER_ABORTED
-    ahead_m = rig.config.recovery.keepout_ahead_m  # the robot at (0, 0) on the path (0, 0)-(1, 0)
-    assert BB.get("/nav_abort") == NavigationAbort(
-        0.1, ReasonCode.CONTROLLER_ABORTED, blocked_xy=(ahead_m, 0.0)
-    )
+    assert BB.get("/nav_abort") == NavigationAbort(0.1, ReasonCode.CONTROLLER_ABORTED)
     assert rig.robot.commands[-1] == ZERO_TWIST
 
 

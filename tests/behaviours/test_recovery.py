@@ -11,14 +11,13 @@ from py_trees.common import Status
 
 from m4bt.behaviours.detection import SpinDetector, StuckDetector
 from m4bt.behaviours.recovery import (
-    AvoidBlockedPassage,
     BackUp,
     ClearCostmapAroundRobot,
     RecoveryAllowed,
     RecoveryState,
     TurnToGoal,
 )
-from m4bt.behaviours.signals import KeepOut, NavigationAbort, Odometry, VelocityCommand
+from m4bt.behaviours.signals import NavigationAbort, Odometry, VelocityCommand
 from m4bt.config import M4Config, RecoveryConfig
 from m4bt.types import Pose2D, ReasonCode, Twist2D
 from tests.behaviours.fakes import Rig, make_rig, tick
@@ -170,30 +169,3 @@ def test_the_spin_detector_reads_the_command(rig: Rig) -> None:
         BB.set("/odometry", Odometry(rig.clock.now(), Pose2D(0.0, 0.0, 0.0), Twist2D(0.0, 0.8)))
         tick(spin)
     assert spin.status == Status.SUCCESS and spin.reason is ReasonCode.SPIN
-
-
-def test_avoid_blocked_passage_marks_a_keepout_for_the_goal(rig: Rig) -> None:
-    """The abort's blocked point becomes a keep-out of the current goal; none is marked where the
-    disc would hold the robot, and keep-outs of another goal are dropped."""
-    leaf = AvoidBlockedPassage("AvoidBlockedPassage", context=rig.context)
-    goal = (5.0, 0.0)
-    BB.set("/goal", goal)
-    at(rig, 1.0, 0.0)
-    BB.set("/keepout", (KeepOut(0.0, 3.0, 0.3, (9.0, 9.0)),))
-    BB.set(
-        "/controller_abort",
-        NavigationAbort(rig.clock.now(), ReasonCode.CONTROLLER_ABORTED, blocked_xy=(1.5, 0.0)),
-    )
-    assert tick(leaf) == Status.SUCCESS
-    radius_m = rig.config.recovery.keepout_radius_m
-    assert BB.get("/keepout") == (KeepOut(1.5, 0.0, radius_m, goal),)
-    marked = {"node": "AvoidBlockedPassage", "x": 1.5, "y": 0.0, "radius_m": radius_m}
-    assert ("keepout_marked", marked) in rig.events
-    BB.set(
-        "/controller_abort",
-        NavigationAbort(rig.clock.now(), ReasonCode.CONTROLLER_ABORTED, blocked_xy=(1.1, 0.0)),
-    )
-    assert tick(leaf) == Status.SUCCESS
-    assert len(BB.get("/keepout")) == 1  # (1.1, 0) would cover the robot at (1, 0)
-    BB.set("/controller_abort", NavigationAbort(rig.clock.now(), ReasonCode.CONTROLLER_ABORTED))
-    assert tick(leaf) == Status.SUCCESS and len(BB.get("/keepout")) == 1  # no blocked point known
