@@ -311,7 +311,7 @@ class PlannerConfig(_Checked):
     impassable for the search, so that every path can be followed by a controller that checks
     the rectangle (False: the thesis's point planner, and the simulated missions': it closed the
     Highbay's 1.1 m passage, docs/missions.md)."""
-    geofence_m: tuple[float, ...] = ()
+    geofence_m: tuple[float, ...] = number((), "m")
     """The mission area, ``(x_min, x_max, y_min, y_max)`` in metres (map frame): every cell whose
     centre lies outside is lethal to the search, so that no path leaves it (beyond the mapped
     ground the costmap stays unknown, and an optimistic planner would route round walls through
