@@ -24,7 +24,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "show": ("m4bt.tree.commands", "show_main", "render a tree as ascii, unicode, dot, svg or png"),
     "schema": ("m4bt.tree.commands", "schema_main", "write the JSON Schema of the tree format"),
     "convert": ("m4bt.tree.commands", "convert_main", "convert a tree between YAML and BehaviorTree.CPP XML"),
-    "replay": ("m4bt.observe.replay", "cli_main", "replay a run folder: report.png, the state at T, ROS 2"),
+    "replay": ("m4bt.replay", "cli_main", "replay a run folder: report.png, the state at T, ROS 2"),
     "bench": ("benchmarks", "main", "run a benchmark suite and print JSON figures"),
     "train": ("m4bt.learning.training", "cli_main", "train the traversability CNN"),
     "drive": ("m4bt.hardware.drive", "cli_main", "run the Dynamixel ground drive alone"),

@@ -25,20 +25,7 @@ ROS_PACKAGES = frozenset(
 )
 """Top-level ROS 2 modules, besides every ``*_msgs``/``*_srvs`` message package and ``rosidl*``."""
 
-ModuleEdge = tuple[str, str]
 """(importing module, imported module), dotted names."""
-
-KNOWN_EDGES_NOT_YET_ASSIGNED: frozenset[ModuleEdge] = frozenset(
-    {
-        # observe <-> ros: `m4bt replay --ros` (observe/replay.py) calls ros/replay.py's publish_run,
-        # while ros/replay.py and ros/executive_node.py import m4bt.observe
-        ("m4bt.observe.replay", "m4bt.ros.replay"),
-    }
-)
-"""Edges that break the rules today that no helper of issue 12 was asked to remove (see
-docs/architecture.md and the note of helper 12b); to be emptied as well."""
-
-KNOWN_EDGES = KNOWN_EDGES_NOT_YET_ASSIGNED
 
 
 @dataclass(frozen=True)
@@ -164,8 +151,8 @@ class Layering:
     """``file:line: importer imports target (rule)`` for each forbidden edge."""
 
 
-def check_layering(root: Path, allowed: frozenset[ModuleEdge] = frozenset()) -> Layering:
-    """Apply the rules to the package at ``root``; edges in ``allowed`` are left out."""
+def check_layering(root: Path) -> Layering:
+    """Apply the rules to the package at ``root``."""
     name = root.name
     modules = module_files(root)
     module_graph: dict[str, set[str]] = {module: set() for module in modules}
@@ -178,7 +165,7 @@ def check_layering(root: Path, allowed: frozenset[ModuleEdge] = frozenset()) -> 
         if top != name:
             continue
         target = owning_module(found.target, modules)
-        if target is None or target == found.importer or (found.importer, target) in allowed:
+        if target is None or target == found.importer:
             continue
         module_graph[found.importer].add(target)
         if package_of(found.importer) == f"{name}.perception" and package_of(target) == f"{name}.sim":
@@ -243,10 +230,6 @@ def test_the_checker_finds_every_kind_of_breach(tmp_path: Path) -> None:
         f"{package}/sim/backend.py:1: pkg.sim.backend imports pkg.testing "
         "(production code must not import the test harness)",
     ]
-    allowed = frozenset({("pkg.report", "pkg.runner"), ("pkg.sim.backend", "pkg.testing")})
-    relaxed = check_layering(package, allowed)
-    assert ["pkg.report", "pkg.runner"] not in relaxed.module_cycles
-    assert len(relaxed.forbidden) == 3
 
 
 def test_the_checker_passes_a_clean_tree(tmp_path: Path) -> None:
@@ -271,7 +254,7 @@ def test_the_checker_passes_a_clean_tree(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def m4bt_layering() -> Layering:
-    return check_layering(M4BT, KNOWN_EDGES)
+    return check_layering(M4BT)
 
 
 def test_m4bt_has_no_import_cycle_between_modules(m4bt_layering: Layering) -> None:
@@ -284,10 +267,3 @@ def test_m4bt_has_no_import_cycle_between_packages(m4bt_layering: Layering) -> N
 
 def test_m4bt_has_no_forbidden_import(m4bt_layering: Layering) -> None:
     assert m4bt_layering.forbidden == [], "\n".join(m4bt_layering.forbidden)
-
-
-def test_every_listed_known_edge_still_exists() -> None:
-    modules = module_files(M4BT)
-    present = {(found.importer, owning_module(found.target, modules)) for found in imports_of(M4BT)}
-    gone = sorted(KNOWN_EDGES - present)
-    assert gone == [], f"these known edges are gone: remove them from the lists in {Path(__file__).name}"

@@ -19,7 +19,8 @@ from mcap.writer import Writer
 from observe_missions import ROOT, corridor_mission
 
 from m4bt.observe.btlog import read_btlog
-from m4bt.observe.replay import cli_main, read_run
+from m4bt.observe.replay import read_run
+from m4bt.replay import cli_main
 
 
 def read_run_paths(xml: str) -> list[str]:
