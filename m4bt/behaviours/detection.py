@@ -24,7 +24,7 @@ from m4bt.behaviours.recovery import RECOVERY
 from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D, StampedPlan, VelocityCommand
 from m4bt.planning.footprint import Footprint, label_radius_m
 from m4bt.planning.geometry import length_left_m
-from m4bt.types import ReasonCode
+from m4bt.types import ZERO_TWIST, ReasonCode
 
 
 class DetectorLeaf(Leaf):
@@ -110,7 +110,14 @@ class SpinDetector(DetectorLeaf):
 
 @behaviour(
     "StuckDetector",
-    reads={"odometry": ODOMETRY, "goal": GOAL, "path": PATH, "recovery": RECOVERY, **_DETECTOR_PORTS},
+    reads={
+        "odometry": ODOMETRY,
+        "goal": GOAL,
+        "path": PATH,
+        "recovery": RECOVERY,
+        "command": COMMAND,
+        **_DETECTOR_PORTS,
+    },
     writes=_DETECTOR_WRITES,
     is_condition=True,
 )
@@ -118,7 +125,9 @@ class StuckDetector(DetectorLeaf):
     """STUCK: within the window, neither the path length left (on the path being followed) shrank,
     nor the robot moved along its path (:class:`~m4bt.behaviours.detectors.PathProgress`), nor
     the straight distance to the goal changed, by the limit. A ground recovery that runs
-    (a newer ``/recovery``) starts the window afresh: a recovery is no stall."""
+    (a newer ``/recovery``) starts the window afresh: a recovery is no stall. So does a robot
+    that was commanded to stand still (the latest ``/cmd_vel`` is zero): the controller holds it
+    at rest until its first costmap, and a robot told to wait is not stalled."""
 
     REASON = ReasonCode.STUCK
 
@@ -135,7 +144,8 @@ class StuckDetector(DetectorLeaf):
         self.along_path.reset()
 
     def observe(self) -> bool:
-        if self.fresh("recovery") is not None:
+        command: VelocityCommand | None = self.read("command", None)
+        if self.fresh("recovery") is not None or (command is not None and command.twist == ZERO_TWIST):
             self.reset_monitor()
             return False
         goal: Point2D | None = self.read("goal", None)

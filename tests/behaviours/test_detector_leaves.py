@@ -13,7 +13,7 @@ from m4bt.behaviours.detection import (
     SpinDetector,
     StuckDetector,
 )
-from m4bt.behaviours.signals import NavigationAbort, Odometry, StampedPlan
+from m4bt.behaviours.signals import NavigationAbort, Odometry, StampedPlan, VelocityCommand
 from m4bt.types import Pose2D, ReasonCode, Twist2D
 from tests.behaviours.fakes import Rig, found_plan, no_path, tick
 
@@ -62,6 +62,25 @@ def test_stuck_detector(rig: Rig) -> None:
         assert tick(leaf) == Status.FAILURE
         rig.clock.advance(0.1)
     odometry(rig, x=1.05)
+    assert tick(leaf) == Status.SUCCESS and leaf.reason == ReasonCode.STUCK
+
+
+def test_stuck_detector_does_not_count_a_robot_told_to_stand_still(rig: Rig) -> None:
+    """While the latest /cmd_vel is zero (the controller holds the robot until its first costmap)
+    the window starts afresh; once it is commanded to move and makes no progress, it fires."""
+    BB.set("/goal", (5.0, 0.0))
+    leaf = StuckDetector("Stuck", context=rig.context)
+    BB.set("/cmd_vel", VelocityCommand(rig.clock.now(), Twist2D(0.0, 0.0)))
+    for _ in range(150):
+        odometry(rig, x=1.0)
+        assert tick(leaf) == Status.FAILURE
+        rig.clock.advance(0.1)
+    BB.set("/cmd_vel", VelocityCommand(rig.clock.now(), Twist2D(0.3, 0.0)))
+    for _ in range(100):
+        odometry(rig, x=1.0)
+        assert tick(leaf) == Status.FAILURE  # the window has only just started
+        rig.clock.advance(0.1)
+    odometry(rig, x=1.0)
     assert tick(leaf) == Status.SUCCESS and leaf.reason == ReasonCode.STUCK
 
 
