@@ -222,7 +222,7 @@ def test_validate_reports_a_bad_value_at_its_line(
 ) -> None:
     where = bad_mission(tmp_path, entry, dotted)
     validated = m4bt("validate", "m.yaml", cwd=tmp_path)
-    assert validated.returncode == 1  # validate's status for a file with errors (docs/trees.md)
+    assert validated.returncode == 2  # bad input (docs/trees.md)
     assert f"{where}: config: '{dotted}': " in validated.stderr, validated.stderr
     assert message in validated.stderr and "Traceback" not in validated.stderr
 

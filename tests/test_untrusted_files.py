@@ -81,7 +81,7 @@ def test_an_alias_bomb_in_a_mission_ends_validate_and_run_in_seconds(tmp_path: P
     for command in ("validate", "run"):
         result = m4bt(command, str(mission), cwd=tmp_path, timeout_s=60)
         assert "Traceback" not in result.stderr
-        assert result.returncode in (1, 2)
+        assert result.returncode == 2
         assert "aliases expand this file by more than" in result.stderr or "alias" in result.stderr
         assert len(result.stderr) < 2000
 
@@ -125,7 +125,7 @@ def test_a_newline_in_a_node_name_cannot_forge_a_line_of_output(tmp_path: Path) 
         'root:\n  sequence: "S\\nforged.yaml: ok"\n  memory: true\n  children: [{behaviour: Nope}]\n'
     )
     result = m4bt("validate", "t.yaml", cwd=tmp_path)
-    assert result.returncode == 1
+    assert result.returncode == 2
     lines = (result.stdout + result.stderr).splitlines()
     assert not any(line.startswith("forged.yaml") for line in lines)
     assert any("/S\\nforged.yaml: ok/Nope: unknown behaviour 'Nope'" in line for line in lines)
@@ -146,7 +146,7 @@ def test_sibling_names_that_differ_only_invisibly_are_an_error(
         f'    - {{behaviour: StopRobot, name: "{name}"}}\n'
     )
     result = m4bt("validate", "t.yaml", cwd=tmp_path)
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert (
         f"t.yaml:6:7: /S: node name {escaped} looks the same as its sibling 'Plan' (line 5)" in result.stderr
     )

@@ -25,7 +25,8 @@ from m4bt.tree.xml_source import is_xml
 from m4bt.tree.yaml_source import display_path, load_yaml_file
 
 EXIT_OK = 0
-EXIT_INVALID = 1
+EXIT_INVALID = 2
+"""A file with errors: bad input, like every command that reads a file (``m4bt.exits.EXIT_BAD_INPUT``)."""
 EXIT_USAGE = 2
 EXIT_INTERNAL = 3
 

@@ -114,7 +114,7 @@ def run_m4bt(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 def test_validate_reports_every_bad_file_without_a_traceback(files: Path) -> None:
     names = sorted(BAD_FILES)
     result = run_m4bt("validate", "good.yaml", *names, cwd=files)
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert "Traceback" not in result.stderr + result.stdout
     assert "good.yaml: ok" in result.stdout
     lines = result.stderr.splitlines()
@@ -134,7 +134,7 @@ def test_validate_exit_status(
 ) -> None:
     monkeypatch.chdir(files)
     assert validate_main(["good.yaml"]) == 0
-    assert validate_main(["empty.yaml"]) == 1
+    assert validate_main(["empty.yaml"]) == 2
     captured = capsys.readouterr()
     assert "empty.yaml:1:1: empty tree file" in captured.err
     with pytest.raises(SystemExit) as usage:
@@ -145,7 +145,7 @@ def test_validate_exit_status(
 def test_validate_delegates_mission_files(files: Path, capsys: pytest.CaptureFixture[str]) -> None:
     status = validate_main([str(files / "mission.yaml")])
     err = capsys.readouterr().err
-    assert status == 1
+    assert status == 2
     try:
         import m4bt.executive.mission as executive
     except ImportError:
@@ -188,7 +188,7 @@ def test_show_svg_and_png(
 
 
 def test_show_a_bad_file_prints_errors(files: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert show_main([str(files / "no_children.yaml")]) == 1
+    assert show_main([str(files / "no_children.yaml")]) == 2
     assert "a sequence needs at least one child" in capsys.readouterr().err
 
 

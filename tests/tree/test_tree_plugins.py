@@ -58,7 +58,7 @@ def test_a_standard_library_module_is_refused_before_it_is_imported(tmp_path: Pa
     (tmp_path / "zen.yaml").write_text(TREE.format(plugin="this", behaviour="StopRobot"))
     before = sorted(tmp_path.iterdir())
     result = validate("venv_main.yaml", "zen.yaml", cwd=tmp_path)
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert "venv_main.yaml:1:11: plugin module 'venv.__main__' not found" in result.stderr
     assert f"entry-point group '{ENTRY_POINT_GROUP}'" in result.stderr
@@ -103,7 +103,7 @@ def test_a_plugin_that_raises_or_exits_gives_an_error_and_checking_goes_on(tmp_p
     (tmp_path / "b.yaml").write_text(TREE.format(plugin="exits", behaviour="StopRobot"))
     (tmp_path / "good.yaml").write_text("root:\n  behaviour: StopRobot\n")
     result = validate("a.yaml", "b.yaml", "good.yaml", cwd=tmp_path)
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert "a.yaml:1:11: plugin 'raises' failed to import: ValueError: no service here" in result.stderr
     assert "b.yaml:1:11: plugin 'exits' called sys.exit(3) while imported" in result.stderr

@@ -44,7 +44,7 @@ def test_m4bt_convert_both_ways(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert convert_main([str(DEFAULT_TREE), "--to", "xml", "-o", str(xml_file)]) == 0
     assert convert_main([str(xml_file), "--to", "yaml", "-o", str(yaml_file)]) == 0
     assert shape(load(yaml_file)) == shape(load(DEFAULT_TREE))
-    assert convert_main([str(tmp_path / "missing.xml"), "--to", "yaml"]) == 1
+    assert convert_main([str(tmp_path / "missing.xml"), "--to", "yaml"]) == 2
     assert "tree file not found" in capsys.readouterr().err
 
 
