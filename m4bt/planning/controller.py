@@ -495,10 +495,11 @@ class _LocalWindow:
             codes, _ = value_codes(data[r_lo:r_hi, c_lo:c_hi])
             window[r_lo - self.row0 : r_hi - self.row0, c_lo - self.col0 : c_hi - self.col0] = codes
         self.cost = table[window]
-        self.observed = bool((window != UNKNOWN_CODE).any())
+        unknown = window == UNKNOWN_CODE
+        self.observed = not bool(unknown.all())
         """Whether any cell of the window has been observed (is not unknown)."""
         self._grid = grid
-        obstacle = obstacle_mask(self.cost < 0, res, label_radius, window == UNKNOWN_CODE)
+        obstacle = obstacle_mask(self.cost < 0, res, label_radius, unknown)
         rows_o, cols_o = np.nonzero(obstacle)
         self.obstacles_xy = np.stack(
             [

@@ -143,7 +143,6 @@ class FootprintSearch:
         data = np.asarray(grid.data)
         res = grid.resolution_m
         lethal = (data >= self.lethal_cost) & (data <= 100)
-        unknown = data == -1
         rows, cols = np.nonzero(lethal)
         if len(rows) == 0:
             return grid
@@ -151,12 +150,12 @@ class FootprintSearch:
         margin = math.ceil((self.label_radius_m + reach_m) / res) + 2
         r0, r1 = max(int(rows.min()) - margin, 0), min(int(rows.max()) + margin + 1, data.shape[0])
         c0, c1 = max(int(cols.min()) - margin, 0), min(int(cols.max()) + margin + 1, data.shape[1])
-        obstacles = obstacle_mask(lethal[r0:r1, c0:c1], res, self.label_radius_m, unknown[r0:r1, c0:c1])
+        window = data[r0:r1, c0:c1]
+        obstacles = obstacle_mask(lethal[r0:r1, c0:c1], res, self.label_radius_m, window == -1)
         near = ndimage.binary_dilation(obstacles, structure=_disc(reach_m / res))
         centre_x = grid.origin_x_m + (np.arange(c0, c1) + 0.5) * res
         centre_y = grid.origin_y_m + (np.arange(r0, r1) + 0.5) * res
         near &= np.hypot(centre_x[None, :] - start_xy[0], centre_y[:, None] - start_xy[1]) > reach_m
-        window = data[r0:r1, c0:c1]
         raise_to_lethal = near & (window >= 0) & (window < self.lethal_cost)
         if not raise_to_lethal.any():
             return grid

@@ -58,9 +58,9 @@ ACTIONS = ("transform", "fly_to")
 ANSWERS_KEPT = 256
 """Feedback of this many finished requests is kept by a server, to answer their repeats."""
 COMMAND_PERIOD_S = 0.02
+"""How often a robot-side node publishes the feedback of finished requests (``RobotCommandServer.poll``)."""
 DISCOVERY_CHECK_PERIOD_S = 0.05
 """How often a client looks for a robot to send the requests made before one listened (s)."""
-"""How often a robot-side node publishes the feedback of finished requests (``RobotCommandServer.poll``)."""
 
 
 class RobotRequestError(RuntimeError):
