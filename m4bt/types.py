@@ -98,6 +98,10 @@ class CostGrid:
     resolution_m: float
     origin_x_m: float
     origin_y_m: float
+    detail: CostGrid | None = None
+    """The same costs at the perception's own, finer resolution (the elevation map's 0.04 m), where
+    the source keeps them (None: it does not). The local controller's footprint check reads its
+    obstacle estimate from it (:mod:`m4bt.planning.footprint`); the planner plans on ``data``."""
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -121,6 +125,21 @@ class CostGrid:
         """True when (row, col) lies inside the grid."""
         rows, cols = self.shape
         return 0 <= row < rows and 0 <= col < cols
+
+    def window(self, x_m: float, y_m: float, half_m: float) -> CostGrid:
+        """The cells within ``half_m`` (whole cells, centre to edge) of (x_m, y_m) as a grid of their
+        own, cut at the grid's edges (no detail); the whole grid when the square covers it."""
+        row, col = self.world_to_cell(x_m, y_m)
+        reach = math.ceil(half_m / self.resolution_m)
+        rows, cols = self.shape
+        r0, r1 = min(max(row - reach, 0), rows), min(max(row + reach + 1, 0), rows)
+        c0, c1 = min(max(col - reach, 0), cols), min(max(col + reach + 1, 0), cols)
+        return CostGrid(
+            self.data[r0:r1, c0:c1],
+            self.resolution_m,
+            self.origin_x_m + c0 * self.resolution_m,
+            self.origin_y_m + r0 * self.resolution_m,
+        )
 
 
 @dataclass(frozen=True)

@@ -110,6 +110,10 @@ class Costmap:
         self.resolution_m = config.resolution_m
         self.cells = round(config.size_m / config.resolution_m)
         self._data = np.full((self.cells, self.cells), config.initial_cost, dtype=np.int8)
+        self._detail: npt.NDArray[np.int8] | None = None
+        """The costs at the traversability layer's own resolution (allocated at the first update,
+        every cell -1 until seen): the grid's ``detail``."""
+        self._detail_resolution_m = math.nan
         self._lock = threading.Lock()
         self._updates = 0
         self._version = 0
@@ -127,11 +131,19 @@ class Costmap:
             if self._snapshot is None or self._snapshot_version != self._version:
                 data = self._data.copy()
                 data.flags.writeable = False
+                detail = None
+                if self._detail is not None:
+                    fine = self._detail.copy()
+                    fine.flags.writeable = False
+                    detail = CostGrid(
+                        fine, self._detail_resolution_m, self.config.origin_x_m, self.config.origin_y_m
+                    )
                 self._snapshot = CostGrid(
                     data=data,
                     resolution_m=self.resolution_m,
                     origin_x_m=self.config.origin_x_m,
                     origin_y_m=self.config.origin_y_m,
+                    detail=detail,
                 )
                 self._snapshot_version = self._version
             return self._snapshot
@@ -150,21 +162,15 @@ class Costmap:
     def clear_within(self, x_m: float, y_m: float, radius_m: float) -> int:
         """Set the cells whose centre lies within ``radius_m`` of (x_m, y_m) (world metres) back to
         ``initial_cost``, to be observed afresh. Returns the number of cells cleared."""
-        res = self.resolution_m
-        reach = math.ceil(radius_m / res) + 1
-        col = math.floor((x_m - self.config.origin_x_m) / res)
-        row = math.floor((y_m - self.config.origin_y_m) / res)
-        r0, r1 = max(row - reach, 0), min(row + reach + 1, self.cells)
-        c0, c1 = max(col - reach, 0), min(col + reach + 1, self.cells)
-        if r0 >= r1 or c0 >= c1:
-            return 0
-        centre_x = self.config.origin_x_m + (np.arange(c0, c1) + 0.5) * res
-        centre_y = self.config.origin_y_m + (np.arange(r0, r1) + 0.5) * res
-        inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
         with self._lock:
-            self._data[r0:r1, c0:c1][inside] = self.config.initial_cost
-            self._version += 1
-        return int(inside.sum())
+            cleared = _clear_disc(
+                self._data, self.resolution_m, self.config, x_m, y_m, radius_m, self.config.initial_cost
+            )
+            if self._detail is not None:
+                _clear_disc(self._detail, self._detail_resolution_m, self.config, x_m, y_m, radius_m, -1)
+            if cleared:
+                self._version += 1
+        return cleared
 
     def update_from_elevation(
         self,
@@ -209,6 +215,7 @@ class Costmap:
             target = self._data[row_cells[0] : row_cells[-1] + 1, col_cells[0] : col_cells[-1] + 1]
             target[known] = coarse[known]
             if written:
+                self._write_detail(fine_cost, crop_x0, crop_y0, resolution_m)
                 self._version += 1
         return CostmapUpdateStats(
             update_index=self._updates,
@@ -217,6 +224,31 @@ class Costmap:
             cells_unknown=int(known.size) - written,
             cells_clipped=clipped,
         )
+
+    def _write_detail(
+        self, fine_cost: npt.NDArray[np.int8], x0_m: float, y0_m: float, resolution_m: float
+    ) -> None:
+        """Copy the known cells of the crop's fine costs (corner at x0_m, y0_m) into the detail
+        layer, allocated at the first update's resolution; the crop is placed on the nearest fine
+        cell (the elevation map's cells are world-aligned, so it fits exactly), and what falls
+        outside the world is dropped. Called under the lock."""
+        if self._detail is None:
+            self._detail_resolution_m = resolution_m
+            side = round(self.config.size_m / resolution_m)
+            self._detail = np.full((side, side), -1, dtype=np.int8)
+        if abs(resolution_m - self._detail_resolution_m) > GRID_TOLERANCE_M:
+            return  # a layer of another resolution: the detail keeps the first one's
+        side = self._detail.shape[0]
+        col0 = math.floor((x0_m - self.config.origin_x_m) / resolution_m + 0.5)
+        row0 = math.floor((y0_m - self.config.origin_y_m) / resolution_m + 0.5)
+        rows, cols = fine_cost.shape
+        r_lo, r_hi = max(row0, 0), min(row0 + rows, side)
+        c_lo, c_hi = max(col0, 0), min(col0 + cols, side)
+        if r_lo >= r_hi or c_lo >= c_hi:
+            return
+        source = fine_cost[r_lo - row0 : r_hi - row0, c_lo - col0 : c_hi - col0]
+        known = source >= 0
+        self._detail[r_lo:r_hi, c_lo:c_hi][known] = source[known]
 
     def _crop_cells(self, map_cells: int, resolution_m: float) -> int:
         """Cells per side of the trusted crop of a map ``map_cells`` wide."""
@@ -246,6 +278,31 @@ class Costmap:
         taps = int((hi - lo).max()) if len(coarse_cells) else 1
         index = np.minimum(lo[:, None] + np.arange(taps, dtype=np.int64)[None, :], hi[:, None] - 1)
         return coarse_cells, np.clip(index, 0, crop_cells - 1)
+
+
+def _clear_disc(
+    data: npt.NDArray[np.int8],
+    resolution_m: float,
+    config: CostmapConfig,
+    x_m: float,
+    y_m: float,
+    radius_m: float,
+    value: int,
+) -> int:
+    """Set the cells of a world grid (``config``'s origin, ``resolution_m`` cells) whose centre lies
+    within ``radius_m`` of (x_m, y_m) to ``value``, in place; returns how many."""
+    reach = math.ceil(radius_m / resolution_m) + 1
+    col = math.floor((x_m - config.origin_x_m) / resolution_m)
+    row = math.floor((y_m - config.origin_y_m) / resolution_m)
+    r0, r1 = max(row - reach, 0), min(row + reach + 1, data.shape[0])
+    c0, c1 = max(col - reach, 0), min(col + reach + 1, data.shape[1])
+    if r0 >= r1 or c0 >= c1:
+        return 0
+    centre_x = config.origin_x_m + (np.arange(c0, c1) + 0.5) * resolution_m
+    centre_y = config.origin_y_m + (np.arange(r0, r1) + 0.5) * resolution_m
+    inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
+    data[r0:r1, c0:c1][inside] = value
+    return int(inside.sum())
 
 
 class FootprintClearing:
@@ -280,10 +337,33 @@ class FootprintClearing:
             centre_x = grid.origin_x_m + (np.arange(c0, c1) + 0.5) * grid.resolution_m
             under = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= self.radius_m
             window = grid.data[r0:r1, c0:c1]
-            if np.any(window[under] > 0):
+            detail = self._cleared_detail(grid.detail, x_m, y_m)
+            if np.any(window[under] > 0) or detail is not grid.detail:
                 data = grid.data.copy()
                 data[r0:r1, c0:c1][under] = 0
                 data.flags.writeable = False
-                cleared = CostGrid(data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
+                cleared = CostGrid(data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m, detail)
         self._last = (grid, cell, cleared)
         return cleared
+
+    def _cleared_detail(self, detail: CostGrid | None, x_m: float, y_m: float) -> CostGrid | None:
+        """``detail`` with the footprint at (x_m, y_m) cleared the same way (itself when nothing
+        there is above 0, or there is no detail)."""
+        if detail is None:
+            return None
+        res = detail.resolution_m
+        row, col = detail.world_to_cell(x_m, y_m)
+        reach = math.ceil(self.radius_m / res)
+        r0, r1 = max(row - reach, 0), min(row + reach + 1, detail.shape[0])
+        c0, c1 = max(col - reach, 0), min(col + reach + 1, detail.shape[1])
+        if r0 >= r1 or c0 >= c1:
+            return detail
+        centre_y = detail.origin_y_m + (np.arange(r0, r1) + 0.5) * res
+        centre_x = detail.origin_x_m + (np.arange(c0, c1) + 0.5) * res
+        under = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= self.radius_m
+        if not np.any(detail.data[r0:r1, c0:c1][under] > 0):
+            return detail
+        data = detail.data.copy()
+        data[r0:r1, c0:c1][under] = 0
+        data.flags.writeable = False
+        return CostGrid(data, res, detail.origin_x_m, detail.origin_y_m)

@@ -227,3 +227,54 @@ def test_clearing_round_a_point_sets_those_cells_back_to_the_initial_cost() -> N
     assert (after.data[inside] == 50).all()
     assert np.array_equal(after.data[~inside], before.data[~inside])
     assert costmap.clear_within(400.0, 0.0, 1.0) == 0  # off the grid: nothing
+
+
+# ------------------------------------------------------------------------------ the fine detail
+def test_the_detail_keeps_the_fine_costs_where_they_were_seen() -> None:
+    """The grid's ``detail`` holds the traversability layer's own 0.04 m costs, aligned with the
+    world (the elevation map's cells are), so that the controller's footprint check reads where an
+    obstacle's band really ends, not where the max-pooled 0.1 m cell does."""
+    rng = np.random.default_rng(1)
+    traversability = rng.uniform(0.0, 1.0, (MAP_CELLS, MAP_CELLS)).astype(np.float32)
+    traversability[rng.random(traversability.shape) < 0.3] = np.nan
+    costmap = warmed_up()
+    assert costmap.grid().detail is None  # nothing seen yet: no detail to give
+    costmap.update_from_elevation(traversability, *ROBOT_CORNER, FINE_M)
+    detail = costmap.grid().detail
+    assert detail is not None and detail.resolution_m == FINE_M
+    assert (detail.origin_x_m, detail.origin_y_m) == (-50.0, -50.0)
+    fine_cost = traversability_to_cost(traversability)
+    crop = round((3.0) / FINE_M)  # the trusted crop: 3 m of the 5 m map
+    first = (MAP_CELLS - crop) // 2
+    row0, col0 = detail.world_to_cell(
+        ROBOT_CORNER[0] + (first + 0.5) * FINE_M, ROBOT_CORNER[1] + (first + 0.5) * FINE_M
+    )
+    window = detail.data[row0 : row0 + crop, col0 : col0 + crop]
+    expected = fine_cost[first : first + crop, first : first + crop]
+    assert np.array_equal(window, np.where(expected >= 0, expected, -1))
+    outside = np.ones(detail.shape, dtype=bool)
+    outside[row0 : row0 + crop, col0 : col0 + crop] = False
+    assert (detail.data[outside] == -1).all()  # nothing beyond the crop, nothing unseen written
+    # A later update with unknown cells keeps what was seen there.
+    costmap.update_from_elevation(layer(np.nan), *ROBOT_CORNER, FINE_M)
+    assert np.array_equal(costmap.grid().detail.data[row0 : row0 + crop, col0 : col0 + crop], window)
+
+
+def test_clearing_and_the_footprint_clear_the_detail_too() -> None:
+    from m4bt.perception.costmap import FootprintClearing
+
+    costmap = warmed_up()
+    costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M)
+    detail = costmap.grid().detail
+    assert detail is not None and (detail.data[1230:1270, 1230:1270] == 100).all()
+    cleared = FootprintClearing(0.235).apply(costmap.grid(), 0.0, 0.0)
+    assert cleared.detail is not None
+    row, col = cleared.detail.world_to_cell(0.0, 0.0)
+    assert cleared.detail.data[row, col] == 0 and cleared.detail.data[row, col + 10] == 100
+    costmap.clear_within(0.0, 0.0, 0.5)
+    after = costmap.grid().detail
+    assert after is not None
+    xs = after.origin_x_m + (np.arange(1230, 1270) + 0.5) * FINE_M
+    inside = np.hypot(xs[None, :], xs[:, None]) <= 0.5
+    assert (after.data[1230:1270, 1230:1270][inside] == -1).all()  # unseen again
+    assert (after.data[1230:1270, 1230:1270][~inside] == 100).all()
