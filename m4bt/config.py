@@ -333,6 +333,14 @@ class ControllerConfig(_Checked):
     """Linear acceleration limit of the dynamic window (not given by the thesis)."""
     max_yaw_accel_rad_s2: float = number(2.0, "rad/s^2", gt=0)
     """Angular acceleration limit of the dynamic window (not given by the thesis)."""
+    obstacle_band_cost: int = number(33, "cost", ge=0, le=100)
+    """Cells of the costmap's fine ``detail`` at or above this cost form the bands that the
+    footprint check's obstacle estimate is eroded from (``m4bt.planning.footprint.obstacle_mask``):
+    the traversability labels' edge, where the network's T crosses 0.5, its decision boundary
+    (the thesis's rule gives floor(100 - 80 * 0.5 / 0.6) = 33). [!] Eroded from the lethal cells
+    instead (T < 0.14), which lie 0.05-0.07 m inside that edge, the estimate sat that far inside
+    the obstacles, and the lethal tongue round a box's corner stayed an obstacle of its own across
+    a 0.75 m way (generated world 2 of the missions bench)."""
     footprint_padding_m: float = number(0.02, "m", ge=0)
     """Added on every side of the robot's rectangle when trajectories are checked against the
     obstacle estimate (``m4bt.planning.footprint``; Nav2's footprint_padding is 0.01 m)."""
@@ -372,12 +380,12 @@ class ControllerConfig(_Checked):
     goal_distance_weight: float = number(1.0, "1", ge=0)
     """Critic weight: trajectory end to the lookahead point (per lookahead)."""
     alignment_weight: float = number(0.3, "1", ge=0)
+    """Critic weight: |heading at the end - bearing to the alignment point| (per pi)."""
     alignment_distance_m: float = number(0.3, "m", gt=0)
     """The alignment critic's target: the path point this far along the path past the point
     nearest to the trajectory's end (Nav2's forward_point_distance is 0.325 m). [!] Aiming at the
     lookahead point instead (2 m on) stalled the robot at every sharp corner of the path: turned
     towards the far point, any forward arc left the path's next leg and cost more than standing."""
-    """Critic weight: |heading at the end - bearing to the lookahead point| (per pi)."""
     obstacle_weight: float = number(0.5, "1", ge=0)
     """Critic weight: the maximum costmap value along the trajectory (per 100)."""
     progress_radius_m: float = number(0.5, "m", ge=0)
@@ -581,6 +589,10 @@ class CostmapConfig(_Checked):
     warmup_updates: int = number(20, "count", ge=0)
     """The first elevation updates are discarded."""
     publish_rate_hz: float = number(2.0, "Hz", gt=0, le=1000)
+    detail_publish_m: float = number(8.0, "m", gt=0, le=100)
+    """Side of the square of the costmap's fine detail (the traversability layer's own cells, which
+    the controller's footprint check reads) that the ROS perception node publishes round the robot
+    with each costmap on ``/m4bt/costmap/detail`` (8 m at 0.04 m: 200 x 200 cells, 40 kB)."""
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,7 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 from m4bt.config import ControllerConfig, DriveConfig, M4Config, PlannerConfig, RobotConfig
 from m4bt.planning import geometry
@@ -177,7 +178,12 @@ class LocalController:
         ahead, along_m = self._path_ahead(path, pose, grid.resolution_m)
         reach_m = max(self.max_speed_mps, abs(v_now)) * float(self._times_s[-1]) + 0.5
         window = _LocalWindow(
-            grid, pose, reach_m + self.footprint.circumscribed_radius_m, self._table, self.label_radius_m
+            grid,
+            pose,
+            reach_m + self.footprint.circumscribed_radius_m,
+            self._table,
+            self.label_radius_m,
+            self._config.obstacle_band_cost,
         )
         if not window.observed:
             return ControlOutput(ZERO_TWIST, ControlStatus.RUNNING)
@@ -241,7 +247,9 @@ class LocalController:
         if not (pose.is_finite() and math.isfinite(forward_m) and math.isfinite(turn_rad)):
             return False
         reach_m = abs(forward_m) + self.footprint.circumscribed_radius_m + 0.2
-        obstacles = _LocalWindow(grid, pose, reach_m, self._table, self.label_radius_m).obstacles_xy
+        obstacles = _LocalWindow(
+            grid, pose, reach_m, self._table, self.label_radius_m, self._config.obstacle_band_cost
+        ).obstacles_xy
         steps = np.linspace(0.0, forward_m, max(2, math.ceil(abs(forward_m) / 0.02) + 1))
         turns = np.linspace(0.0, turn_rad, max(2, math.ceil(abs(turn_rad) / 0.05) + 1))
         x = np.concatenate([pose.x + steps * math.cos(pose.yaw), np.full(len(turns), pose.x)])
@@ -471,7 +479,9 @@ class LocalController:
 
 class _LocalWindow:
     """The costmap around the robot as the controller reads it: the cost of each cell (0..100,
-    negative where impassable) and the obstacle estimate's cell centres."""
+    negative where impassable) and the obstacle estimate's cell centres, both from the grid's finer
+    ``detail`` where it has one (the obstacle critic and the footprint check then see where a band
+    really ends, not where the max-pooled 0.1 m cell does), else from the grid itself."""
 
     def __init__(
         self,
@@ -480,35 +490,37 @@ class _LocalWindow:
         half_m: float,
         table: npt.NDArray[np.float64],
         label_radius: float,
+        band_cost: int,
     ) -> None:
-        res = grid.resolution_m
-        half = math.ceil(half_m / res) + 2
-        row0, col0 = grid.world_to_cell(pose.x, pose.y)
-        self.row0, self.col0 = row0 - half, col0 - half
-        size = 2 * half + 1
-        data = np.asarray(grid.data)
-        window = np.full((size, size), UNKNOWN_CODE, dtype=np.uint8)
-        rows, cols = data.shape
-        r_lo, r_hi = max(self.row0, 0), min(self.row0 + size, rows)
-        c_lo, c_hi = max(self.col0, 0), min(self.col0 + size, cols)
-        if r_lo < r_hi and c_lo < c_hi:
-            codes, _ = value_codes(data[r_lo:r_hi, c_lo:c_hi])
-            window[r_lo - self.row0 : r_hi - self.row0, c_lo - self.col0 : c_hi - self.col0] = codes
-        self.cost = table[window]
-        unknown = window == UNKNOWN_CODE
-        self.observed = not bool(unknown.all())
+        coarse, row0, col0 = _window(grid, pose, half_m)
+        self.observed = not bool((coarse == UNKNOWN_CODE).all())
         """Whether any cell of the window has been observed (is not unknown)."""
-        self._grid = grid
-        obstacle = obstacle_mask(self.cost < 0, res, label_radius, unknown)
-        rows_o, cols_o = np.nonzero(obstacle)
+        self._grid = grid if grid.detail is None else grid.detail
+        if grid.detail is None:
+            window, self.row0, self.col0 = coarse, row0, col0
+            self.cost = table[window]
+            estimate = obstacle_mask(self.cost < 0, grid.resolution_m, label_radius, window == UNKNOWN_CODE)
+        else:
+            # The labels' radius more, so that the erosion near the window's edge sees beyond it.
+            window, self.row0, self.col0 = _window(grid.detail, pose, half_m + label_radius)
+            self.cost = table[window]
+            band = (window >= band_cost) & (window <= COST_MAX)
+            unknown = window == UNKNOWN_CODE
+            estimate = obstacle_mask(self.cost < 0, grid.detail.resolution_m, label_radius, unknown, band)
+            # A footprint that reaches an obstacle's inside crosses its outline first.
+            estimate &= ~ndimage.binary_erosion(estimate, border_value=1)
+        rows_o, cols_o = np.nonzero(estimate)
+        res = self._grid.resolution_m
         self.obstacles_xy = np.stack(
             [
-                grid.origin_x_m + (cols_o + self.col0 + 0.5) * res,
-                grid.origin_y_m + (rows_o + self.row0 + 0.5) * res,
+                self._grid.origin_x_m + (cols_o + self.col0 + 0.5) * res,
+                self._grid.origin_y_m + (rows_o + self.row0 + 0.5) * res,
             ],
             axis=1,
         )
-        """(K, 2) world x, y (m) of the obstacle estimate's cells in the window."""
+        """(K, 2) world x, y (m) of the obstacle estimate's cells in the window (of its outline
+        only, on the detail); on the detail its core is eroded from the cells at or above
+        ``band_cost``, the labels' edge (see ``obstacle_mask``)."""
 
     def cost_at(self, x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Cost (0..100) at world points; an impassable cell reads 100 (the centre may stand on the
@@ -520,3 +532,22 @@ class _LocalWindow:
         c = np.clip(c, 0, self.cost.shape[1] - 1)
         cost = self.cost[r, c]
         return np.where(cost < 0.0, float(COST_MAX), cost)
+
+
+def _window(grid: CostGrid, pose: Pose2D, half_m: float) -> tuple[npt.NDArray[np.uint8], int, int]:
+    """The value codes (``m4bt.planning.energy.value_codes``) of the square of ``grid`` within
+    ``half_m`` (plus two cells) of the pose, unknown beyond the grid, and the grid cell (row, col)
+    of the square's cell (0, 0)."""
+    res = grid.resolution_m
+    half = math.ceil(half_m / res) + 2
+    row, col = grid.world_to_cell(pose.x, pose.y)
+    row0, col0 = row - half, col - half
+    size = 2 * half + 1
+    window = np.full((size, size), UNKNOWN_CODE, dtype=np.uint8)
+    rows, cols = grid.shape
+    r_lo, r_hi = max(row0, 0), min(row0 + size, rows)
+    c_lo, c_hi = max(col0, 0), min(col0 + size, cols)
+    if r_lo < r_hi and c_lo < c_hi:
+        codes, _ = value_codes(np.asarray(grid.data[r_lo:r_hi, c_lo:c_hi]))
+        window[r_lo - row0 : r_hi - row0, c_lo - col0 : c_hi - col0] = codes
+    return window, row0, col0

@@ -91,6 +91,7 @@ def obstacle_mask(
     resolution_m: float,
     label_radius: float,
     unknown: npt.NDArray[np.bool_] | None = None,
+    band: npt.NDArray[np.bool_] | None = None,
 ) -> npt.NDArray[np.bool_]:
     """The obstacle estimate of a lethal mask (cells beyond the mask's edge count as lethal).
 
@@ -102,11 +103,18 @@ def obstacle_mask(
     obstacle of its own (a thin line, a speck, a costmap that is not the labels' kind, such as a
     geofence): it stays in the estimate, so that nothing lethal is ever dropped unexplained.
     ``lethal`` itself when the core's radius is under a cell.
+
+    ``band`` (a superset of ``lethal``), when given, is what the core is eroded from instead of
+    ``lethal``: the cells beyond the labels' edge, which lies wider than the lethal cells (the
+    network's T crosses its 0.5 decision boundary there, and the lethal cost only further in).
+    The core then sits on the obstacle, and the lethal tongues of the band round an obstacle's
+    corner are explained by it.
     """
     core_radius_cells = (label_radius - resolution_m / 2.0) / resolution_m
     if math.floor(core_radius_cells + 1e-9) < 1:
         return lethal
-    solid = lethal if unknown is None else lethal | unknown
+    edge = lethal if band is None else band | lethal
+    solid = edge if unknown is None else edge | unknown
     core: npt.NDArray[np.bool_] = ndimage.binary_erosion(
         solid, structure=_disc(core_radius_cells), border_value=1
     )

@@ -320,3 +320,47 @@ def test_a_robot_on_an_unobserved_map_is_held_at_rest() -> None:
         Pose2D(0.0, 0.0, 0.0), Twist2D(0.2, 0.0), path, CostGrid(seen, 0.1, -5.0, -5.0), 0.1
     )
     assert moving.status is ControlStatus.RUNNING and moving.twist.v_mps > 0.0
+
+
+def gap_between_walls(gap_m: float) -> tuple[CostGrid, np.ndarray]:
+    """A thin wall across x in [2.0, 2.08) with a gap of ``gap_m`` centred on y = 2.0, as the
+    perception maps it: at 0.04 m, cost 100 within 0.22 m of the wall (the network's lethal cells
+    lie inside the labels' 0.285 m edge) and 50 up to that edge; at 0.1 m, the highest fine cost
+    of each cell (the costmap's max-pooling), with the fine costs as its ``detail``. Also the
+    wall's true points (K, 2)."""
+    fine_res, cells = 0.04, 100
+    centres = (np.arange(cells) + 0.5) * fine_res
+    xs, ys = np.meshgrid(centres, centres)
+    half = gap_m / 2.0
+    wall_y = np.clip(ys, None, 2.0 - half) * (ys < 2.0) + np.clip(ys, 2.0 + half, None) * (ys >= 2.0)
+    distance = np.hypot(np.clip(xs, 2.0, 2.08) - xs, wall_y - ys)
+    fine = np.where(distance <= 0.22, 100, np.where(distance <= 0.285, 50, 0)).astype(np.int8)
+    coarse = np.zeros((40, 40), dtype=np.int8)
+    for row in range(40):
+        for col in range(40):
+            r0, r1 = math.floor(row * 2.5), math.ceil((row + 1) * 2.5)
+            c0, c1 = math.floor(col * 2.5), math.ceil((col + 1) * 2.5)
+            coarse[row, col] = fine[r0:r1, c0:c1].max()
+    wall = distance <= 1e-9
+    points = np.stack([xs[wall], ys[wall]], axis=1)
+    return CostGrid(coarse, 0.1, 0.0, 0.0, detail=CostGrid(fine, fine_res, 0.0, 0.0)), points
+
+
+def test_drives_through_a_gap_that_the_coarse_estimate_closes() -> None:
+    """A 0.75 m gap (0.22 m wider than the robot): the 0.1 m costmap's max-pooled band leaves the
+    rectangle no room, the fine detail does. The robot drives straight through on the detail's
+    estimate, and its rectangle never meets the true wall."""
+    grid, wall = gap_between_walls(0.75)
+    config = dataclasses.replace(M4Config().planner, lethal_cost=81)
+    controller = LocalController(CONTROLLER, DRIVE, config)
+    path = np.array([[1.0, 2.0], [3.5, 2.0]])
+    coarse_only = dataclasses.replace(grid, detail=None)
+    stuck, _pose, _trajectory = drive(
+        LocalController(CONTROLLER, DRIVE, config), coarse_only, path, Pose2D(1.0, 2.0, 0.0)
+    )
+    assert stuck.status is ControlStatus.ABORTED  # the coarse estimate closes the gap
+    output, _pose, trajectory = drive(controller, grid, path, Pose2D(1.0, 2.0, 0.0))
+    assert output.status is ControlStatus.SUCCEEDED
+    bare = Footprint.from_config(M4Config())
+    bare = dataclasses.replace(bare, padding_m=0.0)
+    assert footprint_hits(bare, trajectory[:, 0], trajectory[:, 1], trajectory[:, 2], wall).max() == 0

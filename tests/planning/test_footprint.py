@@ -126,3 +126,22 @@ def test_hits_and_clearance_of_the_rectangle() -> None:
     assert footprint_hits(footprint, 0.0, 0.0, math.pi / 2, obstacle) == 0
     assert footprint_clearance_m(footprint, 0.0, 0.0, 0.0, obstacle) == pytest.approx(0.15)
     assert footprint_clearance_m(footprint, 0.0, 0.0, 0.0, np.zeros((0, 2))) == math.inf
+
+
+def test_a_band_wider_than_its_lethal_cells_explains_the_lethal_tongue_at_a_corner() -> None:
+    """The network's lethal cells lie inside the labels' edge (where T crosses 0.5), and round an
+    obstacle's corner they can run out in a thin tongue. Eroded from the lethal cells alone, the
+    core shrinks away from the corner and the tongue is left unexplained: an obstacle of its own,
+    in the way. Eroded from the band, the core sits on the obstacle and explains it."""
+    fine = 0.04
+    radius = label_radius_m(CONFIG)
+    lethal = np.zeros((60, 60), dtype=bool)
+    band = np.zeros((60, 60), dtype=bool)
+    band[10:40, 10:40] = True  # the obstacle and the labels' disc round it (1.2 m a side)
+    lethal[16:34, 16:34] = True  # the lethal cells, 0.24 m inside the band's edge ...
+    lethal[34:40, 24:26] = True  # ... but for a tongue out to the edge
+    without = obstacle_mask(lethal, fine, radius)
+    with_band = obstacle_mask(lethal, fine, radius, band=band)
+    assert without[36:40, 24:26].all()  # the tongue's tip stays an obstacle
+    assert not with_band[34:40, 24:26].any()  # explained by the core
+    assert with_band[20:30, 20:30].all() and not (with_band & ~lethal).any()

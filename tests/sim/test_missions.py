@@ -90,13 +90,6 @@ def test_highbay_cloth_routes_around_the_cloth() -> None:
     assert run.summary["terrain_cost"] < 1.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known regression (issue 11, open): since the controller holds the robot until its first "
-    "costmap, it reaches the passage 3 s later, on a map whose ramp band carries two lethal rim cells "
-    "beyond the labels' radius from the band's core; the obstacle estimate keeps them (as it must keep "
-    "a thin line across a corridor), the rectangle cannot pass, and after two recoveries it flies",
-)
 def test_narrow_passage_drives_through_the_gap() -> None:
     run = mission_run("narrow_passage")
     assert_clean_ground_run(run)
