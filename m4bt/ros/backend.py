@@ -187,13 +187,22 @@ class RemoteCostmap:
             f"{node.get_name()} {topics.COSTMAP}", clock, config.ros.drop_warning_period_s
         )
         self.received = 0
+        self._detail: CostGrid | None = None
         node.create_subscription(OccupancyGrid, topics.COSTMAP, self._on_costmap, latched_qos())
+        node.create_subscription(OccupancyGrid, topics.COSTMAP_DETAIL, self._on_detail, latched_qos())
 
     def _on_costmap(self, msg: OccupancyGrid) -> None:
         grid = occupancy_grid_to_costgrid(msg, self.drops, self._tolerance)
         if grid is not None:
-            self._grid = grid
+            self._grid = dataclasses.replace(grid, detail=self._detail)
             self.received += 1
+
+    def _on_detail(self, msg: OccupancyGrid) -> None:
+        """The fine detail round the robot: carried by the costmap from now on."""
+        detail = occupancy_grid_to_costgrid(msg, self.drops, self._tolerance)
+        if detail is not None:
+            self._detail = detail
+            self._grid = dataclasses.replace(self._grid, detail=detail)
 
     def update(self, frame: PointCloudFrame) -> None:
         raise RuntimeError(
@@ -205,18 +214,27 @@ class RemoteCostmap:
         return self._grid
 
     def clear_around(self, x_m: float, y_m: float, radius_m: float) -> None:
-        """Clear this executive's copy within ``radius_m`` of (x_m, y_m) to the initial cost. The
-        perception node owns the map: its next ``/m4bt/costmap`` (2 Hz) replaces the copy, so the
-        clearing lasts until then (the recovery's replan runs on the cleared copy)."""
-        grid = self._grid
-        res = grid.resolution_m
-        rows, cols = grid.shape
-        centre_x = grid.origin_x_m + (np.arange(cols) + 0.5) * res
-        centre_y = grid.origin_y_m + (np.arange(rows) + 0.5) * res
-        inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
-        data = np.array(grid.data, copy=True)
-        data[inside] = self._initial_cost
-        self._grid = CostGrid(data, res, grid.origin_x_m, grid.origin_y_m)
+        """Clear this executive's copy within ``radius_m`` of (x_m, y_m) to the initial cost (its
+        detail to unseen). The perception node owns the map: its next ``/m4bt/costmap`` (2 Hz)
+        replaces the copy, so the clearing lasts until then (the recovery's replan runs on the
+        cleared copy)."""
+        if self._detail is not None:
+            self._detail = _cleared(self._detail, x_m, y_m, radius_m, -1)
+        cleared = _cleared(self._grid, x_m, y_m, radius_m, self._initial_cost)
+        self._grid = dataclasses.replace(cleared, detail=self._detail)
+
+
+def _cleared(grid: CostGrid, x_m: float, y_m: float, radius_m: float, value: int) -> CostGrid:
+    """A copy of ``grid`` with the cells whose centre lies within ``radius_m`` of (x_m, y_m) set to
+    ``value``."""
+    res = grid.resolution_m
+    rows, cols = grid.shape
+    centre_x = grid.origin_x_m + (np.arange(cols) + 0.5) * res
+    centre_y = grid.origin_y_m + (np.arange(rows) + 0.5) * res
+    inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
+    data = np.array(grid.data, copy=True)
+    data[inside] = value
+    return CostGrid(data, res, grid.origin_x_m, grid.origin_y_m)
 
 
 class PathPublisher:

@@ -18,6 +18,9 @@ Publishes, every ``1 / costmap.publish_rate_hz`` (2 Hz):
 
 * ``/m4bt/costmap``: ``nav_msgs/OccupancyGrid``, the persistent 1000 x 1000 world costmap,
   transient-local so that a late RViz gets it, stamped with the newest scan fused into it;
+* ``/m4bt/costmap/detail``: ``nav_msgs/OccupancyGrid``, the costmap's fine detail (0.04 m) in a
+  square of ``costmap.detail_publish_m`` round the newest scan's pose, which the executive's
+  controller reads its footprint check from (``m4bt.types.CostGrid.detail``);
 * ``/m4bt/elevation``: ``sensor_msgs/PointCloud2`` with float32 fields x, y, z (the cell centre
   and its elevation, map frame), ``variance`` (m^2) and ``traversability`` (0..1, NaN where
   not yet inferred), one point per known cell of the elevation map, for RViz's PointCloud2
@@ -91,6 +94,8 @@ class PerceptionNode:
         self._timings: deque[dict[str, float]] = deque(maxlen=_TIMINGS_KEPT)
         self.costmaps_published = 0
         self._costmap_publisher = node.create_publisher(OccupancyGrid, topics.COSTMAP, latched_qos())
+        self._detail_publisher = node.create_publisher(OccupancyGrid, topics.COSTMAP_DETAIL, latched_qos())
+        self._newest_xy: tuple[float, float] | None = None
         self._elevation_publisher = node.create_publisher(
             PointCloud2, topics.ELEVATION, state_qos(config.ros)
         )
@@ -143,6 +148,7 @@ class PerceptionNode:
             self.updates += 1
             self._timings.append(dict(self._pipeline.last_timings))
             self._newest_stamp_s = frame.stamp_s
+            self._newest_xy = (frame.pose.x, frame.pose.y)
 
     # -- output (executor thread) --------------------------------------------------------------
     def publish_maps(self) -> None:
@@ -150,8 +156,12 @@ class PerceptionNode:
         stamp_s = self._newest_stamp_s
         stamp = seconds_to_stamp(stamp_s) if stamp_s is not None else self._node.get_clock().now().to_msg()
         frame_id = self._config.ros.map_frame
-        self._costmap_publisher.publish(costgrid_to_occupancy_grid(self._pipeline.costmap(), frame_id, stamp))
+        costmap = self._pipeline.costmap()
+        self._costmap_publisher.publish(costgrid_to_occupancy_grid(costmap, frame_id, stamp))
         self.costmaps_published += 1
+        if costmap.detail is not None and self._newest_xy is not None:
+            detail = costmap.detail.window(*self._newest_xy, self._config.costmap.detail_publish_m / 2.0)
+            self._detail_publisher.publish(costgrid_to_occupancy_grid(detail, frame_id, stamp))
         layers = self._pipeline.layers()
         if layers is None or layers.stamp_s == self._published_layers_s:
             return
@@ -198,8 +208,8 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="m4bt ros perception",
         description="The perception pipeline as a ROS 2 node: /cloud_registered_body and /Odometry in, "
-        "/m4bt/costmap (OccupancyGrid, 2 Hz, transient local), /m4bt/elevation (PointCloud2: x, y, z, "
-        "variance, traversability) and /m4bt/perception/timings out.",
+        "/m4bt/costmap and /m4bt/costmap/detail (OccupancyGrid, 2 Hz, transient local), "
+        "/m4bt/elevation (PointCloud2: x, y, z, variance, traversability) and /m4bt/perception/timings out.",
     )
     add_node_arguments(parser)
     args = parser.parse_args(own)

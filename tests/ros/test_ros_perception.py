@@ -38,6 +38,7 @@ def test_perception_maps_the_simulated_scans_into_a_2_hz_costmap_and_counts_bad_
     config = M4Config()
     drops = DropCounter("test", ManualClock(), config.ros.drop_warning_period_s)
     costmaps: list[tuple[float, Any]] = []
+    details: list[OccupancyGrid] = []
     elevation: list[PointCloud2] = []
     timings: list[dict[str, Any]] = []
     sim = start_m4bt("ros", "sim", "--world", str(WORLD))
@@ -51,6 +52,7 @@ def test_perception_maps_the_simulated_scans_into_a_2_hz_costmap_and_counts_bad_
         node.create_subscription(
             OccupancyGrid, topics.COSTMAP, lambda msg: costmaps.append((time.monotonic(), msg)), latched_qos()
         )
+        node.create_subscription(OccupancyGrid, topics.COSTMAP_DETAIL, details.append, latched_qos())
         node.create_subscription(PointCloud2, topics.ELEVATION, elevation.append, state_qos(config.ros))
         node.create_subscription(
             String,
@@ -80,6 +82,23 @@ def test_perception_maps_the_simulated_scans_into_a_2_hz_costmap_and_counts_bad_
         around = grid.data[row - 15 : row + 16, col - 15 : col + 16]
         known = around[around != config.costmap.initial_cost]
         assert known.size > 0.3 * around.size and np.median(known) < 20, around
+        # With it, the costmap's fine detail (0.04 m) in the 8 m square round the robot, aligned
+        # with the world grid, for the executive's footprint check. The costmap's cell takes the
+        # highest of its fine cells, so a fine cell is hardly ever dearer than its costmap cell (at
+        # the crop's edge, the costmap writes only cells wholly inside it).
+        detail = occupancy_grid_to_costgrid(details[-1], drops)
+        assert detail is not None and detail.resolution_m == pytest.approx(0.04)
+        assert detail.shape[0] == detail.shape[1] == 2 * math.ceil(4.0 / 0.04) + 1
+        assert math.dist(detail.cell_to_world(*np.array(detail.shape) // 2), (2.0, 5.0)) < 0.5
+        assert (detail.origin_x_m + 50.0) / 0.04 == pytest.approx(round((detail.origin_x_m + 50.0) / 0.04))
+        seen = np.argwhere(detail.data >= 0)
+        assert len(seen) > 1000
+        dearer = 0
+        sampled = seen[:: max(1, len(seen) // 200)]
+        for fine_row, fine_col in sampled:
+            x, y = detail.cell_to_world(int(fine_row), int(fine_col))
+            dearer += int(grid.data[grid.world_to_cell(x, y)] < detail.data[fine_row, fine_col])
+        assert dearer <= 0.1 * len(sampled), (dearer, len(sampled))
 
         # The elevation layers for RViz: x, y, z, variance, traversability, in the map frame.
         cloud = elevation[-1]
