@@ -413,7 +413,10 @@ class GroundPlanner:
         if status == dstar_lite.EXHAUSTED:
             return self._failed(ReasonCode.NO_PATH, expansions, started_s, invalid)
         cells = state.cells()
-        if len(cells) == 0:  # cannot happen after a finished search; the A* answers if it does
+        if len(cells) == 0:
+            # The walk met cells the repair left inconsistent: the A* answers, and the next
+            # replan starts a fresh search rather than repair this one again.
+            self._incremental = None
             return None
         return self._result(grid, codes2d, measured_codes, cells, expansions, started_s, invalid)
 

@@ -330,7 +330,11 @@ def trace_path(
     g: npt.NDArray[np.float64],
 ) -> npt.NDArray[np.int64]:
     """(M, 2) cells (row, col) of the unpadded grid from ``start`` to ``goal``, each step to the
-    neighbour that minimises step + g; empty when the walk does not reach the goal."""
+    neighbour that minimises step + g; empty when the walk does not reach the goal. Along a path
+    of consistent cells g falls at every step (each step costs more than nothing), so a step to a
+    cell whose g is no lower ends the walk at once: the walk has met cells the repair left
+    inconsistent, and would otherwise circle among them for up to one step per cell of the grid
+    (190 ms on the 1000 x 1000 costmap)."""
     limit = codes.shape[0]
     path = np.empty(limit, dtype=np.int64)
     path[0] = start
@@ -345,7 +349,7 @@ def trace_path(
                 candidate = step + g[neighbour]
                 if candidate < best:
                     best, best_node = candidate, neighbour
-        if best_node < 0 or best == math.inf:
+        if best_node < 0 or best == math.inf or not g[best_node] < g[node]:
             return np.zeros((0, 2), dtype=np.int64)
         node = best_node
         path[count] = node
