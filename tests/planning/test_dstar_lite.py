@@ -128,3 +128,38 @@ def test_a_kept_search_cut_by_the_budget_goes_on_at_the_next_plan_while_the_asta
     unchanged = incremental.plan(grid, *ends)
     assert unchanged.found and unchanged.expansions == 0
     assert abs(unchanged.energy_j - first.energy_j) <= 1e-9 * first.energy_j
+
+
+def test_a_kept_search_left_inconsistent_is_dropped_and_the_astar_answers() -> None:
+    """A repair that leaves cells inconsistent (as seen on long missions) must cost no more than
+    the walk to the first of them, give the A*'s path, and be replaced by a fresh search."""
+    data = np.zeros((60, 60), dtype=np.int8)
+    data[10:50, 30] = 100
+    grid = CostGrid(data, RES, 0.0, 0.0)
+    ends = (grid.cell_to_world(30, 5), grid.cell_to_world(30, 55))
+    planner = GroundPlanner(UNPRUNED, EnergyConfig(), clock=ManualClock())
+    first = planner.plan(grid, *ends)
+    assert first.found
+    planner.plan(grid, *ends)  # the first replan starts the kept search
+    kept = planner._incremental
+    assert kept is not None
+    # Spoil it: the cells beside the start claim a g no lower than the start's own, as stale
+    # values do, so that the walk's first step does not fall.
+    start = kept.start
+    for offset in (
+        -1,
+        1,
+        -kept.cols,
+        kept.cols,
+        -kept.cols - 1,
+        -kept.cols + 1,
+        kept.cols - 1,
+        kept.cols + 1,
+    ):
+        kept.g[start + offset] = kept.g[start] + 1.0
+    assert len(kept.cells()) == 0  # the walk stops at once
+    again = planner.plan(grid, *ends)
+    assert again.found and abs(again.energy_j - first.energy_j) <= 1e-9 * first.energy_j
+    assert planner._incremental is None  # dropped: the next replan starts afresh
+    fresh = planner.plan(grid, *ends)
+    assert fresh.found and planner._incremental is not None and planner._incremental is not kept
