@@ -33,6 +33,9 @@ BOUNDS = "m4bt.bounds"
 MAX_COSTMAP_CELLS_PER_SIDE = 4096
 """The world costmap holds at most this many cells per side (16.8 M cells: the planner keeps a few
 arrays of that size, under a gigabyte); 1000 by default."""
+MAX_COSTMAP_DETAIL_CELLS_PER_SIDE = 10240
+"""The costmap's fine detail (its extent at the elevation map's resolution) holds at most this many
+cells per side (105 MB of int8, copied once per snapshot); 2500 by default."""
 MAX_ELEVATION_MAP_CELLS_PER_SIDE = 1024
 """The elevation map holds at most this many cells per side: the traversability network's dense
 activations take about 640 bytes a cell (0.7 GB at the limit); 125 by default."""
@@ -1290,6 +1293,14 @@ def relation_problems(config: M4Config) -> Iterator[ConfigProblem]:
             "costmap.resolution_m",
             message=f"{costmap_cells:.3g} cells per side (size_m / resolution_m); "
             f"at most {MAX_COSTMAP_CELLS_PER_SIDE}",
+        )
+    detail_cells = costmap.size_m / elevation.resolution_m
+    if detail_cells > MAX_COSTMAP_DETAIL_CELLS_PER_SIDE:
+        yield problem(
+            "costmap.size_m",
+            "elevation_map.resolution_m",
+            message=f"{detail_cells:.3g} cells per side of the costmap's detail "
+            f"(costmap.size_m / elevation_map.resolution_m); at most {MAX_COSTMAP_DETAIL_CELLS_PER_SIDE}",
         )
     if costmap.critical_threshold >= costmap.traversable_threshold:
         yield problem(

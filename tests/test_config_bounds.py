@@ -102,6 +102,10 @@ def test_every_field_but_a_flag_declares_its_unit_and_bounds_and_its_default_obe
         ({"elevation_map": {"resolution_m": 6.0}}, "do not fit in a 5 m map"),
         ({"elevation_map": {"resolution_m": 1e-6}}, "'elevation_map.length_m': 5e+06 cells per side"),
         ({"costmap": {"size_m": 1e6}}, "'costmap.size_m': 1e+07 cells per side"),
+        (
+            {"costmap": {"size_m": 409.6}, "elevation_map": {"resolution_m": 0.02}},
+            "'costmap.size_m': 2.05e+04 cells per side of the costmap's detail",
+        ),
         ({"costmap": {"critical_threshold": 0.9}}, "'costmap.critical_threshold': 0.9 must be below"),
         (
             {"costmap": {"edge_buffer_m": 2.5}},
