@@ -93,6 +93,17 @@ def test_cmd_vel_drives_the_wheels_and_a_dead_command_source_stops_them_within_t
         assert (latest.frame_id, latest.child_frame_id) == ("odom", "base_link")
         assert latest.pose.yaw > 0.0 and latest.pose_covariance is not None and drops.total == 0
 
+        # The NaN commands were dropped and counted, not driven. Checked while the source still
+        # publishes: a health report can come seconds late on a loaded machine, and after the kill
+        # only the reports already in flight would be left to count them.
+        wait_for(
+            lambda: bool(health) and DropReason.NONFINITE_TWIST.value in health[-1]["cmd_vel_dropped"],
+            START_TIMEOUT_S,
+            lambda: f"a health report counting the NaN commands (last: {health[-1:]})\n{drive.output()}",
+        )
+        counted = health[-1]
+        assert counted["cmd_vel_dropped"][DropReason.NONFINITE_TWIST.value] < counted["cmd_vel_received"]
+
         # SIGKILL the source: the drive's 300 ms command timeout stops the wheels, within
         # one drive cycle of reaction (the source's last command may leave just before).
         wait_for(lambda: servos.speeds(ids) == expected, 5.0, "the wheels driving before the kill")
@@ -103,14 +114,7 @@ def test_cmd_vel_drives_the_wheels_and_a_dead_command_source_stops_them_within_t
         reaction_s = 1.0 / config.drive.loop_rate_hz
         assert stopped_after_s <= config.drive.command_timeout_s + reaction_s, stopped_after_s
 
-        # The NaN commands were dropped and counted, not driven.
-        wait_for(
-            lambda: bool(health) and DropReason.NONFINITE_TWIST.value in health[-1]["cmd_vel_dropped"],
-            3 * config.ros.health_period_s,
-            lambda: f"a health report counting the NaN commands (last: {health[-1:]})\n{drive.output()}",
-        )
         report = health[-1]
-        assert report["cmd_vel_dropped"][DropReason.NONFINITE_TWIST.value] < report["cmd_vel_received"]
         assert report["state"] == "ok", report
         assert report["odometry_published"] > 0 and report["tf_published"] is HAS_TF2_MSGS
 
