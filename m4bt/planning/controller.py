@@ -43,7 +43,8 @@ Each step (at ``ControllerConfig.rate_hz``):
 **Blind**: while no cell of the costmap round the robot (the window the arcs are checked in)
 has been observed, the robot is held at rest (RUNNING, zero command): the perception's first
 costmap comes seconds after the start (warm-up, the first traversability pass), and an arc
-checked on an empty map would drive into whatever stands there.
+checked on an empty map would drive into whatever stands there. The hold does not count against
+the progress checker.
 
 The last path point within ``goal_tolerance_m``: SUCCEEDED. A progress checker aborts
 (CONTROLLER_ABORTED) when the robot has not moved ``progress_radius_m`` within
@@ -186,6 +187,9 @@ class LocalController:
             self._config.obstacle_band_cost,
         )
         if not window.observed:
+            # Held at rest: waiting for the first map is no failure to progress, so the progress
+            # checker's window starts when the robot may move.
+            self._progress_pose, self._progress_since_s = pose, now_s
             return ControlOutput(ZERO_TWIST, ControlStatus.RUNNING)
         obstacles = window.obstacles_xy
         hits_now = int(footprint_hits(self.footprint, pose.x, pose.y, pose.yaw, obstacles))

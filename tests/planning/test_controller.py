@@ -322,6 +322,22 @@ def test_a_robot_on_an_unobserved_map_is_held_at_rest() -> None:
     assert moving.status is ControlStatus.RUNNING and moving.twist.v_mps > 0.0
 
 
+def test_the_hold_before_the_first_map_does_not_count_against_the_progress_checker() -> None:
+    """The first costmap of a mission with a long warm-up comes 10 s after the start (the ROS
+    test mission's: 20 updates at 0.5 s). Held that long, the robot was aborted by the progress
+    checker the moment the map came. It is not: its window starts when the robot may move."""
+    controller = LocalController(CONTROLLER, DRIVE)
+    blind = CostGrid(np.full((100, 100), -1, dtype=np.int8), 0.1, -5.0, -5.0)
+    path = np.array([[0.0, 0.0], [3.0, 0.0]])
+    pose, still = Pose2D(0.0, 0.0, 0.0), Twist2D(0.0, 0.0)
+    for step in range(int(1.5 * CONTROLLER.progress_timeout_s / DT_S)):
+        held = controller.compute(pose, still, path, blind, step * DT_S)
+        assert held == ControlOutput(Twist2D(0.0, 0.0), ControlStatus.RUNNING)
+    seen = CostGrid(np.zeros((100, 100), dtype=np.int8), 0.1, -5.0, -5.0)
+    first = controller.compute(pose, still, path, seen, 1.5 * CONTROLLER.progress_timeout_s)
+    assert first.status is ControlStatus.RUNNING and first.twist.v_mps > 0.0
+
+
 def gap_between_walls(gap_m: float) -> tuple[CostGrid, np.ndarray]:
     """A thin wall across x in [2.0, 2.08) with a gap of ``gap_m`` centred on y = 2.0, as the
     perception maps it: at 0.04 m, cost 100 within 0.22 m of the wall (the network's lethal cells
