@@ -126,6 +126,22 @@ class CostGrid:
         rows, cols = self.shape
         return 0 <= row < rows and 0 <= col < cols
 
+    def cells_within(
+        self, x_m: float, y_m: float, radius_m: float
+    ) -> tuple[slice, slice, npt.NDArray[np.bool_]]:
+        """The cells whose centre lies within ``radius_m`` of (x_m, y_m): the rows and columns of
+        the grid's block round the disc (cut at the grid's edges) and the mask of the disc's cells
+        in that block (empty when the disc misses the grid)."""
+        row, col = self.world_to_cell(x_m, y_m)
+        reach = math.ceil(radius_m / self.resolution_m)
+        rows, cols = self.shape
+        r0, r1 = min(max(row - reach, 0), rows), min(max(row + reach + 1, 0), rows)
+        c0, c1 = min(max(col - reach, 0), cols), min(max(col + reach + 1, 0), cols)
+        centre_x = self.origin_x_m + (np.arange(c0, c1) + 0.5) * self.resolution_m
+        centre_y = self.origin_y_m + (np.arange(r0, r1) + 0.5) * self.resolution_m
+        inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
+        return slice(r0, r1), slice(c0, c1), inside
+
     def window(self, x_m: float, y_m: float, half_m: float) -> CostGrid:
         """The cells within ``half_m`` (whole cells, centre to edge) of (x_m, y_m) as a grid of their
         own, cut at the grid's edges (no detail); the whole grid when the square covers it."""

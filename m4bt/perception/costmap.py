@@ -291,17 +291,10 @@ def _clear_disc(
 ) -> int:
     """Set the cells of a world grid (``config``'s origin, ``resolution_m`` cells) whose centre lies
     within ``radius_m`` of (x_m, y_m) to ``value``, in place; returns how many."""
-    reach = math.ceil(radius_m / resolution_m) + 1
-    col = math.floor((x_m - config.origin_x_m) / resolution_m)
-    row = math.floor((y_m - config.origin_y_m) / resolution_m)
-    r0, r1 = max(row - reach, 0), min(row + reach + 1, data.shape[0])
-    c0, c1 = max(col - reach, 0), min(col + reach + 1, data.shape[1])
-    if r0 >= r1 or c0 >= c1:
-        return 0
-    centre_x = config.origin_x_m + (np.arange(c0, c1) + 0.5) * resolution_m
-    centre_y = config.origin_y_m + (np.arange(r0, r1) + 0.5) * resolution_m
-    inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
-    data[r0:r1, c0:c1][inside] = value
+    rows, cols, inside = CostGrid(data, resolution_m, config.origin_x_m, config.origin_y_m).cells_within(
+        x_m, y_m, radius_m
+    )
+    data[rows, cols][inside] = value
     return int(inside.sum())
 
 
@@ -327,43 +320,21 @@ class FootprintClearing:
         cell = grid.world_to_cell(x_m, y_m)
         if self._last is not None and self._last[0] is grid and self._last[1] == cell:
             return self._last[2]
-        reach = math.ceil(self.radius_m / grid.resolution_m)
-        rows, cols = grid.shape
-        r0, r1 = max(cell[0] - reach, 0), min(cell[0] + reach + 1, rows)
-        c0, c1 = max(cell[1] - reach, 0), min(cell[1] + reach + 1, cols)
+        coarse = self._cleared(grid, x_m, y_m)
+        detail = None if grid.detail is None else self._cleared(grid.detail, x_m, y_m)
         cleared = grid
-        if r0 < r1 and c0 < c1:
-            centre_y = grid.origin_y_m + (np.arange(r0, r1) + 0.5) * grid.resolution_m
-            centre_x = grid.origin_x_m + (np.arange(c0, c1) + 0.5) * grid.resolution_m
-            under = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= self.radius_m
-            window = grid.data[r0:r1, c0:c1]
-            detail = self._cleared_detail(grid.detail, x_m, y_m)
-            if np.any(window[under] > 0) or detail is not grid.detail:
-                data = grid.data.copy()
-                data[r0:r1, c0:c1][under] = 0
-                data.flags.writeable = False
-                cleared = CostGrid(data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m, detail)
+        if coarse is not grid or detail is not grid.detail:
+            cleared = CostGrid(coarse.data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m, detail)
         self._last = (grid, cell, cleared)
         return cleared
 
-    def _cleared_detail(self, detail: CostGrid | None, x_m: float, y_m: float) -> CostGrid | None:
-        """``detail`` with the footprint at (x_m, y_m) cleared the same way (itself when nothing
-        there is above 0, or there is no detail)."""
-        if detail is None:
-            return None
-        res = detail.resolution_m
-        row, col = detail.world_to_cell(x_m, y_m)
-        reach = math.ceil(self.radius_m / res)
-        r0, r1 = max(row - reach, 0), min(row + reach + 1, detail.shape[0])
-        c0, c1 = max(col - reach, 0), min(col + reach + 1, detail.shape[1])
-        if r0 >= r1 or c0 >= c1:
-            return detail
-        centre_y = detail.origin_y_m + (np.arange(r0, r1) + 0.5) * res
-        centre_x = detail.origin_x_m + (np.arange(c0, c1) + 0.5) * res
-        under = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= self.radius_m
-        if not np.any(detail.data[r0:r1, c0:c1][under] > 0):
-            return detail
-        data = detail.data.copy()
-        data[r0:r1, c0:c1][under] = 0
+    def _cleared(self, grid: CostGrid, x_m: float, y_m: float) -> CostGrid:
+        """``grid`` with the cells under the footprint at (x_m, y_m) set to 0 (a read-only copy
+        without a detail), or ``grid`` itself when none of them is above 0."""
+        rows, cols, under = grid.cells_within(x_m, y_m, self.radius_m)
+        if not np.any(grid.data[rows, cols][under] > 0):
+            return grid
+        data = grid.data.copy()
+        data[rows, cols][under] = 0
         data.flags.writeable = False
-        return CostGrid(data, res, detail.origin_x_m, detail.origin_y_m)
+        return CostGrid(data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)

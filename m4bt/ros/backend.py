@@ -227,14 +227,10 @@ class RemoteCostmap:
 def _cleared(grid: CostGrid, x_m: float, y_m: float, radius_m: float, value: int) -> CostGrid:
     """A copy of ``grid`` with the cells whose centre lies within ``radius_m`` of (x_m, y_m) set to
     ``value``."""
-    res = grid.resolution_m
-    rows, cols = grid.shape
-    centre_x = grid.origin_x_m + (np.arange(cols) + 0.5) * res
-    centre_y = grid.origin_y_m + (np.arange(rows) + 0.5) * res
-    inside = np.hypot(centre_x[None, :] - x_m, centre_y[:, None] - y_m) <= radius_m
+    rows, cols, inside = grid.cells_within(x_m, y_m, radius_m)
     data = np.array(grid.data, copy=True)
-    data[inside] = value
-    return CostGrid(data, res, grid.origin_x_m, grid.origin_y_m)
+    data[rows, cols][inside] = value
+    return CostGrid(data, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
 
 
 class PathPublisher:
