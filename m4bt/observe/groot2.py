@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import collections
 import json
+import logging
 import secrets
 import struct
 import threading
@@ -47,10 +48,13 @@ from m4bt.executive.events import to_json
 from m4bt.executive.runner import MissionResult, TreeRunner
 from m4bt.observe.btxml import PY_TREES_STATUS, TREE_ID, TreeIndex
 
+log = logging.getLogger(__name__)
 PROTOCOL_ID = 2
 HEADER = struct.Struct("<BBI")
 TRANSITIONS_KEPT = 1000
 """Recorded transitions kept for ``t`` (BT.CPP keeps 1000)."""
+CLOSE_TIMEOUT_S = 30.0
+"""How long :meth:`Groot2Monitor.close` waits for the server thread (s); it ends within ~1 s."""
 
 
 class PortInUseError(RuntimeError):
@@ -170,9 +174,19 @@ class Groot2Monitor:
         self.on_tick(runner)
 
     def close(self) -> None:
-        """Stop serving and release both ports."""
+        """Stop serving and release both ports.
+
+        The server thread closes its own socket as it ends (a ZMQ socket must not be closed from
+        another thread while it is used); each of its loops ends within about a second (poll
+        100 ms, send timeout 1 s), so the join waits for it.
+        """
         self._running = False
-        self._thread.join(timeout=2.0)
+        self._thread.join(timeout=CLOSE_TIMEOUT_S)
+        if self._thread.is_alive():
+            # Closing the context now would close the socket under the thread; the thread is a
+            # daemon and closes its socket when it ends.
+            log.warning("the Groot2 monitor's server thread did not end within %s s", CLOSE_TIMEOUT_S)
+            return
         self._context.destroy(linger=0)
 
     # ----------------------------------------------------------------- server thread
@@ -181,6 +195,12 @@ class Groot2Monitor:
         poller = zmq.Poller()
         poller.register(self._server, zmq.POLLIN)
         budget_period_s = 1.0 / self.config.groot2_max_requests_per_s
+        try:
+            self._serve_until_closed(poller, budget_period_s)
+        finally:
+            self._server.close(linger=0)
+
+    def _serve_until_closed(self, poller: zmq.Poller, budget_period_s: float) -> None:
         while self._running:
             try:
                 if not poller.poll(100):

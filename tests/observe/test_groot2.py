@@ -3,6 +3,7 @@ written here from BT.CPP's groot2_protocol.h, ``btview`` from PyPI, and clients 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import shutil
@@ -12,6 +13,7 @@ import sys
 import threading
 import time
 import xml.etree.ElementTree as ElementTree
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -69,12 +71,23 @@ class PacedMission:
         return [(e.tick, e.node, e.new) for e in self.events.events if e.kind == "status"]
 
 
+@pytest.fixture
+def context() -> Iterator[zmq.Context[zmq.Socket[bytes]]]:
+    """A ZMQ context for the test's clients, destroyed with them however the test ends.
+
+    A context left to the garbage collector with open sockets hangs the whole session in
+    ``zmq_ctx_term``, inside whichever later test the collection happens to run.
+    """
+    made: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
+    yield made
+    made.destroy(linger=0)
+
+
 class Client:
     """A Groot2 protocol client: 6-byte request header, multipart replies with a 22-byte header."""
 
-    def __init__(self, port: int) -> None:
-        self.context = zmq.Context()
-        self.socket = self.context.socket(zmq.REQ)
+    def __init__(self, context: zmq.Context[zmq.Socket[bytes]], port: int) -> None:
+        self.socket = context.socket(zmq.REQ)
         self.socket.setsockopt(zmq.RCVTIMEO, 3000)
         self.socket.setsockopt(zmq.LINGER, 0)
         self.socket.connect(f"tcp://127.0.0.1:{port}")
@@ -97,7 +110,7 @@ class Client:
         return self.socket.recv_multipart()
 
     def close(self) -> None:
-        self.context.destroy(linger=0)
+        self.socket.close(linger=0)
 
 
 def wait_started(monitor: Groot2Monitor) -> None:
@@ -107,17 +120,20 @@ def wait_started(monitor: Groot2Monitor) -> None:
         time.sleep(0.05)
 
 
-def test_a_protocol_client_sees_the_tree_statuses_and_blackboard_change(tmp_path: Path) -> None:
+def test_a_protocol_client_sees_the_tree_statuses_and_blackboard_change(
+    tmp_path: Path, context: zmq.Context[zmq.Socket[bytes]]
+) -> None:
     with PacedMission(tmp_path) as run:
         assert run.monitor is not None
         wait_started(run.monitor)
-        client = Client(run.monitor.port)
+        client = Client(context, run.monitor.port)
         (xml,) = client.ask("T")
         tree = ElementTree.fromstring(xml)
         uids = {int(n.get("_uid", "0")): n.get("_fullpath") for n in tree.iter() if n.get("_uid")}
         assert uids[1] == "/Mission"
         assert all(path and path.startswith("/Mission") for path in uids.values())
-        buffers, boards = set(), []
+        buffers: set[bytes] = set()
+        boards: list[dict[str, Any]] = []
         while run.thread.is_alive() and len(buffers) < 5:
             (status,) = client.ask("S")
             records = [struct.unpack_from("<HB", status, at) for at in range(0, len(status), 3)]
@@ -170,14 +186,16 @@ def test_btview_snapshots_the_running_tree_and_its_blackboard(tmp_path: Path) ->
     assert json.loads(every.stdout).keys() == {"MainTree"}
 
 
-def test_bad_clients_get_errors_and_change_nothing_in_the_mission(tmp_path: Path) -> None:
+def test_bad_clients_get_errors_and_change_nothing_in_the_mission(
+    tmp_path: Path, context: zmq.Context[zmq.Socket[bytes]]
+) -> None:
     with PacedMission(tmp_path / "plain", monitor_port=None) as plain:
         pass
     with PacedMission(tmp_path / "watched") as run:
         assert run.monitor is not None
         wait_started(run.monitor)
         port = run.monitor.port
-        client = Client(port)
+        client = Client(context, port)
         for frames, expected in (
             ([b"xyz"], b"wrong request header"),
             ([struct.pack("<BBI", 9, ord("T"), 1)], b"protocol 9 not supported"),
@@ -187,28 +205,28 @@ def test_bad_clients_get_errors_and_change_nothing_in_the_mission(tmp_path: Path
         ):
             reply = client.raw(frames)
             assert reply[0] == b"error" and expected in reply[1]
-        context = zmq.Context()
         quitter = context.socket(zmq.REQ)
         quitter.connect(f"tcp://127.0.0.1:{port}")
         quitter.send(struct.pack("<BBI", 2, ord("T"), 5))
         quitter.close(linger=0)  # disconnects before its reply
         flood = context.socket(zmq.DEALER)
         flood.setsockopt(zmq.LINGER, 0)
+        flood.setsockopt(zmq.SNDTIMEO, 10_000)  # the first send waits for the connection
         flood.connect(f"tcp://127.0.0.1:{port}")
-        for request_id in range(2000):
-            flood.send_multipart([b"", struct.pack("<BBI", 2, ord("S"), request_id)], zmq.NOBLOCK)
+        flooded = 0
+        with contextlib.suppress(zmq.Again):  # the rest until the queues are full
+            for request_id in range(2000):
+                flags = zmq.NOBLOCK if request_id else 0
+                flood.send_multipart([b"", struct.pack("<BBI", 2, ord("S"), request_id)], flags)
+                flooded += 1
+        assert flooded >= 500
         big = context.socket(zmq.REQ)
         big.setsockopt(zmq.LINGER, 0)
         big.connect(f"tcp://127.0.0.1:{port}")
         big.send_multipart([struct.pack("<BBI", 2, ord("B"), 1), b"x" * 1_000_000])
         time.sleep(0.5)
-        fresh = Client(port)
+        fresh = Client(context, port)
         assert fresh.ask("T")[0].startswith(b"<?xml")
-        fresh.close()
-        flood.close()
-        big.close()
-        context.destroy(linger=0)
-        client.close()
     assert run.monitor.errors >= 5
     assert run.result is not None and plain.result is not None
     assert (run.result.outcome, run.result.reason) == (plain.result.outcome, plain.result.reason)
@@ -216,56 +234,46 @@ def test_bad_clients_get_errors_and_change_nothing_in_the_mission(tmp_path: Path
 
 
 def test_a_taken_port_is_a_clear_error_with_exit_2(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], context: zmq.Context[zmq.Socket[bytes]]
 ) -> None:
-    context = zmq.Context()
     taken = context.socket(zmq.REP)
     port = taken.bind_to_random_port("tcp://127.0.0.1", min_port=30000, max_port=50000)
-    try:
-        mission = corridor_mission(tmp_path)
-        assert (
-            cli_main([str(mission), "--out", str(tmp_path / "out"), "--quiet", "--monitor", str(port)]) == 2
-        )
-        error = capsys.readouterr().err
-        assert f"port {port} is not free" in error and "--monitor 0" in error
-        assert "Traceback" not in error
-        taken_next = port - 1
-        assert (
-            cli_main([str(mission), "--out", str(tmp_path / "o2"), "--quiet", "--monitor", str(taken_next)])
-            == 2
-        )
-        assert f"port {port} is not free" in capsys.readouterr().err
-    finally:
-        context.destroy(linger=0)
+    mission = corridor_mission(tmp_path)
+    assert cli_main([str(mission), "--out", str(tmp_path / "out"), "--quiet", "--monitor", str(port)]) == 2
+    error = capsys.readouterr().err
+    assert f"port {port} is not free" in error and "--monitor 0" in error
+    assert "Traceback" not in error
+    taken_next = port - 1
+    assert (
+        cli_main([str(mission), "--out", str(tmp_path / "o2"), "--quiet", "--monitor", str(taken_next)]) == 2
+    )
+    assert f"port {port} is not free" in capsys.readouterr().err
 
 
-def test_port_zero_picks_two_free_ports(tmp_path: Path) -> None:
+def test_port_zero_picks_two_free_ports(tmp_path: Path, context: zmq.Context[zmq.Socket[bytes]]) -> None:
     mission = load_mission(corridor_mission(tmp_path))
     backend = create_backend(mission)
     monitor = Groot2Monitor(0, backend.clock, mission.config.observe, 0)
     try:
-        context = zmq.Context()
         probe = context.socket(zmq.REP)
         with pytest.raises(zmq.ZMQError):
             probe.bind(f"tcp://127.0.0.1:{monitor.port + 1}")
-        context.destroy(linger=0)
     finally:
         monitor.close()
 
 
-def test_any_request_is_the_heartbeat(tmp_path: Path) -> None:
+def test_any_request_is_the_heartbeat(tmp_path: Path, context: zmq.Context[zmq.Socket[bytes]]) -> None:
     mission = load_mission(corridor_mission(tmp_path))
     backend = create_backend(mission)
     config = dataclasses.replace(mission.config.observe, groot2_heartbeat_timeout_s=0.3)
     monitor = Groot2Monitor(0, backend.clock, config, 0)
     try:
         assert not monitor.client_connected
-        client = Client(monitor.port)
+        client = Client(context, monitor.port)
         reply = client.raw([struct.pack("<BBI", 2, ord("T"), 1)])
         assert reply == [b"error", b"the tree has not started yet"]
         assert monitor.client_connected
         time.sleep(0.5)
         assert not monitor.client_connected
-        client.close()
     finally:
         monitor.close()

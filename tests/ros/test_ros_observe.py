@@ -34,6 +34,7 @@ def test_the_ros_executive_is_monitored_and_logs_each_run(tmp_path: Path) -> Non
     mission = load_mission(MISSION)
     backend = RosBackend(mission)
     watchers = open_watchers(mission, backend.clock, monitor_port=0, live_port=0)
+    context = zmq.Context()  # destroyed however the test ends: left to the collector, it can hang
     try:
         (monitor,) = watchers.observers
         (live,) = watchers.sinks
@@ -46,7 +47,6 @@ def test_the_ros_executive_is_monitored_and_logs_each_run(tmp_path: Path) -> Non
         results: list[MissionResult] = []
         thread = threading.Thread(target=lambda: results.append(node.run(((4.0, 5.0),))), daemon=True)
         thread.start()
-        context = zmq.Context()
         client = context.socket(zmq.REQ)
         client.setsockopt(zmq.RCVTIMEO, 5000)
         client.connect(f"tcp://127.0.0.1:{monitor.port}")  # type: ignore[attr-defined]
@@ -60,13 +60,14 @@ def test_the_ros_executive_is_monitored_and_logs_each_run(tmp_path: Path) -> Non
         client.send_multipart([struct.pack("<BBI", 2, ord("S"), 2)])
         status = client.recv_multipart()[1]
         assert len(status) % 3 == 0 and status[2] in (1, 2, 3)  # the root (uid 1) has been ticked
-        context.destroy(linger=0)
+        client.close(linger=0)
         odometry = live_odometry(viewer)
         assert odometry.header.frame_id == "map"
         viewer.close()
         node.cancel()
         thread.join(timeout=30)
     finally:
+        context.destroy(linger=0)
         watchers.close()
         backend.close()
     assert results and results[0].reason.value == "CANCELED"
