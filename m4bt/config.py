@@ -406,10 +406,10 @@ class ControllerConfig(_Checked):
 class ElevationMapConfig(_Checked):
     """Robot-centric 2.5D elevation map (after Miki et al. 2022), see ``docs/perception-mapping.md``.
 
-    Frames: points arrive in the body frame (x forward, y left, z up, origin on the ground
-    under the robot); the pose is planar, so a point maps to the map frame by the yaw
-    rotation and the (x, y) translation, and its z is its height above the ground the robot
-    stands on.
+    Frames: points arrive in the level frame of the robot's pose (x forward, y left along the
+    yaw, z up along gravity from the map's zero; ``m4bt.hardware.interfaces.PointCloudFrame``);
+    the pose is planar, so a point maps to the map frame by the yaw rotation and the (x, y)
+    translation, and its z is its height in the map.
     """
 
     length_m: float = number(5.0, "m", gt=0)
@@ -430,7 +430,7 @@ class ElevationMapConfig(_Checked):
     variance_inflation_rate_hz: float = number(0.1, "Hz", gt=0, le=1000)
     """How often the time-based inflation sigma^2 += sigma_t^2 * dt is applied (scan stamps)."""
     min_height_m: float = number(-1.0, "m")
-    """Points lower than this (map z, relative to the ground under the robot) are dropped."""
+    """Points lower than this (m, relative to the ground under the robot) are dropped."""
     max_height_m: float = number(1.0, "m")
     """Points higher than this are dropped (ceilings and overhangs above the 2.5D map's reach)."""
     min_point_distance_m: float = number(0.1, "m", ge=0)
@@ -438,7 +438,7 @@ class ElevationMapConfig(_Checked):
     sigma_p^2 above zero)."""
     robot_ground_radius_m: float = number(0.0, "m", ge=0)
     """When > 0, each scan marks the cells within this distance of the robot's centre as ground
-    at the robot's own height (the body frame's z = 0, with ``robot_ground_variance_m2``): the
+    at the robot's own height (the frame's ``ground_z_m``, with ``robot_ground_variance_m2``): the
     robot stands there. The LiDAR sees that ground only steeply and sparsely, if at all, and a
     standing robot otherwise maps a noisy blind patch that the CNN reads as rough ground all
     round it (docs/perception-mapping.md). 0.3 m is about the footprint's half width (0.265 m),

@@ -18,16 +18,24 @@ from m4bt.types import Mode, Pose2D, Twist2D
 
 @dataclass(frozen=True)
 class PointCloudFrame:
-    """One LiDAR scan in the body frame, as FAST-LIO's ``/cloud_registered_body``.
+    """One LiDAR scan in the *level* frame of the robot's pose, what the elevation map fuses.
 
-    ``points`` is ``(N, 3) float32`` in metres; ``sensor_origin`` is the LiDAR's position
-    in the body frame (metres); ``pose`` is the body pose in the map frame at ``stamp_s``.
+    The level frame sits at the pose's x, y with its yaw, its z up along gravity from the map's
+    zero: FAST-LIO's ``/cloud_registered_body`` turned by the body's roll and pitch and lifted by
+    its height (:meth:`m4bt.ros.mount.LidarMount.level_scan` on the robot, the simulator's own
+    levelling in-process), so that the heights stay right when the body tilts on rough ground.
+
+    ``points`` is ``(N, 3) float32`` in metres; ``sensor_origin`` is the LiDAR's position in
+    the level frame (metres); ``pose`` is the body pose in the map frame at ``stamp_s``;
+    ``ground_z_m`` is the height (m, level frame) of the ground under the robot, where the body
+    origin lies.
     """
 
     points: npt.NDArray[np.float32]
     sensor_origin: tuple[float, float, float]
     pose: Pose2D
     stamp_s: float
+    ground_z_m: float = 0.0
 
 
 class Robot(Protocol):

@@ -2,11 +2,14 @@
 
 Frames and geometry
 -------------------
-Points arrive in the body frame (x forward, y left, z up; origin on the ground under the
-robot), with the sensor origin in the same frame. The pose is planar (map frame), so a
-point maps to the map frame by ``x_map = x + cos(yaw) px - sin(yaw) py``,
-``y_map = y + sin(yaw) px + cos(yaw) py`` and ``z_map = pz``: heights are relative to the
-ground the robot stands on.
+Points arrive in the *level* frame of the robot's pose (:class:`~m4bt.hardware.interfaces.PointCloudFrame`:
+at the pose's x, y and yaw, z up along gravity from the map's zero, so already turned by the
+body's roll and pitch), with the sensor origin in the same frame. The pose is planar (map
+frame), so a point maps to the map frame by ``x_map = x + cos(yaw) px - sin(yaw) py``,
+``y_map = y + sin(yaw) px + cos(yaw) py`` and ``z_map = pz``. The height band and the ground
+under the robot are taken from the frame's ``ground_z_m``. [!] Points in the tilted body frame
+instead put the floor 5-10 cm too low 2 m away at a pitch of 1.5-3 degrees (a wheel on a
+plank), which the network reads as a drop: phantom obstacles across free corridors.
 
 The map is a square of ``n`` x ``n`` cells on a world-fixed lattice (cell edges at whole
 multiples of the resolution), row = y and column = x from the lower-left corner, like
@@ -160,7 +163,7 @@ class ElevationMap:
     # ----------------------------------------------------------------- layers and geometry
     @property
     def elevation(self) -> torch.Tensor:
-        """Height above the ground under the robot (m), (H, W), NaN unknown."""
+        """Height (m) in the level frame, from the map's zero, (H, W), NaN unknown."""
         return self._layers[0]
 
     @property
@@ -271,9 +274,11 @@ class ElevationMap:
         sensor_origin: tuple[float, float, float],
         pose: Pose2D,
         stamp_s: float,
+        ground_z_m: float = 0.0,
     ) -> ScanStats:
-        """Fuse one scan: ``points`` (N, 3) body frame (m), the sensor origin in the body frame,
-        the body pose in the map frame, the scan stamp (s). Returns what happened to it.
+        """Fuse one scan: ``points`` (N, 3) in the pose's level frame (m), the sensor origin in
+        that frame, the body pose in the map frame, the scan stamp (s) and the height of the
+        ground under the robot in the level frame (m). Returns what happened to it.
 
         Raises ``ValueError`` only for an array that is not (N, 3); bad values are counted.
         """
@@ -285,7 +290,9 @@ class ElevationMap:
             return self._count(
                 ScanStats(scans=1, rejected_stamp=1, received=received, dropped_rejected_scan=received)
             )
-        if not (pose.is_finite() and all(math.isfinite(v) for v in sensor_origin)):
+        if not (
+            pose.is_finite() and all(math.isfinite(v) for v in sensor_origin) and math.isfinite(ground_z_m)
+        ):
             return self._count(
                 ScanStats(scans=1, rejected_pose=1, received=received, dropped_rejected_scan=received)
             )
@@ -304,11 +311,11 @@ class ElevationMap:
         if self.config.voxel_size_m > 0.0:
             points, dropped_nonfinite, dropped_voxel = _voxel_filter(points, self.config.voxel_size_m)
         if self.fusion_backend == "numba":
-            counts = self._fuse_numba(points, origin, pose, stamp_s)
+            counts = self._fuse_numba(points, origin, pose, stamp_s, ground_z_m)
         else:
-            counts = self._fuse_torch(points, origin, pose, stamp_s)
+            counts = self._fuse_torch(points, origin, pose, stamp_s, ground_z_m)
         nonfinite, too_close, out_of_map, height_band, outliers, fused, cells = counts
-        self._mark_robot_ground(pose, stamp_s)
+        self._mark_robot_ground(pose, stamp_s, ground_z_m)
         return self._count(
             ScanStats(
                 scans=1,
@@ -327,9 +334,9 @@ class ElevationMap:
             )
         )
 
-    def _mark_robot_ground(self, pose: Pose2D, stamp_s: float) -> None:
+    def _mark_robot_ground(self, pose: Pose2D, stamp_s: float, ground_z_m: float) -> None:
         """Set the cells within ``robot_ground_radius_m`` of the robot to the ground it stands on
-        (height 0 in the body frame, variance ``robot_ground_variance_m2``)."""
+        (height ``ground_z_m``, variance ``robot_ground_variance_m2``)."""
         radius_m = self.config.robot_ground_radius_m
         if radius_m <= 0.0:
             return
@@ -345,7 +352,7 @@ class ElevationMap:
         under = np.hypot(centre_x[None, :] - pose.x, centre_y[:, None] - pose.y) <= radius_m
         under_t = torch.from_numpy(under).to(self.device)
         window = self._layers[:, r0:r1, c0:c1]
-        window[0][under_t] = 0.0
+        window[0][under_t] = ground_z_m
         window[1][under_t] = self.config.robot_ground_variance_m2
         self._last_update[r0:r1, c0:c1][under_t] = stamp_s
         self._changed[r0:r1, c0:c1][under_t] = True
@@ -406,6 +413,7 @@ class ElevationMap:
         origin: tuple[float, float, float],
         pose: Pose2D,
         stamp_s: float,
+        ground_z_m: float,
     ) -> tuple[int, ...]:
         cos_yaw, sin_yaw, offset_x, offset_y = self._map_frame(pose)
         config = self.config
@@ -423,8 +431,8 @@ class ElevationMap:
             self.cells,
             config.sensor_noise_factor,
             config.min_point_distance_m,
-            config.min_height_m,
-            config.max_height_m,
+            ground_z_m + config.min_height_m,
+            ground_z_m + config.max_height_m,
             config.mahalanobis_threshold,
             config.outlier_variance_m2,
             stamp_s,
@@ -445,6 +453,7 @@ class ElevationMap:
         origin: tuple[float, float, float],
         pose: Pose2D,
         stamp_s: float,
+        ground_z_m: float,
     ) -> tuple[int, ...]:
         config = self.config
         n = self.cells
@@ -461,7 +470,8 @@ class ElevationMap:
         col = torch.floor(x / self.resolution_m)
         row = torch.floor(y / self.resolution_m)
         outside = ~near & ((col < 0) | (col >= n) | (row < 0) | (row >= n))
-        out_of_band = ~near & ~outside & ((z < config.min_height_m) | (z > config.max_height_m))
+        low, high = ground_z_m + config.min_height_m, ground_z_m + config.max_height_m
+        out_of_band = ~near & ~outside & ((z < low) | (z > high))
         keep = ~(near | outside | out_of_band)
         cell = (row[keep] * n + col[keep]).long()
         z = z[keep]

@@ -88,7 +88,9 @@ class PerceptionPipeline:
             self.scans_off_ground += 1
             return
         start_s = self._timer.now()
-        stats = self.elevation_map.update(frame.points, frame.sensor_origin, frame.pose, frame.stamp_s)
+        stats = self.elevation_map.update(
+            frame.points, frame.sensor_origin, frame.pose, frame.stamp_s, frame.ground_z_m
+        )
         self.last_scan_stats = stats
         self._synchronise()
         fused_s = inferred_s = costed_s = self._timer.now()

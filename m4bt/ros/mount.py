@@ -151,11 +151,15 @@ class LidarMount:
         level: npt.NDArray[np.float32] = points @ rotation.T + offset.astype(np.float32)
         return level, (float(offset[0]), float(offset[1]), float(offset[2]))
 
-    def sensor_pose(self, base: Pose2D, height_m: float = 0.0) -> SensorPose:
-        """The FAST-LIO sensor pose in ``camera_init`` of a level ``base_link`` pose, ``height_m`` up."""
-        planar = _planar(base.yaw, base.x, base.y)
-        planar[2, 3] = height_m
-        lio = self._inverse @ planar @ self._transform
+    def sensor_pose(
+        self, base: Pose2D, height_m: float = 0.0, roll_rad: float = 0.0, pitch_rad: float = 0.0
+    ) -> SensorPose:
+        """The FAST-LIO sensor pose in ``camera_init`` of a ``base_link`` pose ``height_m`` up, tilted
+        by ``roll_rad`` and ``pitch_rad`` (REP-103 fixed axes: Rz(yaw) Ry(pitch) Rx(roll))."""
+        from m4bt.sim.lidar import rotation_matrix  # the simulator node's direction only
+
+        base_pose = _homogeneous(rotation_matrix(roll_rad, pitch_rad, base.yaw), (base.x, base.y, height_m))
+        lio = self._inverse @ base_pose @ self._transform
         position = (float(lio[0, 3]), float(lio[1, 3]), float(lio[2, 3]))
         return SensorPose(position, matrix_to_quaternion(lio[:3, :3]))
 

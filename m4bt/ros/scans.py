@@ -88,7 +88,8 @@ class LioScans:
         if nearest is not None:
             pose_stamp_s, pose = self._poses[nearest]
             level, origin = self._mount.level_scan(points, self._transforms[pose_stamp_s])
-            self._frame = PointCloudFrame(level, origin, pose, stamp_s)
+            ground_z_m = float(self._transforms[pose_stamp_s][2, 3])  # base_link lies on the ground
+            self._frame = PointCloudFrame(level, origin, pose, stamp_s, ground_z_m)
             self.scans_paired += 1
         elif self.pose_stamp_s > stamp_s:
             self.drops.drop(DropReason.NO_POSE_FOR_CLOUD, f"no LIO pose near the scan at {stamp_s:.3f} s")

@@ -118,8 +118,9 @@ class SimNode:
         self._commands.poll()
         self._publish_wheels()
         self._publish_lio()
-        frame = self._robot.point_cloud()
-        if frame is not None:
+        scan = self._robot.body_point_cloud()
+        if scan is not None:
+            frame, _ = scan
             points = self._mount.points_to_sensor(frame.points)
             self._cloud_publisher.publish(
                 xyz_to_pointcloud2(points, SENSOR_FRAME, self._stamp(frame.stamp_s))
@@ -150,7 +151,8 @@ class SimNode:
         if lio is None or lio.stamp_s == self._last_lio_s:
             return
         self._last_lio_s = lio.stamp_s
-        sensor = self._mount.sensor_pose(lio.pose, self._robot.truth_z_m())
+        attitude = self._robot.truth_attitude()
+        sensor = self._mount.sensor_pose(lio.pose, attitude.z_m, attitude.roll_rad, attitude.pitch_rad)
         msg = Odometry()
         msg.header.frame_id = LIO_FRAME
         msg.header.stamp = self._stamp(lio.stamp_s)

@@ -23,12 +23,14 @@ blind patch below and ahead of the sensor.
 
 Points come out as ``(N, 3) float32`` in the body frame, as FAST-LIO's
 ``/cloud_registered_body``, wrapped with the sensor origin, pose and stamp in a
-:class:`m4bt.hardware.interfaces.PointCloudFrame`.
+:class:`m4bt.hardware.interfaces.PointCloudFrame`; :func:`level_frame` turns them into the level
+frame that perception fuses, as the robot's side does with FAST-LIO's pose.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -41,6 +43,31 @@ from m4bt.types import Pose2D
 
 _PLASTIC_NUMBER = 1.324717957244746
 """The root of x^3 = x + 1; its powers give the R2 low-discrepancy sequence (Roberts 2018)."""
+
+
+@dataclass(frozen=True)
+class BodyAttitude:
+    """The body's tilt and height: roll and pitch (rad, REP-103 fixed axes) and the height of the
+    body origin, on the ground under the robot (m, from the map's zero)."""
+
+    roll_rad: float
+    pitch_rad: float
+    z_m: float
+
+
+def level_frame(frame: PointCloudFrame, attitude: BodyAttitude) -> PointCloudFrame:
+    """A body-frame scan in the level frame of its pose: turned by the roll and pitch, lifted by the
+    height, so that z is along gravity from the map's zero (``PointCloudFrame``)."""
+    rotation = rotation_matrix(attitude.roll_rad, attitude.pitch_rad, 0.0)
+    lift = np.array([0.0, 0.0, attitude.z_m])
+    points = frame.points.astype(np.float64) @ rotation.T + lift
+    origin = rotation @ np.asarray(frame.sensor_origin, dtype=np.float64) + lift
+    return replace(
+        frame,
+        points=points.astype(np.float32),
+        sensor_origin=(float(origin[0]), float(origin[1]), float(origin[2])),
+        ground_z_m=attitude.z_m,
+    )
 
 
 def rotation_matrix(roll_rad: float, pitch_rad: float, yaw_rad: float) -> npt.NDArray[np.float64]:

@@ -47,7 +47,7 @@ from m4bt.hardware.estimation import StateEstimate, StateEstimator
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.hardware.kinematics import DriveLogic, OdometryEstimate, WheelOdometry, wrap_angle
 from m4bt.planning.energy import drive_energy_per_m
-from m4bt.sim.lidar import Mid360
+from m4bt.sim.lidar import BodyAttitude, Mid360, level_frame
 from m4bt.sim.localization import LioPose, SimulatedEncoders, SimulatedLio
 from m4bt.sim.terrain import Material
 from m4bt.sim.world import World
@@ -374,11 +374,24 @@ class SimRobot:
         return self._estimator.estimate(self._clock.now())
 
     def point_cloud(self) -> PointCloudFrame | None:
-        """The newest scan not yet returned, ray-cast now against the world; None when there is none.
+        """The newest scan not yet returned, ray-cast now against the world, in the level frame of
+        its pose (as the robot's ``LioScans`` gives it); None when there is none.
 
-        The points are in the body frame from the true pose; the frame's ``pose`` is the LIO pose
-        of the same instant, as FAST-LIO pairs ``/cloud_registered_body`` with its ``/Odometry``.
+        The frame's ``pose`` is the LIO pose of the same instant, as FAST-LIO pairs
+        ``/cloud_registered_body`` with its ``/Odometry``; the levelling uses the body's true roll,
+        pitch and height (FAST-LIO's attitude and height, which gravity and the IMU keep true to
+        well under a degree and a centimetre over a mission, are not drifted by ``SimulatedLio``).
         """
+        scan = self.body_point_cloud()
+        if scan is None:
+            return None
+        frame, attitude = scan
+        return level_frame(frame, attitude)
+
+    def body_point_cloud(self) -> tuple[PointCloudFrame, BodyAttitude] | None:
+        """The newest scan not yet returned in the *body* frame (FAST-LIO's ``/cloud_registered_body``)
+        with the body's attitude at its instant; None when there is none (the ROS simulator node
+        publishes these, and the robot's side levels them)."""
         if self._pending_scan is None:
             return None
         stamp_s, truth, z, roll, pitch, reported = self._pending_scan
@@ -386,7 +399,11 @@ class SimRobot:
         frame = self._lidar.scan(
             self.world.terrain, truth, stamp_s, base_z_m=z, roll_rad=roll, pitch_rad=pitch
         )
-        return replace(frame, pose=reported)
+        return replace(frame, pose=reported), BodyAttitude(roll, pitch, z)
+
+    def truth_attitude(self) -> BodyAttitude:
+        """Ground-truth roll, pitch (rad, REP-103) and height (m) of the body now."""
+        return BodyAttitude(self._roll, self._pitch, self._z)
 
     def send_velocity(self, twist: Twist2D) -> None:
         """Command a ground velocity, stamped now; refused (and counted) outside ground mode."""

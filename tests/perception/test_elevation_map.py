@@ -265,6 +265,22 @@ def test_robot_ground_marks_the_cells_under_the_robot(backend: str) -> None:
     assert int(plain.valid.sum()) == 0
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_the_ground_under_the_robot_and_the_height_band_follow_its_height(backend: str) -> None:
+    """On top of a 0.3 m ramp the level frame's heights are the map's: the robot's ground is 0.3 m
+    (not a pit at 0 round it), and the band is counted from there."""
+    elevation_map = make_map(backend, robot_ground_radius_m=0.3, min_height_m=-0.5, max_height_m=0.5)
+    pose = Pose2D(0.0, 0.0, 0.0)
+    cloud = np.array([[1.0, 0.0, 0.3], [1.2, 0.0, 0.75], [1.4, 0.0, -0.1], [1.6, 0.0, -0.3]], np.float32)
+    stats = elevation_map.update(cloud, SENSOR, pose, 1.0, ground_z_m=0.3)
+    assert (stats.fused, stats.dropped_height_band) == (3, 1)  # -0.3 m is 0.6 m below the robot
+    row, col = elevation_map.world_to_cell(pose.x, pose.y)
+    assert float(elevation_map.elevation[row, col]) == pytest.approx(0.3)
+    assert_accounted(stats)
+    rejected = elevation_map.update(cloud, SENSOR, pose, 2.0, ground_z_m=math.nan)
+    assert rejected.rejected_pose == 1
+
+
 def test_robot_ground_removes_the_rough_patch_a_standing_robot_maps_round_itself() -> None:
     """Standing still, the tilted MID-360 sees the floor near the robot only steeply, sparsely and
     noisily: the CNN reads rough ground all round the robot, and the local controller would not

@@ -24,15 +24,15 @@ from m4bt.ros import topics
 from m4bt.ros.backend import RosBackend, RosRobot, path_message
 from m4bt.ros.clock import RosClock
 from m4bt.ros.conversions import Odometry2D, odometry_from_2d, pose2d_to_pose_stamped, xyz_to_pointcloud2
-from m4bt.ros.drops import DropReason
+from m4bt.ros.drops import DropCounter, DropReason
 from m4bt.ros.executive_node import ExecutiveNode
 from m4bt.ros.mount import LidarMount, SensorPose, lidar_mount
 from m4bt.ros.qos import state_qos
 from m4bt.ros.robot_commands import RobotCommandClient, RobotCommandServer
 from m4bt.ros.runtime import RosRuntime
-from m4bt.ros.scans import nearest_index
+from m4bt.ros.scans import LioScans, nearest_index
 from m4bt.sim.robot import SimRobot
-from m4bt.sim.world import load_world
+from m4bt.sim.world import load_world, world_from_yaml
 from m4bt.types import Mode, Pose2D, Twist2D
 
 WaitFor = Callable[[Callable[[], bool], float, str | Callable[[], str]], None]
@@ -73,6 +73,60 @@ def test_a_scan_in_the_level_frame_keeps_map_heights_when_the_body_is_in_the_air
     c, s = math.cos(base.yaw), math.sin(base.yaw)
     expected_xy = (floor_map[:, :2] - (base.x, base.y)) @ np.array([[c, -s], [s, c]])
     np.testing.assert_allclose(level[:, :2], expected_xy, atol=1e-5)
+
+
+def test_a_tilted_robot_s_scan_is_the_same_frame_in_process_and_through_fastlio_messages() -> None:
+    """One stack: the simulator's in-process frame (levelled with the body's attitude) equals what
+    the robot's side makes of the ROS simulator node's messages (the body-frame scan in the sensor
+    frame, the LIO pose with its roll, pitch and height)."""
+    config = M4Config()
+    mount = lidar_mount(config)
+    world = world_from_yaml(
+        {
+            "size_m": [6.0, 4.0],
+            "start": {"x": 2.0, "y": 2.0, "yaw_rad": 0.4},
+            "features": [  # a board under the left wheels: the body rolls and stands higher
+                {
+                    "type": "plank",
+                    "x": 2.0,
+                    "y": 2.25,
+                    "yaw_rad": 0.4,
+                    "length_m": 2.0,
+                    "width_m": 0.3,
+                    "thickness_m": 0.06,
+                }
+            ],
+        },
+        "tilted",
+        config,
+    )
+    scans = []
+    for _ in range(2):
+        robot = SimRobot(world, ManualClock(), config)
+        robot.step(0.2)
+        scans.append(robot)
+    in_process = scans[0].point_cloud()
+    body = scans[1].body_point_cloud()
+    assert in_process is not None and body is not None
+    frame, attitude = body
+    assert abs(attitude.roll_rad) > 0.02 and attitude.z_m > 0.01
+    sensor = mount.sensor_pose(frame.pose, attitude.z_m, attitude.roll_rad, attitude.pitch_rad)
+    lio = LioScans(mount, config.ros, DropCounter("test", ManualClock(), 1.0))
+    msg = Odometry()
+    msg.header.stamp = _stamp(frame.stamp_s)
+    position, orientation = msg.pose.pose.position, msg.pose.pose.orientation
+    position.x, position.y, position.z = sensor.position
+    orientation.x, orientation.y, orientation.z, orientation.w = sensor.orientation
+    lio.add_lio(msg)
+    lio.add_cloud(xyz_to_pointcloud2(mount.points_to_sensor(frame.points), "body", _stamp(frame.stamp_s)))
+    over_ros = lio.take()
+    assert over_ros is not None
+    np.testing.assert_allclose(over_ros.points, in_process.points, atol=2e-4)
+    assert over_ros.sensor_origin == pytest.approx(in_process.sensor_origin, abs=1e-5)
+    assert over_ros.ground_z_m == pytest.approx(in_process.ground_z_m, abs=1e-6)
+    assert (over_ros.pose.x, over_ros.pose.y, over_ros.pose.yaw) == pytest.approx(
+        (in_process.pose.x, in_process.pose.y, in_process.pose.yaw), abs=1e-6
+    )
 
 
 def test_a_mount_that_is_not_a_rotation_is_refused() -> None:

@@ -8,7 +8,7 @@ import pytest
 
 from m4bt.config import RobotConfig, SimConfig
 from m4bt.hardware.interfaces import PointCloudFrame
-from m4bt.sim.lidar import Mid360, cast_rays, mount_rotation
+from m4bt.sim.lidar import BodyAttitude, Mid360, cast_rays, level_frame, mount_rotation
 from m4bt.sim.terrain import Box, Terrain
 from m4bt.types import Pose2D
 
@@ -96,3 +96,22 @@ def test_a_tilted_body_sees_the_floor_tilted_and_a_box_at_its_height() -> None:
     ahead = pitched.points[(pitched.points[:, 0] > 1.0) & (np.abs(pitched.points[:, 1]) < 0.5)]
     slope = np.polyfit(ahead[:, 0], ahead[:, 2], 1)[0]
     assert slope == pytest.approx(math.tan(0.1), abs=0.01)
+
+
+def test_a_levelled_scan_of_a_tilted_body_maps_the_floor_flat() -> None:
+    """Perception fuses the level frame: the body frame of a tilted robot puts the floor 2 m away
+    ~10 cm too low, which the network reads as a drop (phantom obstacles across free corridors)."""
+    terrain = Terrain.flat(12.0, 12.0, 0.02)
+    attitude = BodyAttitude(roll_rad=0.02, pitch_rad=-0.05, z_m=0.015)  # a wheel on a plank
+    body = Mid360(CONFIG, ROBOT, seed=4).scan(
+        terrain, Pose2D(0.0, 0.0, 0.0), 0.0, base_z_m=0.015, roll_rad=0.02, pitch_rad=-0.05
+    )
+    level = level_frame(body, attitude)
+    far = np.hypot(body.points[:, 0], body.points[:, 1]) > 2.0
+    assert np.median(body.points[far & (body.points[:, 0] > 0), 2]) < -0.08
+    assert abs(float(np.median(level.points[far, 2]))) < 0.005
+    assert level.ground_z_m == 0.015 and level.stamp_s == body.stamp_s and level.pose == body.pose
+    mount_z = ROBOT.lidar_mount_xyz_m[2]
+    assert level.sensor_origin[2] == pytest.approx(
+        0.015 + mount_z * math.cos(0.02) * math.cos(0.05), abs=1e-6
+    )
