@@ -203,6 +203,12 @@ class RecoveryConfig(_Checked):
     backup_speed_mps: float = number(0.1, "m/s", gt=0)
     motion_timeout_s: float = number(8.0, "s", gt=0)
     """A recovery move that has not finished in this time (s) ends (the robot is stopped)."""
+    observe_wait_s: float = number(1.0, "s", ge=0)
+    """A recovery move that is not safe at its start waits, standing, up to this long (s) for the
+    ground round the robot to be seen again, then fails: unseen ground counts as an obstacle to
+    these moves, and after ClearCostmapAroundRobot every cell within ``clear_radius_m`` is unseen
+    until the next costmap updates (every scan by default, every 0.45 s in the simulated missions'
+    ``perception.traversability_period_s``: two of them in 1 s)."""
     turn_rate_rad_s: float = number(0.6, "rad/s", gt=0)
     """Yaw rate (rad/s) of the turn on the spot towards the goal."""
     face_goal_tolerance_rad: float = number(0.2, "rad", gt=0, le=math.pi)

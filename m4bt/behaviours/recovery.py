@@ -123,7 +123,10 @@ class ClearCostmapAroundRobot(Leaf):
 
 class _RecoveryMove(Leaf):
     """A move on the spot or straight back, commanded every tick until it is done; the robot is
-    stopped whenever the leaf stops. FAILURE when no part of the move is safe or it times out."""
+    stopped whenever the leaf stops. A move that is not safe at the start is tried again each tick,
+    the robot standing, for ``recovery.observe_wait_s`` (ground forgotten by ClearCostmapAroundRobot
+    is unseen, which the footprint check refuses, until the next scans map it again). FAILURE when
+    no part of the move is safe by then, or when it times out."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -153,10 +156,12 @@ class _RecoveryMove(Leaf):
             return Status.RUNNING
         self.write("recovery", RecoveryState(self.now(), 0))
         if not self._planned:
+            if not self.plan(odometry.pose):
+                send_command(self, ZERO_TWIST)
+                waited_s = self.now() - self._started_s
+                return Status.FAILURE if waited_s >= self.config.recovery.observe_wait_s else Status.RUNNING
             self._planned = True
             self._start = odometry.pose
-            if not self.plan(odometry.pose):
-                return Status.FAILURE
         twist = self.command(odometry.pose)
         if twist is None:
             send_command(self, ZERO_TWIST)

@@ -246,14 +246,21 @@ class LocalController:
 
     def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:
         """Whether the footprint can move ``forward_m`` straight (negative: reverse) and then turn
-        ``turn_rad`` on the spot from ``pose`` without holding more obstacle cells than it does
-        now, checked every 2 cm and 0.05 rad (for the recovery moves of the tree)."""
+        ``turn_rad`` on the spot from ``pose`` without holding more obstacle or unseen cells than
+        it does now, checked every 2 cm and 0.05 rad (for the recovery moves of the tree).
+
+        Unseen cells count as obstacles here, as Nav2's collision checker counts NO_INFORMATION
+        with ``track_unknown_space``: a recovery move has no path to follow, so it goes only over
+        ground the map has seen. [!] Counted as free, a BackUp planned in the tick after
+        ClearCostmapAroundRobot forgot the map round the robot reversed blind into a box (generated
+        world 11 of the missions bench, two lethal contacts)."""
         if not (pose.is_finite() and math.isfinite(forward_m) and math.isfinite(turn_rad)):
             return False
         reach_m = abs(forward_m) + self.footprint.circumscribed_radius_m + 0.2
-        obstacles = _LocalWindow(
+        window = _LocalWindow(
             grid, pose, reach_m, self._table, self.label_radius_m, self._config.obstacle_band_cost
-        ).obstacles_xy
+        )
+        obstacles = np.vstack([window.obstacles_xy, window.unseen_xy()])
         steps = np.linspace(0.0, forward_m, max(2, math.ceil(abs(forward_m) / 0.02) + 1))
         turns = np.linspace(0.0, turn_rad, max(2, math.ceil(abs(turn_rad) / 0.05) + 1))
         x = np.concatenate([pose.x + steps * math.cos(pose.yaw), np.full(len(turns), pose.x)])
@@ -503,28 +510,38 @@ class _LocalWindow:
         if grid.detail is None:
             window, self.row0, self.col0 = coarse, row0, col0
             self.cost = table[window]
-            estimate = obstacle_mask(self.cost < 0, grid.resolution_m, label_radius, window == UNKNOWN_CODE)
+            self._unseen = window == UNKNOWN_CODE
+            estimate = obstacle_mask(self.cost < 0, grid.resolution_m, label_radius, self._unseen)
         else:
             # The labels' radius more, so that the erosion near the window's edge sees beyond it.
             window, self.row0, self.col0 = _window(grid.detail, pose, half_m + label_radius)
             self.cost = table[window]
             band = (window >= band_cost) & (window <= COST_MAX)
-            unknown = window == UNKNOWN_CODE
-            estimate = obstacle_mask(self.cost < 0, grid.detail.resolution_m, label_radius, unknown, band)
+            self._unseen = window == UNKNOWN_CODE
+            estimate = obstacle_mask(
+                self.cost < 0, grid.detail.resolution_m, label_radius, self._unseen, band
+            )
             # A footprint that reaches an obstacle's inside crosses its outline first.
             estimate &= ~ndimage.binary_erosion(estimate, border_value=1)
-        rows_o, cols_o = np.nonzero(estimate)
-        res = self._grid.resolution_m
-        self.obstacles_xy = np.stack(
-            [
-                self._grid.origin_x_m + (cols_o + self.col0 + 0.5) * res,
-                self._grid.origin_y_m + (rows_o + self.row0 + 0.5) * res,
-            ],
-            axis=1,
-        )
+        self.obstacles_xy = self._centres(estimate)
         """(K, 2) world x, y (m) of the obstacle estimate's cells in the window (of its outline
         only, on the detail); on the detail its core is eroded from the cells at or above
         ``band_cost``, the labels' edge (see ``obstacle_mask``)."""
+
+    def unseen_xy(self) -> npt.NDArray[np.float64]:
+        """(K, 2) world x, y (m) of the window's unseen cells (beyond the grid included)."""
+        return self._centres(self._unseen)
+
+    def _centres(self, cells: npt.NDArray[np.bool_]) -> npt.NDArray[np.float64]:
+        rows, cols = np.nonzero(cells)
+        res = self._grid.resolution_m
+        return np.stack(
+            [
+                self._grid.origin_x_m + (cols + self.col0 + 0.5) * res,
+                self._grid.origin_y_m + (rows + self.row0 + 0.5) * res,
+            ],
+            axis=1,
+        )
 
     def cost_at(self, x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Cost (0..100) at world points; an impassable cell reads 100 (the centre may stand on the

@@ -113,7 +113,17 @@ def test_back_up_shortens_to_what_the_footprint_allows_or_fails(rig: Rig) -> Non
     assert tick(leaf) == Status.SUCCESS
     rig.controller.safe_up_to_m = 0.0
     blocked = BackUp("Blocked", context=rig.context)
-    assert tick(blocked) == Status.FAILURE
+    assert tick(blocked) == Status.RUNNING  # stands, in case the ground behind is yet to be seen
+    assert rig.robot.commands[-1] == Twist2D(0.0, 0.0)
+    rig.clock.advance(rig.config.recovery.observe_wait_s / 2)
+    assert tick(blocked) == Status.RUNNING
+    rig.controller.safe_up_to_m = 0.3  # seen at last: the move starts from where the robot stands
+    assert tick(blocked) == Status.RUNNING and rig.robot.commands[-1].v_mps < 0
+    still_blocked = BackUp("StillBlocked", context=rig.context)
+    rig.controller.safe_up_to_m = 0.0
+    assert tick(still_blocked) == Status.RUNNING
+    rig.clock.advance(rig.config.recovery.observe_wait_s)
+    assert tick(still_blocked) == Status.FAILURE and rig.robot.commands[-1] == Twist2D(0.0, 0.0)
 
 
 def test_back_up_times_out_and_stops(rig: Rig) -> None:

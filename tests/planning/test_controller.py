@@ -380,3 +380,21 @@ def test_drives_through_a_gap_that_the_coarse_estimate_closes() -> None:
     bare = Footprint.from_config(M4Config())
     bare = dataclasses.replace(bare, padding_m=0.0)
     assert footprint_hits(bare, trajectory[:, 0], trajectory[:, 1], trajectory[:, 2], wall).max() == 0
+
+
+def test_a_recovery_move_goes_only_over_ground_the_map_has_seen() -> None:
+    """After ClearCostmapAroundRobot the ground round the robot is unseen: a back-up planned on
+    that map would reverse blind (into a box, in generated world 11 of the missions bench)."""
+    controller = LocalController(CONTROLLER, DRIVE)
+    pose = Pose2D(0.0, 0.0, 0.0)
+    data = np.zeros((100, 100), dtype=np.int8)
+    data[40:60, 40:47] = -1  # behind the robot (x -1.0 .. -0.3 m): cleared, not seen again yet
+    grid = CostGrid(data, 0.1, -5.0, -5.0)
+    assert not controller.motion_is_safe(pose, grid, -0.3, 0.0)
+    assert controller.motion_is_safe(pose, grid, 0.3, 0.0)  # ahead was seen: free
+    assert controller.motion_is_safe(pose, open_floor(), -0.3, 0.0)
+    # The footprint's corners sweep the unseen cells in a turn on the spot (0.37 m reach).
+    data[40:60, 40:47] = 0
+    data[40:60, 43:47] = -1
+    assert not controller.motion_is_safe(pose, CostGrid(data, 0.1, -5.0, -5.0), 0.0, math.pi / 2)
+    assert controller.motion_is_safe(pose, CostGrid(data, 0.1, -5.0, -5.0), 0.2, 0.0)
