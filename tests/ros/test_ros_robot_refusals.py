@@ -39,10 +39,18 @@ def test_a_flight_on_the_ground_is_refused_with_its_reason(
         client = RobotCommandClient(ros.node, config)
         publisher_ready = lambda: ros.node.count_subscribers(topics.ROBOT_COMMAND) > 0  # noqa: E731
         wait_for(publisher_ready, 60.0, lambda: f"the sim's command subscription\n{sim.output()}")
+        # The feedback is volatile: this test's own subscription must have found the sim's
+        # publisher before the request, or the answer can reach the client's and not this one.
+        feedback_ready = lambda: ros.node.count_publishers(topics.ROBOT_FEEDBACK) > 0  # noqa: E731
+        wait_for(feedback_ready, 60.0, lambda: f"the sim's feedback publisher\n{sim.output()}")
         with caplog.at_level(logging.WARNING, logger="m4bt.ros.robot_commands"):
             future = client.fly_to(2.0, 2.0)  # the robot is on the ground: a flight is refused
             wait_for(future.done, 30.0, lambda: f"the sim's feedback\n{sim.output()}")
         assert future.result() is False
-        with lock:
-            assert feedback and feedback[-1]["error"] == "flight_outside_aerial_mode", feedback
+
+        def refused() -> bool:
+            with lock:
+                return bool(feedback) and feedback[-1]["error"] == "flight_outside_aerial_mode"
+
+        wait_for(refused, 10.0, lambda: f"the refusal in this test's feedback: {feedback}")
         assert "failed: flight_outside_aerial_mode" in caplog.text
