@@ -310,10 +310,11 @@ class ElevationMap:
         dropped_nonfinite = dropped_voxel = 0
         if self.config.voxel_size_m > 0.0:
             points, dropped_nonfinite, dropped_voxel = _voxel_filter(points, self.config.voxel_size_m)
+        band_m = (ground_z_m + self.config.min_height_m, ground_z_m + self.config.max_height_m)
         if self.fusion_backend == "numba":
-            counts = self._fuse_numba(points, origin, pose, stamp_s, ground_z_m)
+            counts = self._fuse_numba(points, origin, pose, stamp_s, band_m)
         else:
-            counts = self._fuse_torch(points, origin, pose, stamp_s, ground_z_m)
+            counts = self._fuse_torch(points, origin, pose, stamp_s, band_m)
         nonfinite, too_close, out_of_map, height_band, outliers, fused, cells = counts
         self._mark_robot_ground(pose, stamp_s, ground_z_m)
         return self._count(
@@ -413,7 +414,7 @@ class ElevationMap:
         origin: tuple[float, float, float],
         pose: Pose2D,
         stamp_s: float,
-        ground_z_m: float,
+        band_m: tuple[float, float],
     ) -> tuple[int, ...]:
         cos_yaw, sin_yaw, offset_x, offset_y = self._map_frame(pose)
         config = self.config
@@ -431,8 +432,8 @@ class ElevationMap:
             self.cells,
             config.sensor_noise_factor,
             config.min_point_distance_m,
-            ground_z_m + config.min_height_m,
-            ground_z_m + config.max_height_m,
+            band_m[0],
+            band_m[1],
             config.mahalanobis_threshold,
             config.outlier_variance_m2,
             stamp_s,
@@ -453,7 +454,7 @@ class ElevationMap:
         origin: tuple[float, float, float],
         pose: Pose2D,
         stamp_s: float,
-        ground_z_m: float,
+        band_m: tuple[float, float],
     ) -> tuple[int, ...]:
         config = self.config
         n = self.cells
@@ -470,8 +471,7 @@ class ElevationMap:
         col = torch.floor(x / self.resolution_m)
         row = torch.floor(y / self.resolution_m)
         outside = ~near & ((col < 0) | (col >= n) | (row < 0) | (row >= n))
-        low, high = ground_z_m + config.min_height_m, ground_z_m + config.max_height_m
-        out_of_band = ~near & ~outside & ((z < low) | (z > high))
+        out_of_band = ~near & ~outside & ((z < band_m[0]) | (z > band_m[1]))
         keep = ~(near | outside | out_of_band)
         cell = (row[keep] * n + col[keep]).long()
         z = z[keep]
