@@ -388,6 +388,14 @@ class ControllerConfig(_Checked):
     """Critic weight: trajectory end to the nearest point of the path ahead (per lookahead)."""
     goal_distance_weight: float = number(1.0, "1", ge=0)
     """Critic weight: trajectory end to the lookahead point (per lookahead)."""
+    path_distance_tolerance_m: float = number(0.05, "m", ge=0)
+    """The path distance and goal distance critics count a trajectory's end this much closer to the
+    path than it is: the global path is a chain of grid cell centres (0.1 m cells), whose steps
+    say nothing about where the robot should be to within half a cell. [!] Counted in full, a path that
+    left the robot's cell with one straight step before its diagonal made every forward arc cost
+    more in path distance (weight 2) than it gained along the path (weight 1): the robot stood
+    turning by hundredths of a radian until Stuck fired (generated worlds 15, 23 and 29 of the
+    missions bench)."""
     alignment_weight: float = number(0.3, "1", ge=0)
     """Critic weight: |heading at the end - bearing to the alignment point| (per pi)."""
     alignment_distance_m: float = number(0.3, "m", gt=0)

@@ -27,12 +27,14 @@ Each step (at ``ControllerConfig.rate_hz``):
    over at least ``min_check_distance_m`` of travel of the rectangle's corners, so that creeping
    is no way to wait. The valid
    ones are scored J = w_p * path distance + w_g * goal distance + w_a * alignment + w_o *
-   obstacle, where the path distance is from the arc's end to the nearest point of the global
-   path ahead (the next ``lookahead_m``), the goal distance from the arc's end to the lookahead
-   point *along the path* (path distance plus the path length left from that nearest point, as
-   Nav2's GoalDist measures it on the grid rather than straight, which keeps the robot from
-   stalling before a corner), the alignment |heading at the end - bearing to the path point
-   ``alignment_distance_m`` past the end's nearest one| (the local direction of the path), and
+   obstacle, where the path distance is from the arc's end to the closest point of the global
+   path ahead (the next ``lookahead_m``; on the polyline, not only at its points), less
+   ``path_distance_tolerance_m`` (the path is a chain of grid cells), the goal distance from the
+   arc's end to the lookahead point *along the path* (path distance plus the path length left
+   from that closest point, as Nav2's GoalDist measures it on the grid rather than straight,
+   which keeps the robot from stalling before a corner), the alignment |heading at the end -
+   bearing to the path point ``alignment_distance_m`` past the end's closest one| (the local
+   direction of the path), and
    obstacle the highest cost along the arc's centre line. Distances are divided by the
    lookahead, the angle by pi, the cost by 100. The lowest J wins.
 5. **No valid arc**: turn on the spot towards the path if that is safe; else reverse
@@ -225,13 +227,10 @@ class LocalController:
 
         config = self._config
         end = np.stack([x[:, -1], y[:, -1]], axis=1)
-        to_path = np.hypot(*(end[:, None, :] - ahead[None, :, :]).transpose(2, 0, 1))
-        nearest = np.argmin(to_path, axis=1)
-        path_distance = to_path[np.arange(len(end)), nearest]
-        goal_distance = along_m[-1] - along_m[nearest] + path_distance
-        aim = np.minimum(
-            np.searchsorted(along_m, along_m[nearest] + config.alignment_distance_m), len(ahead) - 1
-        )
+        progress_m, off_path_m = _project_onto(ahead, along_m, end)
+        path_distance = np.maximum(off_path_m - config.path_distance_tolerance_m, 0.0)
+        goal_distance = along_m[-1] - progress_m + path_distance
+        aim = np.minimum(np.searchsorted(along_m, progress_m + config.alignment_distance_m), len(ahead) - 1)
         bearing = np.arctan2(ahead[aim, 1] - end[:, 1], ahead[aim, 0] - end[:, 0])
         alignment = np.abs(np.angle(np.exp(1j * (yaw[:, -1] - bearing))))
         obstacle = window.cost_at(x, y).max(axis=1) / COST_MAX
@@ -553,6 +552,26 @@ class _LocalWindow:
         c = np.clip(c, 0, self.cost.shape[1] - 1)
         cost = self.cost[r, c]
         return np.where(cost < 0.0, float(COST_MAX), cost)
+
+
+def _project_onto(
+    points: npt.NDArray[np.float64], along_m: npt.NDArray[np.float64], query: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """For each query point (Q, 2): the distance along the polyline ``points`` (P, 2) of its closest
+    point on it (m, continuous between the points; ``along_m`` (P,) gives each point's) and the
+    distance to it (m)."""
+    if len(points) == 1:
+        return np.zeros(len(query)), np.hypot(*(query - points[0]).T)
+    start, step = points[:-1], np.diff(points, axis=0)
+    length_sq = np.maximum(np.einsum("ij,ij->i", step, step), 1e-12)
+    offset = query[:, None, :] - start[None, :, :]
+    fraction = np.clip(np.einsum("qsj,sj->qs", offset, step) / length_sq, 0.0, 1.0)
+    gap = offset - fraction[:, :, None] * step[None, :, :]
+    distance = np.hypot(gap[..., 0], gap[..., 1])
+    closest = np.argmin(distance, axis=1)
+    rows = np.arange(len(query))
+    along = along_m[closest] + fraction[rows, closest] * np.sqrt(length_sq[closest])
+    return along, distance[rows, closest]
 
 
 def _window(grid: CostGrid, pose: Pose2D, half_m: float) -> tuple[npt.NDArray[np.uint8], int, int]:

@@ -362,19 +362,16 @@ def gap_between_walls(gap_m: float) -> tuple[CostGrid, np.ndarray]:
     return CostGrid(coarse, 0.1, 0.0, 0.0, detail=CostGrid(fine, fine_res, 0.0, 0.0)), points
 
 
-def test_drives_through_a_gap_that_the_coarse_estimate_closes() -> None:
-    """A 0.75 m gap (0.22 m wider than the robot): the 0.1 m costmap's max-pooled band leaves the
-    rectangle no room, the fine detail does. The robot drives straight through on the detail's
-    estimate, and its rectangle never meets the true wall."""
+@pytest.mark.parametrize("detail", [True, False], ids=["fine detail", "0.1 m costmap only"])
+def test_drives_through_a_gap_0_22_m_wider_than_the_robot(detail: bool) -> None:
+    """A 0.75 m gap (0.22 m wider than the robot), 0.065 m to spare on each side of the padded
+    rectangle: the robot drives straight through on the obstacle estimate of the fine detail and
+    of the 0.1 m costmap alone, and its rectangle never meets the true wall."""
     grid, wall = gap_between_walls(0.75)
     config = dataclasses.replace(M4Config().planner, lethal_cost=81)
     controller = LocalController(CONTROLLER, DRIVE, config)
     path = np.array([[1.0, 2.0], [3.5, 2.0]])
-    coarse_only = dataclasses.replace(grid, detail=None)
-    stuck, _pose, _trajectory = drive(
-        LocalController(CONTROLLER, DRIVE, config), coarse_only, path, Pose2D(1.0, 2.0, 0.0)
-    )
-    assert stuck.status is ControlStatus.ABORTED  # the coarse estimate closes the gap
+    grid = grid if detail else dataclasses.replace(grid, detail=None)
     output, _pose, trajectory = drive(controller, grid, path, Pose2D(1.0, 2.0, 0.0))
     assert output.status is ControlStatus.SUCCEEDED
     bare = Footprint.from_config(M4Config())
@@ -398,3 +395,27 @@ def test_a_recovery_move_goes_only_over_ground_the_map_has_seen() -> None:
     data[40:60, 43:47] = -1
     assert not controller.motion_is_safe(pose, CostGrid(data, 0.1, -5.0, -5.0), 0.0, math.pi / 2)
     assert controller.motion_is_safe(pose, CostGrid(data, 0.1, -5.0, -5.0), 0.2, 0.0)
+
+
+def test_a_path_that_leaves_the_robot_s_cell_with_a_straight_step_is_driven() -> None:
+    """A grid planner's path from the robot's cell: one straight step north, then the diagonal,
+    replanned every step from the cell the robot is in, with the robot heading between the two
+    (1 rad). The robot must drive off along it at once, not stand turning by hundredths of a
+    radian (every forward arc ending off the straight step cost more than standing)."""
+    controller = LocalController(CONTROLLER, DRIVE)
+    grid = open_floor()
+    pose, velocity = Pose2D(0.05, 0.05, 1.0), Twist2D(0.0, 0.0)
+    for step in range(200):  # 10 s
+        cell = np.floor(np.array([pose.x, pose.y]) / 0.1) * 0.1 + 0.05
+        diagonal = cell + np.array([0.0, 0.1]) + np.arange(30)[:, None] * 0.1
+        path = np.vstack([cell, diagonal])
+        output = controller.compute(pose, velocity, path, grid, step * DT_S)
+        assert output.status is ControlStatus.RUNNING
+        v, w = output.twist.v_mps, output.twist.w_rad_s
+        pose = Pose2D(
+            pose.x + v * DT_S * math.cos(pose.yaw),
+            pose.y + v * DT_S * math.sin(pose.yaw),
+            pose.yaw + w * DT_S,
+        )
+        velocity = output.twist
+    assert math.hypot(pose.x - 0.05, pose.y - 0.05) > 1.0
