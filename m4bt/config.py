@@ -176,6 +176,17 @@ class DetectorConfig(_Checked):
     """Stuck: the distance to the goal changes by less than this ..."""
     stuck_window_s: float = number(10.0, "s", gt=0)
     """... within this window."""
+    stuck_no_gain_window_s: float = number(30.0, "s", gt=0)
+    """Stuck also fires when, for this long, the robot has come no closer to the goal (straight)
+    than ``stuck_progress_m`` beyond its best and has entered no ground it had not been on for
+    this goal (cells of ``stuck_new_ground_cell_m``), however it moved along its paths: a robot
+    sent back and forth between two ways round an obstacle as the map fills in progresses along
+    each new path but never towards the goal. [!] Without it, generated world 24 of the missions
+    bench drove to and fro across one 2 m stretch for the whole 150 s time limit. Without the new
+    ground, it ended a 30 s detour out of a dead end and round a cloth heap (world 23), on which
+    the goal first grew 1 m farther."""
+    stuck_new_ground_cell_m: float = number(0.5, "m", gt=0)
+    """Cell size of the ground the robot has been on, for ``stuck_no_gain_window_s``."""
     retry_aborts: int = number(2, "count", ge=1)
     """Retry loop: this many aborts of ground navigation (failed plans or controller aborts) ..."""
     retry_window_s: float = number(20.0, "s", gt=0)

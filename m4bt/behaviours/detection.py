@@ -124,10 +124,13 @@ class SpinDetector(DetectorLeaf):
 class StuckDetector(DetectorLeaf):
     """STUCK: within the window, neither the path length left (on the path being followed) shrank,
     nor the robot moved along its path (:class:`~m4bt.behaviours.detectors.PathProgress`), nor
-    the straight distance to the goal changed, by the limit. A ground recovery that runs
-    (a newer ``/recovery``) starts the window afresh: a recovery is no stall. So does a robot
-    that was commanded to stand still (the latest ``/cmd_vel`` is zero): the controller holds it
-    at rest until its first costmap, and a robot told to wait is not stalled."""
+    the straight distance to the goal changed, by the limit; or, over the longer
+    ``stuck_no_gain_window_s``, the robot came no closer to the goal than its best and reached no
+    new ground (routes that keep changing). A ground recovery that runs (a newer ``/recovery``)
+    starts both afresh: a recovery is no stall. A robot that was commanded to stand still (the
+    latest ``/cmd_vel`` is zero) starts the short window afresh and pauses the long one: the
+    controller holds it at rest until its first costmap, and a robot told to wait is not
+    stalled."""
 
     REASON = ReasonCode.STUCK
 
@@ -145,8 +148,12 @@ class StuckDetector(DetectorLeaf):
 
     def observe(self) -> bool:
         command: VelocityCommand | None = self.read("command", None)
-        if self.fresh("recovery") is not None or (command is not None and command.twist == ZERO_TWIST):
+        if self.fresh("recovery") is not None:
             self.reset_monitor()
+            return False
+        if command is not None and command.twist == ZERO_TWIST:
+            self.monitor.restart_window()
+            self.along_path.reset()
             return False
         goal: Point2D | None = self.read("goal", None)
         odometry: Odometry | None = self.fresh("odometry")
@@ -162,7 +169,9 @@ class StuckDetector(DetectorLeaf):
             path_left_m = length_left_m(path_xy, np.array([pose.x, pose.y]))
         else:
             moved_m = math.nan
-        return self.monitor.observe(odometry.stamp_s, goal, distance_m, path_left_m, moved_m)
+        return self.monitor.observe(
+            odometry.stamp_s, goal, distance_m, path_left_m, moved_m, (pose.x, pose.y)
+        )
 
 
 @behaviour(

@@ -116,24 +116,60 @@ class StuckMonitor(_Monitor):
     followed so far (:class:`PathProgress`). The robot progresses when the path left shrank by
     ``progress_m``, or it moved that far along its path (a detour that leads round an obstacle,
     away from the goal, or back from a dead end on a new path, is progress), or the straight
-    distance changed by ``progress_m``. Moving back and forth on one path counts as stuck. A new
-    goal starts the history afresh.
+    distance changed by ``progress_m``. Moving back and forth on one path counts as stuck.
+
+    Over the longer ``no_gain_window_s`` the robot must also come closer to the goal or reach new
+    ground: the monitor fires when, for that long, the straight distance has not fallen
+    ``progress_m`` below the best it reached and the robot has entered no square cell of
+    ``new_ground_cell_m`` that it had not been in for this goal (routes that keep changing give
+    progress along each path, none towards the goal, over the same ground again and again; a
+    detour out of a dead end reaches new ground). A new goal starts both afresh;
+    :meth:`restart_window` only the first.
     """
 
-    def __init__(self, progress_m: float, window_s: float) -> None:
+    def __init__(
+        self,
+        progress_m: float,
+        window_s: float,
+        no_gain_window_s: float = math.inf,
+        new_ground_cell_m: float = 0.5,
+    ) -> None:
         super().__init__()
         self.progress_m = progress_m
         self.window_s = window_s
+        self.no_gain_window_s = no_gain_window_s
+        self.new_ground_cell_m = new_ground_cell_m
+        self._visited: set[tuple[int, int]] = set()
         self._goal: Point2D | None = None
         self._history: deque[tuple[float, float, float, float]] = deque()
+        self._best_distance_m = math.inf
+        self._best_since_s = math.nan
+        self._paused_from_s = math.nan
 
     @classmethod
     def from_config(cls, config: DetectorConfig) -> StuckMonitor:
-        return cls(config.stuck_progress_m, config.stuck_window_s)
+        return cls(
+            config.stuck_progress_m,
+            config.stuck_window_s,
+            config.stuck_no_gain_window_s,
+            config.stuck_new_ground_cell_m,
+        )
 
     def reset(self) -> None:
         super().reset()
         self._goal = None
+        self._history.clear()
+        self._best_distance_m = math.inf
+        self._best_since_s = math.nan
+        self._paused_from_s = math.nan
+        self._visited.clear()
+
+    def restart_window(self) -> None:
+        """Start the progress window afresh (a robot told to wait); the no-gain clock stops until
+        the next sample."""
+        if math.isnan(self._paused_from_s):
+            self._paused_from_s = self._last_stamp_s
+        super().reset()
         self._history.clear()
 
     def observe(
@@ -143,13 +179,15 @@ class StuckMonitor(_Monitor):
         distance_m: float,
         path_left_m: float = math.nan,
         moved_along_m: float = math.nan,
+        position_xy: Point2D | None = None,
     ) -> bool:
         """Feed the straight distance to ``goal_xy``, the path length left and the distance moved
-        along the path so far (NaN: no path) at ``stamp_s``; True once no progress was made for
-        the window."""
+        along the path so far (NaN: no path), and the robot's position (m, map frame; None:
+        unknown, never new ground) at ``stamp_s``; True once no progress was made for the window."""
+        position = position_xy if position_xy is not None else (0.0, 0.0)
         if (
             self.fired
-            or not self._accept(stamp_s, distance_m)
+            or not self._accept(stamp_s, distance_m, *position)
             or math.isinf(path_left_m)
             or math.isinf(moved_along_m)
         ):
@@ -157,6 +195,27 @@ class StuckMonitor(_Monitor):
         if goal_xy != self._goal:
             self._goal = goal_xy
             self._history.clear()
+            self._best_distance_m = math.inf
+            self._visited.clear()
+        if not math.isnan(self._paused_from_s):
+            if math.isfinite(self._paused_from_s):
+                self._best_since_s += stamp_s - self._paused_from_s
+            self._paused_from_s = math.nan
+        new_ground = False
+        if position_xy is not None:
+            cell = (
+                math.floor(position_xy[0] / self.new_ground_cell_m),
+                math.floor(position_xy[1] / self.new_ground_cell_m),
+            )
+            new_ground = cell not in self._visited
+            self._visited.add(cell)
+        if not math.isfinite(self._best_distance_m) or distance_m <= self._best_distance_m - self.progress_m:
+            self._best_distance_m, self._best_since_s = distance_m, stamp_s
+        elif new_ground:
+            self._best_since_s = stamp_s
+        if stamp_s - self._best_since_s >= self.no_gain_window_s - CLOCK_SLACK_S:
+            self.fired = True
+            return self.fired
         self._history.append((stamp_s, distance_m, path_left_m, moved_along_m))
         # Keep one sample at or before the window start (the anchor) and everything after it.
         while len(self._history) >= 2 and self._history[1][0] <= stamp_s - self.window_s + CLOCK_SLACK_S:

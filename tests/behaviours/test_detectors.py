@@ -242,3 +242,61 @@ def test_back_and_forth_on_one_path_adds_up_to_nothing() -> None:
         fired = monitor.observe(i * 0.1, (5.0, 0.0), 5.0 - x, 5.0 - x, moved)
     assert progress.moved_m == pytest.approx(0.3 * math.sin(149 / 5))  # only the net displacement
     assert fired
+
+
+def test_routes_that_keep_changing_fire_once_the_goal_came_no_closer_for_the_long_window() -> None:
+    """Sent to and fro between two ways round an obstacle, the robot moves along each new path at
+    0.2 m/s but stays 6 m from the goal: not stuck within the short window, stuck after the long."""
+    monitor = StuckMonitor.from_config(CONFIG)
+    fired_at = None
+    for i in range(600):
+        t = i * 0.1
+        if monitor.observe(t, (9.0, 2.0), 6.0 + 0.05 * math.sin(t / 3), 6.0, 0.02 * i):
+            fired_at = t
+            break
+    assert fired_at is not None
+    assert fired_at == pytest.approx(CONFIG.stuck_no_gain_window_s, abs=0.11)
+
+
+def test_coming_closer_now_and_then_restarts_the_long_window() -> None:
+    """A long detour that gains 0.2 m on the goal every 20 s is never stuck."""
+    monitor = StuckMonitor.from_config(CONFIG)
+    for i in range(1200):
+        t = i * 0.1
+        assert not monitor.observe(t, (9.0, 2.0), 8.0 - 0.2 * (t // 20), 6.0, 0.02 * i)
+
+
+def test_waiting_stops_the_long_window_clock() -> None:
+    """20 s without gain, 40 s told to wait, then driving on: the wait does not count."""
+    monitor = StuckMonitor.from_config(CONFIG)
+    for i in range(200):
+        assert not monitor.observe(i * 0.1, (9.0, 2.0), 6.0, 6.0, 0.02 * i)
+    monitor.restart_window()
+    for i in range(600, 690):
+        assert not monitor.observe(i * 0.1, (9.0, 2.0), 6.0, 6.0, 0.02 * i)
+    assert any(monitor.observe(i * 0.1, (9.0, 2.0), 6.0, 6.0, 0.02 * i) for i in range(690, 720))
+
+
+def test_a_detour_over_new_ground_is_never_stuck_while_the_goal_grows_farther() -> None:
+    """Out of a dead end and round a heap: for 40 s the goal is no closer than at the dead end,
+    but the robot drives 8 m over ground it had not been on."""
+    monitor = StuckMonitor.from_config(CONFIG)
+    for i in range(400):
+        t = i * 0.1
+        x, y = 5.0 - 0.1 * t, 1.0 + 0.1 * t  # 0.14 m/s, north-west
+        assert not monitor.observe(t, (9.0, 3.0), 4.0 + 0.02 * t, 6.0, 0.02 * i, (x, y))
+
+
+def test_to_and_fro_over_the_same_ground_is_stuck_after_the_long_window() -> None:
+    """Back and forth along one 2 m stretch (a new path each way): stuck once the long window
+    has passed since the first sweep (one period, 6 pi s) reached the last new ground."""
+    monitor = StuckMonitor.from_config(CONFIG)
+    fired_at = None
+    for i in range(1000):
+        t = i * 0.1
+        y = 2.0 + 1.0 * math.sin(t / 3)
+        if monitor.observe(t, (9.0, 2.0), 6.0, 6.0, 0.02 * i, (3.1, y)):
+            fired_at = t
+            break
+    assert fired_at is not None
+    assert CONFIG.stuck_no_gain_window_s <= fired_at <= CONFIG.stuck_no_gain_window_s + 6 * math.pi
