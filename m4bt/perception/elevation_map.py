@@ -57,6 +57,31 @@ from m4bt.config import ElevationMapConfig
 from m4bt.perception.device import resolve_device
 from m4bt.types import Pose2D
 
+ROBOT_GROUND_RING_M = 0.2
+"""Width (m) of the ring of mapped cells round the robot's ground disc that its height is
+taken from."""
+ROBOT_GROUND_RING_CELLS = 12
+"""Fewest mapped ring cells, after the outliers, for a plane; fewer: the frame's ``ground_z_m``."""
+ROBOT_GROUND_INLIER_M = 0.05
+"""Ring cells farther than this (m) from the ring's median height (an obstacle's side, a drop)
+are left out of the plane."""
+
+
+def _ring_plane(
+    dx_m: npt.NDArray[np.float64], dy_m: npt.NDArray[np.float64], height_m: npt.NDArray[np.float64]
+) -> tuple[float, float, float] | None:
+    """Least-squares plane z = a + b dx + c dy (m, offsets from the robot's centre) through the
+    ring cells within ``ROBOT_GROUND_INLIER_M`` of their median height; None when fewer than
+    ``ROBOT_GROUND_RING_CELLS`` remain."""
+    if len(height_m) < ROBOT_GROUND_RING_CELLS:
+        return None
+    inlier = np.abs(height_m - np.median(height_m)) <= ROBOT_GROUND_INLIER_M
+    if int(inlier.sum()) < ROBOT_GROUND_RING_CELLS:
+        return None
+    design = np.stack([np.ones(int(inlier.sum())), dx_m[inlier], dy_m[inlier]], axis=1)
+    (a, b, c), *_ = np.linalg.lstsq(design, height_m[inlier], rcond=None)
+    return float(a), float(b), float(c)
+
 
 @dataclass(frozen=True)
 class ScanStats:
@@ -337,23 +362,37 @@ class ElevationMap:
 
     def _mark_robot_ground(self, pose: Pose2D, stamp_s: float, ground_z_m: float) -> None:
         """Set the cells within ``robot_ground_radius_m`` of the robot to the ground it stands on
-        (height ``ground_z_m``, variance ``robot_ground_variance_m2``)."""
+        (variance ``robot_ground_variance_m2``): the plane through the mapped ground round that
+        disc (:func:`_ring_plane`), or the height ``ground_z_m`` where too little of it is mapped.
+
+        [!] Set to ``ground_z_m`` alone, the disc stood 1-1.5 cm above the floor round it whenever
+        the body rode a wheel up on a stone (the base's height rises with it), and the network
+        read the disc's rim as an obstacle ring round the robot: the controller, its footprint
+        inside the ring, aborted three times (generated world 15 of the missions bench)."""
         radius_m = self.config.robot_ground_radius_m
         if radius_m <= 0.0:
             return
-        reach = math.ceil(radius_m / self.resolution_m) + 1
+        reach = math.ceil((radius_m + ROBOT_GROUND_RING_M) / self.resolution_m) + 1
         row, col = self.world_to_cell(pose.x, pose.y)
         r0, r1 = max(row - reach, 0), min(row + reach + 1, self.cells)
         c0, c1 = max(col - reach, 0), min(col + reach + 1, self.cells)
         if r0 >= r1 or c0 >= c1:
             return
         origin_x, origin_y = self.grid_origin
-        centre_x = origin_x + (np.arange(c0, c1) + 0.5) * self.resolution_m
-        centre_y = origin_y + (np.arange(r0, r1) + 0.5) * self.resolution_m
-        under = np.hypot(centre_x[None, :] - pose.x, centre_y[:, None] - pose.y) <= radius_m
-        under_t = torch.from_numpy(under).to(self.device)
+        dx = (origin_x + (np.arange(c0, c1) + 0.5) * self.resolution_m - pose.x)[None, :]
+        dy = (origin_y + (np.arange(r0, r1) + 0.5) * self.resolution_m - pose.y)[:, None]
+        distance = np.hypot(dx, dy)
+        under = distance <= radius_m
         window = self._layers[:, r0:r1, c0:c1]
-        window[0][under_t] = ground_z_m
+        heights = window[0].cpu().numpy().astype(np.float64)
+        ring = (distance > radius_m) & (distance <= radius_m + ROBOT_GROUND_RING_M) & ~np.isnan(heights)
+        dx, dy = np.broadcast_to(dx, under.shape), np.broadcast_to(dy, under.shape)
+        plane = _ring_plane(dx[ring], dy[ring], heights[ring])
+        ground = (
+            np.full(under.shape, ground_z_m) if plane is None else plane[0] + plane[1] * dx + plane[2] * dy
+        )
+        under_t = torch.from_numpy(under).to(self.device)
+        window[0][under_t] = torch.from_numpy(ground[under].astype(np.float32)).to(self.device)
         window[1][under_t] = self.config.robot_ground_variance_m2
         self._last_update[r0:r1, c0:c1][under_t] = stamp_s
         self._changed[r0:r1, c0:c1][under_t] = True

@@ -266,6 +266,31 @@ def test_robot_ground_marks_the_cells_under_the_robot(backend: str) -> None:
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+def test_the_robot_s_ground_meets_the_mapped_floor_round_it_without_a_step(backend: str) -> None:
+    """A wheel up on a stone lifts the base 1.5 cm above a floor that slopes 5 % in x: the disc
+    under the robot follows the floor mapped round it (a rim the network would read as an
+    obstacle ring otherwise), and a box beside the robot does not tilt it."""
+    elevation_map = make_map(backend, robot_ground_radius_m=0.3)
+    pose = Pose2D(0.0, 0.0, 0.0)
+    x, y = np.meshgrid(np.arange(-0.7, 0.7, 0.02), np.arange(-0.7, 0.7, 0.02))
+    floor = np.stack([x.ravel(), y.ravel(), 0.05 * x.ravel()], axis=1)
+    box = np.array([[0.42, 0.0, 0.3], [0.44, 0.04, 0.3], [0.42, -0.04, 0.3]])
+    cloud = np.vstack([floor, box]).astype(np.float32)
+    elevation_map.update(cloud, SENSOR, pose, 1.0, ground_z_m=0.015)
+    layers = elevation_map.snapshot()
+    cols = layers.origin_x_m + (np.arange(elevation_map.cells) + 0.5) * layers.resolution_m
+    rows = layers.origin_y_m + (np.arange(elevation_map.cells) + 0.5) * layers.resolution_m
+    under = np.hypot(cols[None, :] - pose.x, rows[:, None] - pose.y) <= 0.3
+    expected = np.broadcast_to(0.05 * cols[None, :], under.shape)[under]
+    assert np.abs(layers.elevation_m[under] - expected).max() < 2e-3
+    # Nothing mapped round it: the frame's height.
+    bare = make_map(backend, robot_ground_radius_m=0.3)
+    bare.update(np.zeros((0, 3), np.float32), SENSOR, pose, 1.0, ground_z_m=0.015)
+    row, col = bare.world_to_cell(pose.x, pose.y)
+    assert float(bare.elevation[row, col]) == pytest.approx(0.015)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_the_ground_under_the_robot_and_the_height_band_follow_its_height(backend: str) -> None:
     """On top of a 0.3 m ramp the level frame's heights are the map's: the robot's ground is 0.3 m
     (not a pit at 0 round it), and the band is counted from there."""
