@@ -307,6 +307,12 @@ class PlannerConfig(_Checked):
     and between two near-equal detours on either side of an obstacle, costs that flicker by a few
     per cent as the map is refined made the robot swing from one to the other until its progress
     check aborted. A path that is blocked is still dropped at once."""
+    replan_reversal_commit_m: float = number(1.0, "m", ge=0)
+    """After a new path turned the robot round, no other turn round until the robot has moved this
+    far (m, straight) from where it turned, unless the path it follows is blocked. [!] Without it,
+    a narrow way between a box and a wall that the network's labels closed and opened again
+    every few scans turned the robot back and forth on the spot, between that way and the long
+    way round, until Stuck fired (generated world 3 of the missions bench)."""
     replan_heading_distance_m: float = number(0.5, "m", gt=0)
     """Length (m) of the start of a path over which its direction away from the robot is taken."""
     goal_snap_radius_m: float = number(0.0, "m", ge=0)

@@ -5,7 +5,9 @@ with every costmap update, and two routes of almost equal energy would make the 
 between them. :class:`PathKeeper` keeps the current path while it is still valid and not worse
 than the new one by more than ``PlannerConfig.replan_hysteresis``, or by more than
 ``replan_reversal_hysteresis`` when the new path would turn the robot round (it leaves in a
-direction more than 90 degrees from the kept one's).
+direction more than 90 degrees from the kept one's). Once a path has turned the robot round,
+no other turn round is taken until the robot has moved ``replan_reversal_commit_m`` from where
+it turned, unless the path it follows is blocked.
 """
 
 from __future__ import annotations
@@ -30,25 +32,32 @@ class PathKeeper:
     by more than the hysteresis fraction (the reversal one when the two leave the robot in
     directions more than 90 degrees apart). Otherwise it returns the rest of the current path
     from the robot on, measured on ``grid``. When ``new`` failed (NO_PATH, TIMEOUT, ...), a
-    current path that is still valid is kept.
+    current path that is still valid is kept. After a turn round (for a cheaper or because
+    the kept path was blocked), a new path that would turn the robot round again is refused
+    while the robot is within ``replan_reversal_commit_m`` of where it turned and its own path
+    is not blocked.
     """
 
     def __init__(self, planner: PlannerConfig, energy: EnergyConfig) -> None:
         self._planner = planner
         self._energy = energy
+        self._turned_round_at: npt.NDArray[np.float64] | None = None
 
     def choose(self, current: PlanResult | None, new: PlanResult, grid: CostGrid) -> PlanResult:
         """The plan to follow from now on (see the class docstring)."""
         if current is None or not current.found or len(current.waypoints) == 0:
+            self._turned_round_at = None
             return new
         if not new.found:
             metrics = path_metrics(grid, current.waypoints, self._energy, self._planner)
             return new if metrics.blocked else _kept(current.waypoints, current.cells, metrics, new)
         if math.dist(current.waypoints[-1], new.waypoints[-1]) > grid.resolution_m:
+            self._turned_round_at = None
             return new
         robot = new.waypoints[0]
         rest = self._rest_of(current.waypoints, robot)
         if rest is None:
+            self._turned_round_at = None
             return new
         metrics = path_metrics(grid, rest, self._energy, self._planner)
         reach_m = self._planner.replan_heading_distance_m
@@ -56,7 +65,14 @@ class PathKeeper:
         hysteresis = (
             self._planner.replan_reversal_hysteresis if turning_round else self._planner.replan_hysteresis
         )
-        if metrics.blocked or metrics.energy_j > new.energy_j * (1.0 + hysteresis):
+        committed = (
+            turning_round
+            and self._turned_round_at is not None
+            and math.dist(robot, self._turned_round_at) < self._planner.replan_reversal_commit_m
+        )
+        if metrics.blocked or (not committed and metrics.energy_j > new.energy_j * (1.0 + hysteresis)):
+            if turning_round:
+                self._turned_round_at = np.array(robot, dtype=np.float64)
             return new
         cells = current.cells
         if len(cells) > 0:

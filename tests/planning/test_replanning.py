@@ -127,3 +127,25 @@ def test_turning_round_onto_a_slightly_cheaper_path_needs_the_reversal_hysteresi
         1 + PLANNER.replan_reversal_hysteresis
     )
     assert keeper.choose(current, dear_new, dear_grid) is dear_new
+
+
+def test_after_turning_round_the_robot_does_not_turn_round_again_within_the_commit_distance() -> None:
+    """The upper route closes (a noisy label on a narrow way), so the robot turns round onto the
+    lower one; the upper route opens again, far cheaper. Within ``replan_reversal_commit_m`` of
+    where it turned the robot keeps the lower route (a keeper that saw no turn would swap back);
+    the lower route blocked is still dropped at once."""
+    keeper = PathKeeper(PLANNER, ENERGY)
+    start = (0.85, 1.05)
+    upper = plan(two_routes(0, 1), start)
+    assert above(upper)
+    closed = two_routes(100, 40)
+    lower = keeper.choose(upper, plan(closed, start), closed)
+    assert not above(lower)
+    reopened = two_routes(0, 40)
+    upper_again = plan(reopened, start)
+    assert above(upper_again)
+    assert above(PathKeeper(PLANNER, ENERGY).choose(lower, upper_again, reopened))
+    assert not above(keeper.choose(lower, upper_again, reopened))
+    lower_blocked = two_routes(0, 100)
+    assert keeper.choose(lower, plan(lower_blocked, start), lower_blocked).found
+    assert above(keeper.choose(lower, plan(lower_blocked, start), lower_blocked))
