@@ -32,7 +32,7 @@ class PathKeeper:
     by more than the hysteresis fraction (the reversal one when the two leave the robot in
     directions more than 90 degrees apart). Otherwise it returns the rest of the current path
     from the robot on, measured on ``grid``. When ``new`` failed (NO_PATH, TIMEOUT, ...), a
-    current path that is still valid is kept. After a turn round (for a cheaper or because
+    current path that is still valid is kept. After a turn round (for a cheaper path or because
     the kept path was blocked), a new path that would turn the robot round again is refused
     while the robot is within ``replan_reversal_commit_m`` of where it turned and its own path
     is not blocked.
