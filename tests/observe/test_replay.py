@@ -105,11 +105,15 @@ def test_a_killed_run_keeps_its_logs(tmp_path: Path, capsys: pytest.CaptureFixtu
     statuses = [e for e in events_of(out) if e["kind"] == "status"]
     btlog = read_btlog(out / "tree.btlog")
     assert len(btlog.transitions) > 10 and btlog.trailing_bytes == 0
-    # events.jsonl is written through a buffer; tree.btlog is flushed after every tick, so it has
-    # at least what events.jsonl has, in the same order.
+    # tree.btlog is flushed after every tick; events.jsonl is written through a buffer, which
+    # mostly lags, but may flush when full in the middle of a tick. So the two agree on what
+    # both hold, and events.jsonl is ahead by at most the start of the tick the kill cut short.
     uid_paths = {i + 1: p for i, p in enumerate(read_run_paths(btlog.xml))}
     logged = [(uid_paths[t.uid], round(t.offset_us / 1e6, 6)) for t in btlog.transitions]
-    assert logged[: len(statuses)] == [(e["node"], round(e["t"], 6)) for e in statuses]
+    expected = [(e["node"], round(e["t"], 6)) for e in statuses]
+    common = min(len(logged), len(expected))
+    assert common > 10 and logged[:common] == expected[:common]
+    assert len({stamp for _, stamp in expected[len(logged) :]}) <= 1
     log = read_run(out)
     assert log.cut_at_byte is not None and len(log.messages) > 10
     assert cli_main([str(out), "--at", "0.5", "--json"]) == 1
