@@ -58,7 +58,9 @@ def send_goal(
         stamp = ros.node.get_clock().now().to_msg()
         publisher.publish(pose2d_to_pose_stamped(Pose2D(goal[0], goal[1], 0.0), "map", stamp))
         time.sleep(1.0)
-    ros.node.destroy_publisher(publisher)
+    # The publisher lives as long as the node. [!] Destroyed here, from the test's thread, it raced
+    # the runtime's spin thread, which held its event handler in the wait set: the spin thread died
+    # (InvalidHandle) and the observer heard nothing more, the mission's result included.
 
 
 @pytest.mark.timeout(240)
