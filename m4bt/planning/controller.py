@@ -227,7 +227,7 @@ class LocalController:
 
         config = self._config
         end = np.stack([x[:, -1], y[:, -1]], axis=1)
-        progress_m, off_path_m = _project_onto(ahead, along_m, end)
+        progress_m, off_path_m = geometry.project_onto(ahead, end, along_m)
         path_distance = np.maximum(off_path_m - config.path_distance_tolerance_m, 0.0)
         goal_distance = along_m[-1] - progress_m + path_distance
         aim = np.minimum(np.searchsorted(along_m, progress_m + config.alignment_distance_m), len(ahead) - 1)
@@ -552,26 +552,6 @@ class _LocalWindow:
         c = np.clip(c, 0, self.cost.shape[1] - 1)
         cost = self.cost[r, c]
         return np.where(cost < 0.0, float(COST_MAX), cost)
-
-
-def _project_onto(
-    points: npt.NDArray[np.float64], along_m: npt.NDArray[np.float64], query: npt.NDArray[np.float64]
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """For each query point (Q, 2): the distance along the polyline ``points`` (P, 2) of its closest
-    point on it (m, continuous between the points; ``along_m`` (P,) gives each point's) and the
-    distance to it (m)."""
-    if len(points) == 1:
-        return np.zeros(len(query)), np.hypot(*(query - points[0]).T)
-    start, step = points[:-1], np.diff(points, axis=0)
-    length_sq = np.maximum(np.einsum("ij,ij->i", step, step), 1e-12)
-    offset = query[:, None, :] - start[None, :, :]
-    fraction = np.clip(np.einsum("qsj,sj->qs", offset, step) / length_sq, 0.0, 1.0)
-    gap = offset - fraction[:, :, None] * step[None, :, :]
-    distance = np.hypot(gap[..., 0], gap[..., 1])
-    closest = np.argmin(distance, axis=1)
-    rows = np.arange(len(query))
-    along = along_m[closest] + fraction[rows, closest] * np.sqrt(length_sq[closest])
-    return along, distance[rows, closest]
 
 
 def _window(grid: CostGrid, pose: Pose2D, half_m: float) -> tuple[npt.NDArray[np.uint8], int, int]:

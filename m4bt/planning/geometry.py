@@ -39,3 +39,23 @@ def length_left_m(points: npt.NDArray[np.float64], query: npt.NDArray[np.float64
     if len(points) < 2:
         return 0.0
     return float(arc_lengths(points)[-1]) - arc_position_m(points, query)
+
+
+def project_onto(
+    points: npt.NDArray[np.float64], queries: npt.NDArray[np.float64], along_m: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """For each query (Q, 2): the position (m) along the polyline ``points`` (K >= 1, 2) of its
+    closest point on it, continuous between the vertices, whose own positions are ``along_m``
+    (K,), and the distance (m) to that point: :func:`closest_point` for many queries at once."""
+    if len(points) == 1:
+        return np.zeros(len(queries)), np.hypot(*(queries - points[0]).T)
+    start, step = points[:-1], np.diff(points, axis=0)
+    length_sq = np.maximum(np.einsum("ij,ij->i", step, step), 1e-12)
+    offset = queries[:, None, :] - start[None, :, :]
+    fraction = np.clip(np.einsum("qsj,sj->qs", offset, step) / length_sq, 0.0, 1.0)
+    gap = offset - fraction[:, :, None] * step[None, :, :]
+    distance = np.hypot(gap[..., 0], gap[..., 1])
+    closest = np.argmin(distance, axis=1)
+    rows = np.arange(len(queries))
+    along = along_m[closest] + fraction[rows, closest] * np.sqrt(length_sq[closest])
+    return along, distance[rows, closest]

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from m4bt.config import ControllerConfig, DriveConfig, M4Config, RobotConfig
+from m4bt.planning import geometry
 from m4bt.planning.controller import LocalController, wheel_speed_limit_mps
 from m4bt.planning.footprint import (
     Footprint,
@@ -419,3 +420,20 @@ def test_a_path_that_leaves_the_robot_s_cell_with_a_straight_step_is_driven() ->
         )
         velocity = output.twist
     assert math.hypot(pose.x - 0.05, pose.y - 0.05) > 1.0
+
+
+def test_projection_onto_the_path_agrees_with_the_closest_point_of_each_query() -> None:
+    """``geometry.project_onto`` (the critics' many ends at once) gives each query the position
+    along the polyline and the distance that ``geometry.closest_point`` gives it alone."""
+    rng = np.random.default_rng(3)
+    steps = np.column_stack([rng.uniform(0.05, 0.3, 12), rng.normal(0.0, 0.3, 12)])
+    points = np.cumsum(steps, axis=0)  # a path that goes on in x never crosses itself
+    along = geometry.arc_lengths(points)
+    queries = rng.normal(0.0, 1.0, (40, 2)) + points.mean(axis=0)
+    progress, distance = geometry.project_onto(points, queries, along)
+    for query, position, off in zip(queries, progress, distance, strict=True):
+        segment, closest, expected = geometry.closest_point(points, query)
+        assert off == pytest.approx(expected, abs=1e-9)
+        assert position == pytest.approx(along[segment] + math.dist(points[segment], closest), abs=1e-9)
+    single, single_distance = geometry.project_onto(points[:1], queries[:3], along[:1])
+    assert np.all(single == 0.0) and single_distance == pytest.approx(np.hypot(*(queries[:3] - points[0]).T))
