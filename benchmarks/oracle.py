@@ -5,7 +5,11 @@ ground route exists on the simulator's true heights and materials, judged by the
 model (:mod:`m4bt.learning.capability`: the robot's footprint disc, steps, slopes, roughness,
 cloth), and what the cheapest way costs: the shortest such route at the drive energy
 (``energy.drive_power_w / drive_speed_mps``, 150 J/m on any traversable cell), or flying the hop
-(``m4bt.planning.energy.aerial_energy_j``, both transforms included), whichever is less.
+as the simulator flies it and charges it (:func:`m4bt.sim.robot.flight_profile`: the climb to the
+flight clearance above the highest true ground under the line, the cruise and the descent, all at
+the flight power, plus both transforms), whichever is less. The flight costs more than the mode
+selector's model d * P_f / v_f + 2 * C_t by the climb and the descent: 2,400 J for 1 m of clearance
+at 0.5 m/s over flat ground.
 
 The capability labels are pooled onto the costmap's grid (``costmap.resolution_m``): a coarse
 cell is traversable only when every fine cell in it is, so a route the oracle finds is one the
@@ -23,7 +27,7 @@ import numpy as np
 from m4bt.config import M4Config, PlannerConfig
 from m4bt.learning.capability import CapabilityLimits, capability_labels
 from m4bt.planning.astar import GroundPlanner
-from m4bt.planning.energy import aerial_energy_j
+from m4bt.sim.robot import flight_profile
 from m4bt.sim.world import World
 from m4bt.types import CostGrid
 
@@ -77,10 +81,17 @@ def oracle_legs(
     for goal_xy in goals:
         plan = planner.plan(grid, start_xy, goal_xy)
         ground_j = plan.energy_j if plan.found else math.inf
-        legs.append(
-            OracleLeg(
-                start_xy, goal_xy, ground_j, aerial_energy_j(math.dist(start_xy, goal_xy), config.energy)
-            )
-        )
+        aerial_j = true_flight_energy_j(world, config, start_xy, goal_xy)
+        legs.append(OracleLeg(start_xy, goal_xy, ground_j, aerial_j))
         start_xy = goal_xy
     return legs
+
+
+def true_flight_energy_j(
+    world: World, config: M4Config, start_xy: tuple[float, float], goal_xy: tuple[float, float]
+) -> float:
+    """Energy (J) of flying the hop in the simulator: both transforms, climb, cruise and descent
+    from and to the true ground height at the two points."""
+    start_z, goal_z = (float(world.terrain.height_at(x, y)) for x, y in (start_xy, goal_xy))
+    profile = flight_profile(world, (*start_xy, start_z), (*goal_xy, goal_z), config)
+    return profile.energy_j(config.energy) + 2.0 * config.energy.transform_energy_j

@@ -1,5 +1,6 @@
 """The missions bench's oracle on small true worlds: a ground route where one exists, at 150 J/m,
-none through a wall or over cloth, and the cheaper of the ground route and flying per leg."""
+none through a wall or over cloth, flying at what the simulator charges for it, and the cheaper of
+the ground route and flying per leg."""
 
 from __future__ import annotations
 
@@ -10,9 +11,12 @@ import pytest
 import yaml
 
 from benchmarks.oracle import oracle_legs
+from m4bt.clock import ManualClock
 from m4bt.config import M4Config
 from m4bt.planning.energy import aerial_energy_j
+from m4bt.sim.robot import SimRobot
 from m4bt.sim.world import load_world
+from m4bt.types import Mode
 
 CONFIG = M4Config()
 
@@ -30,8 +34,28 @@ def test_open_floor_has_a_straight_ground_route_at_the_drive_energy(tmp_path: Pa
     drive_j_per_m = CONFIG.energy.drive_power_w / CONFIG.energy.drive_speed_mps
     assert leg.ground_route and leg.ground_cheaper
     assert leg.ground_j == pytest.approx(6.0 * drive_j_per_m, rel=0.03)
-    assert leg.aerial_j == pytest.approx(aerial_energy_j(6.0, CONFIG.energy))
+    climb_s = CONFIG.sim.flight_clearance_m / CONFIG.sim.flight_vertical_speed_mps
+    climb_and_descent_j = 2 * climb_s * CONFIG.energy.flight_power_w
+    assert leg.aerial_j == pytest.approx(aerial_energy_j(6.0, CONFIG.energy) + climb_and_descent_j)
     assert leg.best_j == leg.ground_j
+
+
+def test_flying_costs_what_the_simulator_charges_for_the_same_hop(tmp_path: Path) -> None:
+    wall = {"type": "wall", "x0": 4.0, "y0": 0.0, "x1": 4.0, "y1": 4.0, "height_m": 0.6}
+    world = load_world(world_file(tmp_path, [wall]), CONFIG)
+    (leg,) = oracle_legs(world, CONFIG, (1.0, 2.0), ((7.0, 2.0),))
+    robot = SimRobot(world, ManualClock(), CONFIG)
+    robot.transform(Mode.AERIAL)
+    robot.step(CONFIG.sim.transform_duration_s)
+    landed = robot.fly_to(7.0, 2.0)
+    while not landed.done():
+        robot.step(0.1)
+    robot.transform(Mode.GROUND)
+    robot.step(CONFIG.sim.transform_duration_s)
+    assert landed.result() is True
+    charged_j = sum(robot.energy_by_mode_j().values())
+    assert leg.aerial_j == pytest.approx(charged_j, rel=1e-3)
+    assert leg.aerial_j > aerial_energy_j(6.0, CONFIG.energy) + 2000.0  # the climb over the wall counts
 
 
 def test_a_wall_across_the_world_leaves_only_flying(tmp_path: Path) -> None:

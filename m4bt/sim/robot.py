@@ -42,7 +42,7 @@ import numpy as np
 import numpy.typing as npt
 
 from m4bt.clock import ManualClock
-from m4bt.config import M4Config, RobotConfig
+from m4bt.config import EnergyConfig, M4Config, RobotConfig
 from m4bt.hardware.estimation import StateEstimate, StateEstimator
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.hardware.kinematics import DriveLogic, OdometryEstimate, WheelOdometry, wrap_angle
@@ -279,6 +279,52 @@ class _Activity:
     cruise_s: float = 0.0
 
 
+@dataclass(frozen=True)
+class FlightProfile:
+    """One straight flight as the simulator flies it: climb to the cruise altitude, cruise, descend."""
+
+    cruise_z_m: float
+    """Cruise altitude, m: the highest true ground under the flight line plus the flight clearance."""
+    climb_s: float
+    cruise_s: float
+    descend_s: float
+
+    @property
+    def duration_s(self) -> float:
+        """Take-off to touch-down, s."""
+        return self.climb_s + self.cruise_s + self.descend_s
+
+    def energy_j(self, energy: EnergyConfig) -> float:
+        """Energy of the flight, J: the flight power over its whole duration (no transform)."""
+        return energy.flight_power_w * self.duration_s
+
+
+def flight_profile(
+    world: World,
+    start_xyz: tuple[float, float, float],
+    end_xyz: tuple[float, float, float],
+    config: M4Config,
+) -> FlightProfile:
+    """How the simulated robot flies from ``start_xyz`` to land at ``end_xyz`` (m, world frame).
+
+    It climbs at ``sim.flight_vertical_speed_mps`` to ``sim.flight_clearance_m`` above the highest
+    true ground under the straight line, cruises at ``energy.flight_speed_mps`` and descends.
+    """
+    (x0, y0, z0), (x1, y1, z1) = start_xyz, end_xyz
+    sim = config.sim
+    distance = math.hypot(x1 - x0, y1 - y0)
+    samples = max(2, math.ceil(distance / world.terrain.resolution_m) + 1)
+    line = np.linspace(0.0, 1.0, samples)
+    under = world.terrain.height_at(x0 + line * (x1 - x0), y0 + line * (y1 - y0))
+    cruise_z = float(np.nanmax(under)) + sim.flight_clearance_m
+    return FlightProfile(
+        cruise_z_m=cruise_z,
+        climb_s=max(0.0, cruise_z - z0) / sim.flight_vertical_speed_mps,
+        cruise_s=distance / config.energy.flight_speed_mps,
+        descend_s=max(0.0, cruise_z - z1) / sim.flight_vertical_speed_mps,
+    )
+
+
 def _resolved(value: bool) -> Future[bool]:
     future: Future[bool] = Future()
     future.set_result(value)
@@ -459,30 +505,23 @@ class SimRobot:
             self._refused[reason] += 1
             self.last_refusal = reason
             return _resolved(False)
-        sim, energy = self.config.sim, self.config.energy
         land_heights, _ = self._contact.wheel_heights(x, y, self._yaw)
         land_z = float(land_heights.mean())
-        distance = math.hypot(x - self._x, y - self._y)
-        samples = max(2, math.ceil(distance / self.world.terrain.resolution_m) + 1)
-        line = np.linspace(0.0, 1.0, samples)
-        under = self.world.terrain.height_at(self._x + line * (x - self._x), self._y + line * (y - self._y))
-        cruise_z = float(np.nanmax(under)) + sim.flight_clearance_m
-        climb_s = max(0.0, cruise_z - self._z) / sim.flight_vertical_speed_mps
-        cruise_s = distance / energy.flight_speed_mps
-        descend_s = max(0.0, cruise_z - land_z) / sim.flight_vertical_speed_mps
+        start_xyz, end_xyz = (self._x, self._y, self._z), (x, y, land_z)
+        profile = flight_profile(self.world, start_xyz, end_xyz, self.config)
         now = self._clock.now()
         future: Future[bool] = Future()
         future.set_running_or_notify_cancel()
         self._activity = _Activity(
             "flight",
             now,
-            now + climb_s + cruise_s + descend_s,
+            now + profile.duration_s,
             future,
-            start_xyz=(self._x, self._y, self._z),
-            end_xyz=(x, y, land_z),
-            cruise_z_m=cruise_z,
-            climb_s=climb_s,
-            cruise_s=cruise_s,
+            start_xyz=start_xyz,
+            end_xyz=end_xyz,
+            cruise_z_m=profile.cruise_z_m,
+            climb_s=profile.climb_s,
+            cruise_s=profile.cruise_s,
         )
         return future
 
