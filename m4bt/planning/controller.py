@@ -39,8 +39,10 @@ Each step (at ``ControllerConfig.rate_hz``):
    lookahead, the angle by pi, the cost by 100. The lowest J wins.
 5. **No valid arc**: turn on the spot towards the path if that is safe; else reverse
    (``backup_speed_mps``, at most ``backup_distance_m`` each time the progress checker sees the
-   robot move on) if that is safe; else brake while still moving. Only a robot at rest with none of
-   these safe is ABORTED with CONTROLLER_ABORTED.
+   robot move on) if that is safe; else brake while still moving. A robot at rest with none of
+   these safe searches the arcs of the window it has from a standstill (the measured velocity's
+   window holds only what one step reaches, so a slow turn's residue can leave only arcs that
+   turn one way); only when none of those is safe either is it ABORTED with CONTROLLER_ABORTED.
 
 **Blind**: while no cell of the costmap round the robot (the window the arcs are checked in)
 has been observed, the robot is held at rest (RUNNING, zero command): the perception's first
@@ -56,6 +58,7 @@ The last path point within ``goal_tolerance_m``: SUCCEEDED. A progress checker a
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -88,6 +91,19 @@ def escaping(hits: npt.NDArray[np.int32], hits_now: int) -> npt.NDArray[np.bool_
         return np.asarray(hits.max(axis=1) == 0)
     before = np.concatenate([np.full((hits.shape[0], 1), hits_now), hits[:, :-1]], axis=1)
     return np.asarray((hits <= before).all(axis=1) & (hits[:, -1] < hits_now))
+
+
+@dataclass(frozen=True)
+class _ArcSearch:
+    """What one control step's arc search checks and scores against (world frame, m)."""
+
+    pose: Pose2D
+    obstacles_xy: npt.NDArray[np.float64]
+    hits_now: int
+    clearance_m: float
+    window: _LocalWindow
+    ahead_xy: npt.NDArray[np.float64]
+    along_m: npt.NDArray[np.float64]
 
 
 class LocalController:
@@ -203,7 +219,34 @@ class LocalController:
                 return ControlOutput(turn, ControlStatus.RUNNING)
 
         clearance_m = footprint_clearance_m(self.footprint, pose.x, pose.y, pose.yaw, obstacles)
-        v, w = self._samples(v_now, w_now, self._speed_limit(clearance_m))
+        search = _ArcSearch(pose, obstacles, hits_now, clearance_m, window, ahead, along_m)
+        best, braking_valid = self._best_arc(search, v_now, w_now)
+        if best is not None:
+            return ControlOutput(best, ControlStatus.RUNNING)
+        output = self._fallback(pose, v_now, w_now, heading_error, obstacles, hits_now, braking_valid)
+        if output.status is ControlStatus.ABORTED and self._near_rest(v_now, w_now):
+            # The window round the measured velocity holds only the arcs one step can reach; a robot
+            # at rest reaches any other in a few steps. [!] Settling from a slow right turn beside a
+            # box's corner, every arc of the window turned right into it while a straight one was
+            # safe, and the robot was aborted (generated world 10 of the missions bench).
+            from_rest, _ = self._best_arc(search, 0.0, 0.0)
+            if from_rest is not None:
+                return ControlOutput(from_rest, ControlStatus.RUNNING)
+        return output
+
+    def _near_rest(self, v_now: float, w_now: float) -> bool:
+        """Whether the robot moves slower than one control step's acceleration from a standstill."""
+        dt = 1.0 / self._config.rate_hz
+        return (
+            abs(v_now) <= self._config.max_accel_mps2 * dt
+            and abs(w_now) <= 2.0 * self._config.max_yaw_accel_rad_s2 * dt
+        )
+
+    def _best_arc(self, search: _ArcSearch, v_now: float, w_now: float) -> tuple[Twist2D | None, bool]:
+        """The best-scoring safe moving arc of the dynamic window round (v_now, w_now), or None, and
+        whether braking from (v_now, w_now) is safe."""
+        pose, obstacles, hits_now = search.pose, search.obstacles_xy, search.hits_now
+        v, w = self._samples(v_now, w_now, self._speed_limit(search.clearance_m))
         x, y, yaw = self._trajectories(pose, v, w)
         # Slow arcs are checked over at least min_check_distance_m of travel of the rectangle's
         # corners: creeping towards an obstacle is no safe way to wait. A robot that holds
@@ -223,9 +266,10 @@ class LocalController:
         valid = escaping(hits, hits_now)
         moving = (np.abs(v) > 1e-6) | (np.abs(w) > 1e-6)
         if not (valid & moving).any():
-            return self._fallback(pose, v_now, w_now, heading_error, obstacles, hits_now, bool(valid[-1]))
+            return None, bool(valid[-1])
 
         config = self._config
+        ahead, along_m = search.ahead_xy, search.along_m
         end = np.stack([x[:, -1], y[:, -1]], axis=1)
         progress_m, off_path_m = geometry.project_onto(ahead, end, along_m)
         path_distance = np.maximum(off_path_m - config.path_distance_tolerance_m, 0.0)
@@ -233,7 +277,7 @@ class LocalController:
         aim = np.minimum(np.searchsorted(along_m, progress_m + config.alignment_distance_m), len(ahead) - 1)
         bearing = np.arctan2(ahead[aim, 1] - end[:, 1], ahead[aim, 0] - end[:, 0])
         alignment = np.abs(np.angle(np.exp(1j * (yaw[:, -1] - bearing))))
-        obstacle = window.cost_at(x, y).max(axis=1) / COST_MAX
+        obstacle = search.window.cost_at(x, y).max(axis=1) / COST_MAX
         score = (
             config.path_distance_weight * path_distance / config.lookahead_m
             + config.goal_distance_weight * goal_distance / config.lookahead_m
@@ -241,7 +285,7 @@ class LocalController:
             + config.obstacle_weight * obstacle
         )
         best = int(np.argmin(np.where(valid & moving, score, np.inf)))
-        return ControlOutput(Twist2D(float(v[best]), float(w[best])), ControlStatus.RUNNING)
+        return Twist2D(float(v[best]), float(w[best])), bool(valid[-1])
 
     def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:
         """Whether the footprint can move ``forward_m`` straight (negative: reverse) and then turn

@@ -437,3 +437,23 @@ def test_projection_onto_the_path_agrees_with_the_closest_point_of_each_query() 
         assert position == pytest.approx(along[segment] + math.dist(points[segment], closest), abs=1e-9)
     single, single_distance = geometry.project_onto(points[:1], queries[:3], along[:1])
     assert np.all(single == 0.0) and single_distance == pytest.approx(np.hypot(*(queries[:3] - points[0]).T))
+
+
+def test_a_robot_settling_from_a_turn_looks_beyond_its_window_before_it_aborts() -> None:
+    """At rest but for a slow right turn, with a speck of obstacle under its front right (the map
+    changed under it), a line just beyond its right side and another just behind it: every arc of
+    the window round the measured velocity turns right, keeps the speck and sweeps the line, and
+    braking keeps the speck too. Straight on is safe, so it drives out instead of aborting."""
+    grid = open_floor()
+    grid.data[51, 51] = 100  # the speck, x and y in [0.1, 0.2)
+    grid.data[46, 45:60] = 100  # y in [-0.4, -0.3): 4.5 cm beyond the padded right side
+    grid.data[40:60, 46] = 100  # x in [-0.4, -0.3): 4.5 cm behind the padded rear
+    controller = LocalController(CONTROLLER, DRIVE)
+    path = np.array([[0.0, 0.0], [3.0, 0.0]])
+    start = Pose2D(0.0, 0.0, 0.0)
+    assert hits_along(grid, np.array([[start.x, start.y, start.yaw]]))[0] == 1
+    first = controller.compute(start, Twist2D(0.0, -0.15), path, grid, 0.0)
+    assert first.status is ControlStatus.RUNNING and first.twist.v_mps > 0.0
+    output, _pose, trajectory = drive(controller, grid, path, start)
+    assert output.status is ControlStatus.SUCCEEDED
+    assert hits_along(grid, trajectory, CONTROLLER.footprint_padding_m).max() <= 1
