@@ -128,8 +128,10 @@ def test_stuck_on_rubble_flies_when_the_wheels_find_no_grip() -> None:
     strict=True,
     reason="known regression (issue 11, open): the decision now compares drive energy, and the plans "
     "through the unseen bay (7-11 m, unknown ground at cost 5) stay below the 1,880 J hop, so the robot "
-    "explores until STUCK fires and then flies; on the true world flying is cheaper (oracle: ground "
-    "2,113 J), so AERIAL_CHEAPER is the right trail",
+    "explores until STUCK fires and then flies; by the selector's model flying beats the true 2,113 J "
+    "detour, so AERIAL_CHEAPER is the trail the thesis's rule gives (the simulator charges 4,996 J "
+    "for the hop with its climb and descent, the bench oracle's figure: driving the detour would "
+    "save energy)",
 )
 def test_long_detour_flies_because_flying_is_cheaper() -> None:
     run = mission_run("long_detour")
