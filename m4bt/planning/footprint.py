@@ -108,7 +108,11 @@ def obstacle_mask(
     ``lethal``: the cells beyond the labels' edge, which lies wider than the lethal cells (the
     network's T crosses its 0.5 decision boundary there, and the lethal cost only further in).
     The core then sits on the obstacle, and the lethal tongues of the band round an obstacle's
-    corner are explained by it.
+    corner are explained by it, within ``label_radius`` and one cell: the band's edge and the
+    core's are both quantised to cells. [!] Without the cell, the tip of the band round a box's
+    corner, 0.288-0.291 m from the core (the radius is 0.285 m), stayed an obstacle of its own
+    0.3 m outside the box, in the footprint of a robot passing the corner: it aborted (generated
+    worlds 2 and 10 of the missions bench).
     """
     core_radius_cells = (label_radius - resolution_m / 2.0) / resolution_m
     if math.floor(core_radius_cells + 1e-9) < 1:
@@ -118,7 +122,8 @@ def obstacle_mask(
     core: npt.NDArray[np.bool_] = ndimage.binary_erosion(
         solid, structure=_disc(core_radius_cells), border_value=1
     )
-    explained = ndimage.binary_dilation(core, structure=_disc(label_radius / resolution_m))
+    tolerance_cells = 0.0 if band is None else 1.0
+    explained = ndimage.binary_dilation(core, structure=_disc(label_radius / resolution_m + tolerance_cells))
     result: npt.NDArray[np.bool_] = (core & lethal) | (lethal & ~explained)
     return result
 

@@ -145,3 +145,21 @@ def test_a_band_wider_than_its_lethal_cells_explains_the_lethal_tongue_at_a_corn
     assert without[36:40, 24:26].all()  # the tongue's tip stays an obstacle
     assert not with_band[34:40, 24:26].any()  # explained by the core
     assert with_band[20:30, 20:30].all() and not (with_band & ~lethal).any()
+
+
+def test_a_band_cell_a_quantised_edge_beyond_the_labels_radius_is_explained_and_a_speck_stays() -> None:
+    """The band's edge and the core's are both cells: the band's tip round a corner can lie a cell
+    more than the labels' radius from the core and is still the band, while a speck two cells
+    farther is an obstacle of its own."""
+    fine = 0.04
+    radius = label_radius_m(CONFIG)
+    band = np.zeros((60, 60), dtype=bool)
+    band[10:40, 10:40] = True  # the obstacle and the labels' disc round it
+    core_edge_row = 39 - math.floor((radius - fine / 2) / fine + 1e-9)  # the core's last row
+    lethal = band.copy()
+    tip_row = core_edge_row + math.floor(radius / fine) + 1  # 0.32 m past the core: one cell beyond
+    lethal[40 : tip_row + 1, 25] = True  # a tongue of lethal cells out to the tip
+    lethal[tip_row + 3, 25] = True  # a speck two cells past the tip
+    estimate = obstacle_mask(lethal, fine, radius, band=band | lethal)
+    assert not estimate[40 : tip_row + 1, 25].any()  # the tongue and its tip: explained
+    assert estimate[tip_row + 3, 25]  # the speck: an obstacle of its own
