@@ -235,7 +235,8 @@ class LocalController:
         return output
 
     def _near_rest(self, v_now: float, w_now: float) -> bool:
-        """Whether the robot moves slower than one control step's acceleration from a standstill."""
+        """Whether the robot is within one control step's linear acceleration and two steps' yaw
+        acceleration of a standstill (the wheels settling from a slow turn)."""
         dt = 1.0 / self._config.rate_hz
         return (
             abs(v_now) <= self._config.max_accel_mps2 * dt
