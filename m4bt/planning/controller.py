@@ -290,21 +290,26 @@ class LocalController:
 
     def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:
         """Whether the footprint can move ``forward_m`` straight (negative: reverse) and then turn
-        ``turn_rad`` on the spot from ``pose`` without holding more obstacle or unseen cells than
-        it does now, checked every 2 cm and 0.05 rad (for the recovery moves of the tree).
+        ``turn_rad`` on the spot from ``pose`` without holding more obstacle cells than it does
+        now, and without reaching any unseen cell that it does not hold now, checked every 2 cm
+        and 0.05 rad (for the recovery moves of the tree).
 
         Unseen cells count as obstacles here, as Nav2's collision checker counts NO_INFORMATION
         with ``track_unknown_space``: a recovery move has no path to follow, so it goes only over
         ground the map has seen. [!] Counted as free, a BackUp planned in the tick after
         ClearCostmapAroundRobot forgot the map round the robot reversed blind into a box (generated
-        world 11 of the missions bench, two lethal contacts)."""
+        world 11 of the missions bench, two lethal contacts). [!] Counted with the obstacles, as
+        "no more than now", they let the same move through whenever the cleared ground under the
+        robot was unseen too: the footprint held as many unseen cells before the reverse as after
+        it, and it reversed blind into the world's wall (generated world 2, one lethal contact)."""
         if not (pose.is_finite() and math.isfinite(forward_m) and math.isfinite(turn_rad)):
             return False
         reach_m = abs(forward_m) + self.footprint.circumscribed_radius_m + 0.2
         window = _LocalWindow(
             grid, pose, reach_m, self._table, self.label_radius_m, self._config.obstacle_band_cost
         )
-        obstacles = np.vstack([window.obstacles_xy, window.unseen_xy()])
+        unseen = window.unseen_xy()
+        unseen_beyond = unseen[~self.footprint.holds(pose.x, pose.y, pose.yaw, unseen)]
         steps = np.linspace(0.0, forward_m, max(2, math.ceil(abs(forward_m) / 0.02) + 1))
         turns = np.linspace(0.0, turn_rad, max(2, math.ceil(abs(turn_rad) / 0.05) + 1))
         x = np.concatenate([pose.x + steps * math.cos(pose.yaw), np.full(len(turns), pose.x)])
@@ -312,9 +317,11 @@ class LocalController:
         x[len(steps) :] = x[len(steps) - 1]
         y[len(steps) :] = y[len(steps) - 1]
         yaw = np.concatenate([np.full(len(steps), pose.yaw), pose.yaw + turns])
+        obstacles = window.obstacles_xy
         hits = footprint_hits(self.footprint, x, y, yaw, obstacles)
         hits_now = int(footprint_hits(self.footprint, pose.x, pose.y, pose.yaw, obstacles))
-        return bool(hits.max() <= hits_now)
+        unseen_reached = footprint_hits(self.footprint, x, y, yaw, unseen_beyond)
+        return bool(hits.max() <= hits_now and unseen_reached.max() == 0)
 
     # ----------------------------------------------------------------- motions besides the arcs
 

@@ -85,6 +85,18 @@ class Footprint:
         """Distance (m) from the centre to a corner of the padded rectangle."""
         return math.hypot(self.half_length_m, self.half_width_m)
 
+    def holds(
+        self, x: float, y: float, yaw: float, points_xy: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.bool_]:
+        """Which of the points (N, 2; world x, y in m) lie inside the padded rectangle at the pose."""
+        points = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+        dx, dy = points[:, 0] - x, points[:, 1] - y
+        cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
+        along = np.abs(cos_yaw * dx + sin_yaw * dy)
+        across = np.abs(-sin_yaw * dx + cos_yaw * dy)
+        inside: npt.NDArray[np.bool_] = (along <= self.half_length_m) & (across <= self.half_width_m)
+        return inside
+
 
 def obstacle_mask(
     lethal: npt.NDArray[np.bool_],

@@ -398,6 +398,22 @@ def test_a_recovery_move_goes_only_over_ground_the_map_has_seen() -> None:
     assert controller.motion_is_safe(pose, CostGrid(data, 0.1, -5.0, -5.0), 0.2, 0.0)
 
 
+def test_a_recovery_move_on_a_map_cleared_under_the_robot_too_stays_where_the_robot_stands() -> None:
+    """Cleared all round, the ground under the robot unseen as well (the next scan has not marked
+    it yet), and a wall 0.3 m behind it: the footprint holds as many unseen cells after a reverse
+    as before, yet the reverse reaches ground nobody has seen (the world's wall, in generated world
+    2 of the missions bench). Only a move within what it stands on is safe."""
+    controller = LocalController(CONTROLLER, DRIVE)
+    pose = Pose2D(0.0, 0.0, 0.0)
+    data = np.zeros((100, 100), dtype=np.int8)
+    data[:, 42] = 100  # a wall at x in [-0.8, -0.7) ...
+    data[40:60, 40:60] = -1  # ... forgotten with the rest within 1 m of the robot
+    grid = CostGrid(data, 0.1, -5.0, -5.0)
+    assert not controller.motion_is_safe(pose, grid, -0.3, 0.0)
+    assert not controller.motion_is_safe(pose, grid, 0.0, math.pi / 2)  # the corners reach beyond
+    assert controller.motion_is_safe(pose, grid, 0.0, 0.0)
+
+
 def test_a_path_that_leaves_the_robot_s_cell_with_a_straight_step_is_driven() -> None:
     """A grid planner's path from the robot's cell: one straight step north, then the diagonal,
     replanned every step from the cell the robot is in, with the robot heading between the two
