@@ -476,6 +476,18 @@ class ElevationMapConfig(_Checked):
     less than its corners (0.37 m). Off by default, as in elevation_mapping_cupy and the thesis."""
     robot_ground_variance_m2: float = number(1e-4, "m^2", gt=0)
     """Variance given to the cells under the robot (m^2; 1 cm standard deviation)."""
+    robot_ground_inner_radius_m: float = number(0.25, "m", ge=0)
+    """Within this distance of the robot's centre, every cell of the ground disc is set; about the
+    footprint's inscribed half-width (0.256 m half length over the wheels, 0.265 m half width),
+    ground the body stands on in any heading."""
+    robot_ground_obstacle_m: float = number(0.15, "m", gt=0)
+    """Between ``robot_ground_inner_radius_m`` and ``robot_ground_radius_m``, a cell that the map
+    holds more than this above the disc's ground plane keeps its height: the body clears 0.15 m
+    (``RobotConfig.ground_clearance_m``), so nothing that high stands under it, and the cell is an
+    obstacle beside the robot seen before it came close. [!] Overwritten, the foot of a wall 0.34 m
+    from a robot standing beside it left a hole in the controller's obstacle estimate, and a
+    recovery's turn on the spot swept a corner into the wall (generated world 2 of the missions
+    bench, one lethal contact)."""
     voxel_size_m: float = number(0.0, "m", ge=0)
     """Voxel filter edge, body frame; 0 disables it (the default). [!] The thesis's 0.5 m
     would leave most 0.04 m cells empty; any voxel smaller than a cell only thins the

@@ -364,6 +364,8 @@ class ElevationMap:
         """Set the cells within ``robot_ground_radius_m`` of the robot to the ground it stands on
         (variance ``robot_ground_variance_m2``): the plane through the mapped ground round that
         disc (:func:`_ring_plane`), or the height ``ground_z_m`` where too little of it is mapped.
+        Beyond ``robot_ground_inner_radius_m``, cells mapped more than ``robot_ground_obstacle_m``
+        above that ground keep their height (an obstacle beside the robot).
 
         [!] Set to ``ground_z_m`` alone, the disc stood 1-1.5 cm above the floor round it whenever
         the body rode a wheel up on a stone (the base's height rises with it), and the network
@@ -391,6 +393,9 @@ class ElevationMap:
         ground = (
             np.full(under.shape, ground_z_m) if plane is None else plane[0] + plane[1] * dx + plane[2] * dy
         )
+        with np.errstate(invalid="ignore"):
+            obstacle = heights - ground > self.config.robot_ground_obstacle_m  # NaN: False
+        under &= (distance <= self.config.robot_ground_inner_radius_m) | ~obstacle
         under_t = torch.from_numpy(under).to(self.device)
         window[0][under_t] = torch.from_numpy(ground[under].astype(np.float32)).to(self.device)
         window[1][under_t] = self.config.robot_ground_variance_m2

@@ -291,6 +291,31 @@ def test_the_robot_s_ground_meets_the_mapped_floor_round_it_without_a_step(backe
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+def test_an_obstacle_mapped_beside_the_robot_outlives_its_ground_disc(backend: str) -> None:
+    """The foot of a 0.3 m wall 0.34 m from the robot's centre, mapped from afar, keeps its height
+    when the robot stands beside it (beyond the inner radius, higher than the body clears); a
+    0.1 m stone there, and a tall cell within the inner radius, become the robot's ground."""
+    elevation_map = make_map(backend, robot_ground_radius_m=0.4)
+    far = Pose2D(-2.0, 0.0, 0.0)
+    floor_x, floor_y = np.meshgrid(np.arange(-0.8, 0.8, 0.04), np.arange(-0.8, 0.8, 0.04))
+    floor = np.stack([floor_x.ravel(), floor_y.ravel(), np.zeros(floor_x.size)], axis=1)
+    wall = np.array([[0.0, -0.34, 0.3], [0.04, -0.34, 0.3], [-0.04, -0.34, 0.3]])
+    stone = np.array([[0.0, 0.34, 0.1]])
+    tall_inside = np.array([[0.2, 0.0, 0.3]])
+    cloud = np.vstack([floor, wall, stone, tall_inside]).astype(np.float32)
+    elevation_map.update(cloud - [far.x, 0.0, 0.0], SENSOR, far, 1.0)  # seen from 2 m away
+    elevation_map.update(np.zeros((0, 3), np.float32), SENSOR, Pose2D(0.0, 0.0, 0.0), 2.0)
+
+    def height(x: float, y: float) -> float:
+        row, col = elevation_map.world_to_cell(x, y)
+        return float(elevation_map.elevation[row, col])
+
+    assert height(0.0, -0.34) == pytest.approx(0.3, abs=0.01)  # the wall's foot
+    assert height(0.0, 0.34) == pytest.approx(0.0, abs=0.01)  # the stone: ground
+    assert height(0.2, 0.0) == pytest.approx(0.0, abs=0.01)  # under the body: ground
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_the_ground_under_the_robot_and_the_height_band_follow_its_height(backend: str) -> None:
     """On top of a 0.3 m ramp the level frame's heights are the map's: the robot's ground is 0.3 m
     (not a pit at 0 round it), and the band is counted from there."""
