@@ -98,7 +98,6 @@ class _ArcSearch:
     """What one control step's arc search checks and scores against (world frame, m)."""
 
     pose: Pose2D
-    obstacles_xy: npt.NDArray[np.float64]
     hits_now: int
     clearance_m: float
     window: _LocalWindow
@@ -219,7 +218,7 @@ class LocalController:
                 return ControlOutput(turn, ControlStatus.RUNNING)
 
         clearance_m = footprint_clearance_m(self.footprint, pose.x, pose.y, pose.yaw, obstacles)
-        search = _ArcSearch(pose, obstacles, hits_now, clearance_m, window, ahead, along_m)
+        search = _ArcSearch(pose, hits_now, clearance_m, window, ahead, along_m)
         best, braking_valid = self._best_arc(search, v_now, w_now)
         if best is not None:
             return ControlOutput(best, ControlStatus.RUNNING)
@@ -246,7 +245,7 @@ class LocalController:
     def _best_arc(self, search: _ArcSearch, v_now: float, w_now: float) -> tuple[Twist2D | None, bool]:
         """The best-scoring safe moving arc of the dynamic window round (v_now, w_now), or None, and
         whether braking from (v_now, w_now) is safe."""
-        pose, obstacles, hits_now = search.pose, search.obstacles_xy, search.hits_now
+        pose, obstacles, hits_now = search.pose, search.window.obstacles_xy, search.hits_now
         v, w = self._samples(v_now, w_now, self._speed_limit(search.clearance_m))
         x, y, yaw = self._trajectories(pose, v, w)
         # Slow arcs are checked over at least min_check_distance_m of travel of the rectangle's

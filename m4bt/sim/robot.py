@@ -263,22 +263,6 @@ class ContactEvent:
     footprint only brushes impassable ground."""
 
 
-@dataclass
-class _Activity:
-    """A transform or a flight in progress; its future resolves True at ``end_s``."""
-
-    kind: str
-    start_s: float
-    end_s: float
-    future: Future[bool]
-    target_mode: Mode | None = None
-    start_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    end_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    cruise_z_m: float = 0.0
-    climb_s: float = 0.0
-    cruise_s: float = 0.0
-
-
 @dataclass(frozen=True)
 class FlightProfile:
     """One straight flight as the simulator flies it: climb to the cruise altitude, cruise, descend."""
@@ -297,6 +281,21 @@ class FlightProfile:
     def energy_j(self, energy: EnergyConfig) -> float:
         """Energy of the flight, J: the flight power over its whole duration (no transform)."""
         return energy.flight_power_w * self.duration_s
+
+
+@dataclass
+class _Activity:
+    """A transform or a flight in progress; its future resolves True at ``end_s``."""
+
+    kind: str
+    start_s: float
+    end_s: float
+    future: Future[bool]
+    target_mode: Mode | None = None
+    start_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    end_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    flight: FlightProfile | None = None
+    """The flight's climb, cruise and descent (flights only)."""
 
 
 def flight_profile(
@@ -519,9 +518,7 @@ class SimRobot:
             future,
             start_xyz=start_xyz,
             end_xyz=end_xyz,
-            cruise_z_m=profile.cruise_z_m,
-            climb_s=profile.climb_s,
-            cruise_s=profile.cruise_s,
+            flight=profile,
         )
         return future
 
@@ -700,21 +697,21 @@ class SimRobot:
 
     def _fly(self, dt_s: float) -> None:
         activity = self._activity
-        assert activity is not None
+        assert activity is not None and activity.flight is not None
+        flight = activity.flight
         self._energy_j["aerial"] += self.config.energy.flight_power_w * dt_s
         elapsed = min(self._time_s + dt_s, activity.end_s) - activity.start_s
         (x0, y0, z0), (x1, y1, z1) = activity.start_xyz, activity.end_xyz
-        if elapsed <= activity.climb_s:
+        if elapsed <= flight.climb_s:
             fraction, z = (
                 0.0,
-                z0 + (activity.cruise_z_m - z0) * elapsed / max(activity.climb_s, _TIME_EPSILON_S),
+                z0 + (flight.cruise_z_m - z0) * elapsed / max(flight.climb_s, _TIME_EPSILON_S),
             )
-        elif elapsed <= activity.climb_s + activity.cruise_s:
-            fraction, z = (elapsed - activity.climb_s) / activity.cruise_s, activity.cruise_z_m
+        elif elapsed <= flight.climb_s + flight.cruise_s:
+            fraction, z = (elapsed - flight.climb_s) / flight.cruise_s, flight.cruise_z_m
         else:
-            descend_s = activity.end_s - activity.start_s - activity.climb_s - activity.cruise_s
-            done = (elapsed - activity.climb_s - activity.cruise_s) / max(descend_s, _TIME_EPSILON_S)
-            fraction, z = 1.0, activity.cruise_z_m + (z1 - activity.cruise_z_m) * min(done, 1.0)
+            done = (elapsed - flight.climb_s - flight.cruise_s) / max(flight.descend_s, _TIME_EPSILON_S)
+            fraction, z = 1.0, flight.cruise_z_m + (z1 - flight.cruise_z_m) * min(done, 1.0)
         x_new, y_new = x0 + fraction * (x1 - x0), y0 + fraction * (y1 - y0)
         self._flight_distance_m += math.hypot(x_new - self._x, y_new - self._y)
         self._x, self._y, self._z = x_new, y_new, z
