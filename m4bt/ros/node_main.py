@@ -19,7 +19,7 @@ from types import FrameType
 from typing import TYPE_CHECKING, cast
 
 from m4bt.config import ConfigError, M4Config
-from m4bt.exits import bad_input_errors
+from m4bt.exits import EXIT_INTERNAL_ERROR, bad_input_errors
 from m4bt.ros.environment import DdsScope, dds_environment
 from m4bt.tree import TreeLoadError
 
@@ -117,7 +117,9 @@ def run_node(
     ``node_name``, declares ``sections`` of the configuration as parameters (the ROS arguments
     may override them), then calls ``serve(ros, config, stop)`` until it returns. A wrong
     mission file or parameter prints ``prog: error`` and gives :data:`EXIT_BAD_CONFIG`; a
-    ``serve`` that returns 0 is followed by the ``stopped`` event line.
+    callback that raises stops the node (its traceback is logged) and gives
+    :data:`~m4bt.exits.EXIT_INTERNAL_ERROR`; a ``serve`` that returns 0 is followed by the
+    ``stopped`` event line.
     """
     from m4bt.ros.parameters import declare_config_parameters
     from m4bt.ros.runtime import RosRuntime
@@ -128,7 +130,7 @@ def run_node(
         print(f"{prog}: {error}", file=sys.stderr)
         return EXIT_BAD_CONFIG
     stop = stop_on_signals()
-    with RosRuntime(node_name, arguments=ros_arguments) as ros:
+    with RosRuntime(node_name, arguments=ros_arguments, on_failure=stop.set) as ros:
         try:
             config = declare_config_parameters(ros.node, config, sections)
         except ConfigError as error:
@@ -139,6 +141,9 @@ def run_node(
         except bad_input_errors() as error:  # e.g. a weights file that does not load: no traceback
             print(f"{prog}: {error}", file=sys.stderr)
             return EXIT_BAD_CONFIG
+    if ros.failure is not None:
+        print(f"{prog}: internal error: {type(ros.failure).__name__}: {ros.failure}", file=sys.stderr)
+        return EXIT_INTERNAL_ERROR
     if status == 0:
         print(json.dumps({"event": "stopped"}), flush=True)
     return status

@@ -8,8 +8,9 @@ Prepare the DDS environment first (:mod:`m4bt.ros.environment`).
 
 from __future__ import annotations
 
+import logging
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from types import TracebackType
 
 import rclpy
@@ -17,6 +18,8 @@ from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+
+log = logging.getLogger(__name__)
 
 
 class RosRuntime:
@@ -29,6 +32,10 @@ class RosRuntime:
     command-line arguments for ROS: a ``--ros-args`` section with remappings
     (``-r cmd_vel:=/robot/cmd_vel``), parameters (``-p name:=value``) or a parameter file
     (``--params-file FILE``) applies to the node; None reads them from ``sys.argv``.
+
+    A callback that raises ends the background thread: the error is kept in :attr:`failure`,
+    logged with its traceback, and ``on_failure`` is called (``m4bt ros`` nodes pass their stop
+    event, so the node stops its hardware and exits with status 3 instead of living on deaf).
     """
 
     def __init__(
@@ -38,7 +45,11 @@ class RosRuntime:
         shutdown_timeout_s: float = 5.0,
         arguments: Sequence[str] | None = None,
         spin_in_background: bool = True,
+        on_failure: Callable[[], None] | None = None,
     ) -> None:
+        self.failure: BaseException | None = None
+        """The error that ended the background thread (a callback raised), else None."""
+        self._on_failure = on_failure
         self.context = Context()
         rclpy.init(
             args=None if arguments is None else list(arguments),
@@ -66,6 +77,11 @@ class RosRuntime:
                 self.executor.spin_once(timeout_sec=self._spin_period_s)
         except ExternalShutdownException:
             return
+        except Exception as error:  # a callback raised: nothing more would be heard or sent
+            self.failure = error
+            log.exception("a callback of node %s raised; it stops", self.node.get_name())
+            if self._on_failure is not None:
+                self._on_failure()
 
     def spin_once(self, timeout_s: float) -> None:
         """Run the next ready callback, waiting at most ``timeout_s`` (without a background thread)."""

@@ -1,13 +1,20 @@
-"""How the nodes end: a ``stopped`` line on SIGINT, exit 2 without a traceback for bad input."""
+"""How the nodes end: a ``stopped`` line on SIGINT, exit 2 without a traceback for bad input, exit 3
+when a callback raises."""
 
 from __future__ import annotations
 
 import json
 import signal
+import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
+import pytest
 from conftest import NodeProcess
+
+from m4bt.config import M4Config
+from m4bt.exits import EXIT_INTERNAL_ERROR
 
 MISSION = Path(__file__).resolve().parent / "missions" / "ros_executive.yaml"
 
@@ -53,3 +60,38 @@ def _with_weights(mission_text: str, weights: Path) -> str:
     text = "\n".join(lines) + "\n"
     assert "\nconfig:\n" in text
     return text.replace("\nconfig:\n", f"\nconfig:\n  traversability: {{weights_path: {weights}}}\n", 1)
+
+
+def test_a_callback_that_raises_stops_the_node_which_exits_3(capsys: pytest.CaptureFixture[str]) -> None:
+    """A bug in a callback must not leave a node running deaf: its stop event is set (so ``serve``
+    stops its hardware and returns) and the node exits with the internal-error status."""
+    from std_msgs.msg import String
+
+    from m4bt.ros.node_main import run_node
+    from m4bt.ros.runtime import RosRuntime
+
+    stopped_by_failure = []
+
+    def serve(ros: RosRuntime, config: M4Config, stop: threading.Event) -> int:
+        def on_message(msg: String) -> None:
+            raise ValueError(f"cannot handle {msg.data!r}")
+
+        ros.node.create_subscription(String, "m4bt_test/poison", on_message, 10)
+        with RosRuntime("test_poison_sender") as sender:
+            publisher = sender.node.create_publisher(String, "m4bt_test/poison", 10)
+            deadline_s = time.monotonic() + 30.0
+            while not stop.is_set() and time.monotonic() < deadline_s:
+                publisher.publish(String(data="poison"))
+                stop.wait(0.1)
+        stopped_by_failure.append(stop.is_set())
+        return 0
+
+    handlers = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
+    try:  # run_node installs the node's own SIGINT and SIGTERM handlers
+        status = run_node("m4bt ros test", "test_poisoned_node", None, [], [], serve)
+    finally:
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+    assert stopped_by_failure == [True]
+    assert status == EXIT_INTERNAL_ERROR
+    assert "m4bt ros test: internal error: ValueError: cannot handle 'poison'" in capsys.readouterr().err
