@@ -17,6 +17,7 @@ import json
 import math
 import shutil
 import statistics
+import textwrap
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -299,6 +300,25 @@ def outcome_text(outcome: str, reason: str) -> str:
     return outcome if reason in (outcome, "NONE", "") else f"{outcome} ({reason})"
 
 
+def controller_aborts(events: Iterable[Event]) -> list[dict[str, Any]]:
+    """Each time the local controller gave up (FollowPath's ``controller_aborted`` events): when,
+    where, its reason code and why in words."""
+    aborts = []
+    for event in events:
+        if event.kind != "controller_aborted":
+            continue
+        xy = event.detail.get("xy")
+        entry: dict[str, Any] = {
+            "t_s": round(event.time_s, 2),
+            "reason": str(event.detail.get("reason", "")),
+            "detail": str(event.detail.get("detail", "")),
+        }
+        if isinstance(xy, list | tuple) and len(xy) == 2:
+            entry["xy"] = [round(float(xy[0]), 2), round(float(xy[1]), 2)]
+        aborts.append(entry)
+    return aborts
+
+
 def goals_reached(result: MissionResult, events: Sequence[Event]) -> int:
     """How many goals the robot reached: every goal before the one it was on, and that one when
     the mission succeeded (the tree moves to the next goal only once a goal is reached)."""
@@ -339,6 +359,7 @@ def build_summary(
         "mode_switches": len(switches),
         "mode_switch_list": switches,
         "detectors_fired": [{"t_s": round(m.t_s, 2), "reason": m.label} for m in marks if m.kind == "switch"],
+        "controller_aborts": controller_aborts(events),
     }
     if record is None:
         return summary
@@ -547,6 +568,9 @@ def render_report(
             )  # fmt: skip
     for _, x, y in record.contact_points:
         ax_cost.plot(x, y, "P", color="#ff7f00", ms=12, mec="black")
+    abort_xy = np.array([abort["xy"] for abort in summary.get("controller_aborts", []) if "xy" in abort])
+    if len(abort_xy):
+        ax_cost.plot(abort_xy[:, 0], abort_xy[:, 1], "s", color="#984ea3", ms=9, mec="black", ls="")
     legend = [
         Line2D([], [], color="black", lw=2, label="driven (ground)"),
         Line2D([], [], color="#2171b5", lw=2, ls="--", label="flown"),
@@ -557,6 +581,7 @@ def render_report(
         Line2D([], [], marker="X", ls="", color="red", mec="black", ms=9, label="detector fired"),
         Line2D([], [], marker="^", ls="", color="#6baed6", mec="black", ms=9, label="mode switch"),
         Line2D([], [], marker="P", ls="", color="#ff7f00", mec="black", ms=9, label="lethal contact"),
+        Line2D([], [], marker="s", ls="", color="#984ea3", mec="black", ms=8, label="controller aborted"),
     ]
     ax_cost.legend(handles=legend, loc="upper left", fontsize=8, framealpha=0.85, ncols=2)
 
@@ -660,6 +685,10 @@ def switch_label(to_mode: str, reason: str) -> str:
     return f"-> {to_mode} ({reason})" if reason not in ("", "NONE") else f"-> {to_mode}"
 
 
+_TEXT_WIDTH = 56
+"""Characters per line of the report's summary panel (the abort reasons wrap at it)."""
+
+
 def summary_text(summary: dict[str, Any], max_items: int = 30) -> str:
     """The summary as a few aligned lines for the report; the reason trail and the mode switches
     show at most ``max_items`` entries each."""
@@ -701,6 +730,18 @@ def summary_text(summary: dict[str, Any], max_items: int = 30) -> str:
         lines.append(f"  t={switch['t_s']:7.1f} s  {switch_label(switch['to'], switch['reason'])}")
     if len(switches) > max_items:
         lines.append(f"  ... and {len(switches) - max_items} more switches (summary.json)")
+    aborts = summary.get("controller_aborts", [])
+    if aborts:
+        lines.append(f"controller   {len(aborts)} aborts")
+    for abort in aborts[:max_items]:
+        lines += textwrap.wrap(
+            f"t={abort['t_s']:.1f} s {abort['detail'] or abort['reason']}",
+            width=_TEXT_WIDTH,
+            initial_indent="  ",
+            subsequent_indent="      ",
+        )
+    if len(aborts) > max_items:
+        lines.append(f"  ... and {len(aborts) - max_items} more aborts (summary.json)")
     return "\n".join(lines)
 
 

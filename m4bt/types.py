@@ -200,3 +200,5 @@ class ControlOutput:
     twist: Twist2D
     status: ControlStatus
     reason: ReasonCode = ReasonCode.NONE
+    detail: str = ""
+    """For ABORTED: why, in words (shown in the event log and report.png)."""

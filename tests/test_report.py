@@ -28,6 +28,7 @@ from m4bt.report import (
     new_run_folder,
     reason_trail,
     stats_ms,
+    summary_text,
     write_run_folder,
 )
 from m4bt.types import Mode, Pose2D, ReasonCode
@@ -151,6 +152,22 @@ def test_summary_figures() -> None:
     assert summary["lethal_contacts"] == 1
     assert summary["lethal_contact_list"] == [{"t_s": 3.0, "xy": [1.2, 0.4]}]
     json.dumps(summary)  # plain JSON data
+
+
+def test_a_controller_abort_says_why_in_the_summary_and_the_report_text() -> None:
+    detail = "no safe motion: every arc, the turn towards the path and a reverse would hit an obstacle"
+    abort = Event(
+        3.5, 35, "controller_aborted",
+        detail={"node": "FollowPath", "reason": "CONTROLLER_ABORTED", "detail": detail, "xy": [0.875, 1.0]},
+    )  # fmt: skip
+    summary = build_summary(Path("missions/m.yaml"), RESULT, [*EVENTS[:3], abort, *EVENTS[3:]], record())
+    assert summary["controller_aborts"] == [
+        {"t_s": 3.5, "reason": "CONTROLLER_ABORTED", "detail": detail, "xy": [0.88, 1.0]}
+    ]
+    text = summary_text(summary)
+    assert "controller   1 aborts" in text
+    assert " ".join(text[text.index("t=3.5 s") :].split()) == f"t=3.5 s {detail}"
+    assert build_summary(Path("m.yaml"), RESULT, EVENTS, record())["controller_aborts"] == []
 
 
 def test_summary_without_a_record_has_the_result_and_the_trail() -> None:

@@ -192,7 +192,8 @@ class FollowPath(Leaf):
     The controller steps on a tick when its period has passed, so the tree's tick rate
     bounds the control rate (10 Hz ticks give 10 Hz control). RUNNING while following,
     SUCCESS when the controller reports the goal reached. When the controller aborts, a
-    NavigationAbort is written (for the retry-loop and controller-aborted detectors) and the
+    NavigationAbort is written (for the retry-loop and controller-aborted detectors), a
+    ``controller_aborted`` event records why in words (the controller's ``detail``), and the
     leaf fails with the controller's reason. The robot is stopped whenever the leaf stops.
     """
 
@@ -226,6 +227,8 @@ class FollowPath(Leaf):
             return Status.SUCCESS
         reason = output.reason if output.reason != ReasonCode.NONE else ReasonCode.CONTROLLER_ABORTED
         self.write("abort", NavigationAbort(now_s, reason))
+        pose = odometry.pose
+        self.emit("controller_aborted", reason=reason.value, detail=output.detail, xy=[pose.x, pose.y])
         return self.fail(reason)
 
     def terminate(self, new_status: Status) -> None:

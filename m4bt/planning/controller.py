@@ -181,14 +181,19 @@ class LocalController:
         """
         path = np.asarray(path_xy, dtype=np.float64)
         if path.ndim != 2 or path.shape[1:] != (2,) or len(path) == 0 or not np.all(np.isfinite(path)):
-            return ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.NO_PATH)
+            return _aborted(ReasonCode.NO_PATH, "the path is empty or not finite")
         if not (pose.is_finite() and math.isfinite(now_s)):
-            return ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+            return _aborted(ReasonCode.CONTROLLER_ABORTED, "the pose or the time is not finite")
         if pose.distance_to(*path[-1]) <= self._config.goal_tolerance_m:
             self.reset()
             return ControlOutput(ZERO_TWIST, ControlStatus.SUCCEEDED)
         if not self._progressing(pose, now_s):
-            return ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+            config = self._config
+            return _aborted(
+                ReasonCode.CONTROLLER_ABORTED,
+                f"no progress: within {config.progress_radius_m:g} m and "
+                f"{math.degrees(config.progress_angle_rad):.0f} deg for {config.progress_timeout_s:g} s",
+            )
         self._track_reverse(pose)
         v_now = velocity.v_mps if math.isfinite(velocity.v_mps) else 0.0
         w_now = velocity.w_rad_s if math.isfinite(velocity.w_rad_s) else 0.0
@@ -377,7 +382,8 @@ class LocalController:
     ) -> ControlOutput:
         """No safe arc: turn towards the path, else reverse a little, else brake; ABORTED at rest."""
         config = self._config
-        if abs(heading_error) > config.rotate_to_heading_angle_rad / 4.0:
+        turn_tried = abs(heading_error) > config.rotate_to_heading_angle_rad / 4.0
+        if turn_tried:
             turn = self._rotation(pose, v_now, w_now, heading_error, obstacles, hits_now)
             if turn is not None:
                 return ControlOutput(turn, ControlStatus.RUNNING)
@@ -395,7 +401,16 @@ class LocalController:
         if braking_valid and (abs(v_now) > 1e-3 or abs(w_now) > 1e-3):
             brake_v, brake_w = self._braking(v_now, w_now)
             return ControlOutput(Twist2D(brake_v, brake_w), ControlStatus.RUNNING)
-        return ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+        tried = "every arc" + (", the turn towards the path" if turn_tried else "")
+        if config.backup_speed_mps <= 0:
+            moves = f"{tried} would hit an obstacle, and reversing is off"
+        elif self._reversed_m >= config.backup_distance_m:
+            used = f"the {config.backup_distance_m:g} m reverse is used up"
+            moves = f"{tried} would hit an obstacle, and {used}"
+        else:
+            moves = f"{tried} and a reverse would hit an obstacle"
+        inside = f"; the footprint already covers {hits_now} obstacle points" if hits_now else ""
+        return _aborted(ReasonCode.CONTROLLER_ABORTED, f"no safe motion: {moves}{inside}")
 
     def _track_reverse(self, pose: Pose2D) -> None:
         """Add the distance moved backwards since the last step (the progress checker's reference
@@ -622,3 +637,8 @@ def _window(grid: CostGrid, pose: Pose2D, half_m: float) -> tuple[npt.NDArray[np
         codes, _ = value_codes(np.asarray(grid.data[r_lo:r_hi, c_lo:c_hi]))
         window[r_lo - row0 : r_hi - row0, c_lo - col0 : c_hi - col0] = codes
     return window, row0, col0
+
+
+def _aborted(reason: ReasonCode, detail: str) -> ControlOutput:
+    """ABORTED at rest, with ``reason`` and why in words."""
+    return ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, reason, detail)

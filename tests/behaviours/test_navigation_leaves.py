@@ -186,7 +186,7 @@ def test_follow_path_succeeds_and_stops(rig: Rig) -> None:
 def test_follow_path_abort_records_a_navigation_abort(rig: Rig) -> None:
     rig.controller.outputs = [
         ControlOutput(Twist2D(0.3, 0.0), ControlStatus.RUNNING),
-        ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED),
+        ControlOutput(ZERO_TWIST, ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED, "boxed in"),
     ]
     leaf = follow_leaf(rig)
     assert tick(leaf) == Status.RUNNING
@@ -194,6 +194,9 @@ def test_follow_path_abort_records_a_navigation_abort(rig: Rig) -> None:
     assert tick(leaf) == Status.FAILURE and leaf.reason == ReasonCode.CONTROLLER_ABORTED
     assert BB.get("/nav_abort") == NavigationAbort(0.1, ReasonCode.CONTROLLER_ABORTED)
     assert rig.robot.commands[-1] == ZERO_TWIST
+    kind, detail = rig.events[-1]
+    assert kind == "controller_aborted"
+    assert (detail["reason"], detail["detail"]) == ("CONTROLLER_ABORTED", "boxed in")
 
 
 def test_follow_path_halt_stops_the_robot(rig: Rig) -> None:

@@ -128,13 +128,15 @@ def test_drives_out_when_the_footprint_overlaps_a_lethal_line() -> None:
 
 def test_a_robot_boxed_in_on_all_sides_aborts_at_rest() -> None:
     """Obstacles all round, closer than the rectangle's corners: no arc, no turn on the spot, no
-    reverse is safe, so the controller aborts (and never moves into them)."""
+    reverse is safe; the robot creeps to the hole's edge, stands, and the progress checker aborts
+    (it never moves into them)."""
     grid = CostGrid(np.full((100, 100), 100, dtype=np.int8), 0.1, -5.0, -5.0)
     grid.data[47:53, 47:53] = 0  # a 0.6 m x 0.6 m hole round the robot
     controller = LocalController(CONTROLLER, DRIVE)
     path = np.array([[0.0, 0.0], [3.0, 0.0]])
     output, _pose, trajectory = drive(controller, grid, path, Pose2D(0.0, 0.0, 0.0), max_steps=400)
     assert (output.status, output.reason) == (ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+    assert output.detail.startswith("no progress: ")
     assert len(trajectory) == 0 or hits_along(grid, trajectory).max() == 0
 
 
@@ -227,6 +229,10 @@ def test_progress_checker_aborts_when_the_robot_does_not_move() -> None:
         )
     stalled = controller.compute(pose, Twist2D(0.0, 0.0), path, grid, CONTROLLER.progress_timeout_s + 0.5)
     assert (stalled.status, stalled.reason) == (ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+    assert stalled.detail == (
+        f"no progress: within {CONTROLLER.progress_radius_m:g} m and "
+        f"{math.degrees(CONTROLLER.progress_angle_rad):.0f} deg for {CONTROLLER.progress_timeout_s:g} s"
+    )
     controller.reset()
     fresh = controller.compute(pose, Twist2D(0.0, 0.0), path, grid, CONTROLLER.progress_timeout_s + 1.0)
     assert fresh.status is ControlStatus.RUNNING
@@ -273,7 +279,9 @@ def test_empty_or_malformed_path_aborts_with_a_reason(path: object) -> None:
     output = LocalController(CONTROLLER, DRIVE).compute(
         Pose2D(0.0, 0.0, 0.0), Twist2D(0.0, 0.0), path, open_floor(), 0.0
     )  # type: ignore[arg-type]
-    assert output == ControlOutput(Twist2D(0.0, 0.0), ControlStatus.ABORTED, ReasonCode.NO_PATH)
+    assert output == ControlOutput(
+        Twist2D(0.0, 0.0), ControlStatus.ABORTED, ReasonCode.NO_PATH, "the path is empty or not finite"
+    )
 
 
 def test_non_finite_pose_or_velocity() -> None:
@@ -281,6 +289,7 @@ def test_non_finite_pose_or_velocity() -> None:
     path = np.array([[0.0, 0.0], [3.0, 0.0]])
     lost = controller.compute(Pose2D(math.nan, 0.0, 0.0), Twist2D(0.0, 0.0), path, open_floor(), 0.0)
     assert (lost.status, lost.reason) == (ControlStatus.ABORTED, ReasonCode.CONTROLLER_ABORTED)
+    assert lost.detail == "the pose or the time is not finite"
     noisy = controller.compute(Pose2D(0.0, 0.0, 0.0), Twist2D(math.nan, math.inf), path, open_floor(), 0.0)
     assert noisy.status is ControlStatus.RUNNING
     assert 0.0 <= noisy.twist.v_mps <= CONTROLLER.max_accel_mps2 * DT_S + 1e-12
