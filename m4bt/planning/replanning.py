@@ -55,7 +55,7 @@ class PathKeeper:
             self._turned_round_at = None
             return new
         robot = new.waypoints[0]
-        rest = self._rest_of(current.waypoints, robot)
+        rest = self._rest_of(current.waypoints, robot, grid.resolution_m)
         if rest is None:
             self._turned_round_at = None
             return new
@@ -83,18 +83,38 @@ class PathKeeper:
         return _kept(rest, cells, metrics, new)
 
     def _rest_of(
-        self, waypoints: npt.NDArray[np.float64], robot: npt.NDArray[np.float64]
+        self, waypoints: npt.NDArray[np.float64], robot: npt.NDArray[np.float64], cell_m: float
     ) -> npt.NDArray[np.float64] | None:
-        """The current path from the robot on, or None when the robot is too far from it."""
+        """The current path from the robot on, or None when the robot is too far from it.
+
+        The robot joins the path where the way on is shortest (the distance to the join plus the
+        path's length after it), among the points of the path no more than two cells (``cell_m``)
+        farther than its nearest one. [!] Joined at the nearest point, a robot that had cut a
+        corner of its path (it drives arcs, and each plan starts at its cell's centre) was sent
+        back to the part it had passed; each keep added such a step, the path came to start
+        backwards, which read as a turn round that the reversal hysteresis kept, and the robot
+        turned back and stood until Stuck fired (generated world 108 of the missions bench).
+        """
         if len(waypoints) == 1:
-            segment, closest, distance = 0, waypoints[0], math.dist(waypoints[0], robot)
-        else:
-            segment, closest, distance = geometry.closest_point(waypoints, robot)
-        if distance > self._planner.replan_max_deviation_m:
+            if math.dist(waypoints[0], robot) > self._planner.replan_max_deviation_m:
+                return None
+            return np.array([robot] + ([waypoints[0]] if math.dist(waypoints[0], robot) > 0.0 else []))
+        starts, ends = waypoints[:-1], waypoints[1:]
+        direction = ends - starts
+        length2 = np.einsum("ij,ij->i", direction, direction)
+        t = np.einsum("ij,ij->i", robot - starts, direction) / np.where(length2 > 0, length2, 1.0)
+        joins = starts + np.clip(t, 0.0, 1.0)[:, None] * direction
+        distance = np.hypot(*(joins - robot).T)
+        nearest_m = float(distance.min())
+        if nearest_m > self._planner.replan_max_deviation_m:
             return None
+        arcs = geometry.arc_lengths(waypoints)
+        after_m = np.hypot(*(ends - joins).T) + (arcs[-1] - arcs[1:])
+        way_on_m = np.where(distance <= nearest_m + 2.0 * cell_m, distance + after_m, np.inf)
+        segment = int(np.argmin(way_on_m))
         rest = [robot]
-        if distance > 0.0:
-            rest.append(closest)
+        if distance[segment] > 0.0:
+            rest.append(joins[segment])
         rest.extend(p for p in waypoints[segment + 1 :] if math.dist(p, rest[-1]) > 0.0)
         return np.array(rest, dtype=np.float64)
 

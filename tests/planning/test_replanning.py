@@ -149,3 +149,19 @@ def test_after_turning_round_the_robot_does_not_turn_round_again_within_the_comm
     lower_blocked = two_routes(0, 100)
     assert keeper.choose(lower, plan(lower_blocked, start), lower_blocked).found
     assert above(keeper.choose(lower, plan(lower_blocked, start), lower_blocked))
+
+
+def test_a_robot_that_cut_a_corner_of_its_path_is_not_sent_back_to_it() -> None:
+    """The kept path turns a corner the robot has already cut (it drove an arc): its rest joins the
+    path beyond the corner instead of stepping back to the nearest point behind the robot, so it
+    never starts backwards and is not held by the reversal hysteresis."""
+    grid = CostGrid(np.zeros((40, 100), dtype=np.int8), 0.1, 0.0, 0.0)
+    goal = (9.05, 2.95)  # far enough that the step back costs less than the hysteresis
+    current = PlanResult(
+        reason=ReasonCode.NONE,
+        waypoints=np.array([[1.15, 2.65], [1.07, 2.69], [1.15, 2.85], [1.25, 2.95], [1.65, 2.95], goal]),
+    )
+    robot = (1.25, 2.75)  # east of the corner at (1.15, 2.85), which the nearest point lies behind
+    new = GroundPlanner(PLANNER, ENERGY).plan(grid, robot, goal)
+    chosen = PathKeeper(PLANNER, ENERGY).choose(current, new, grid)
+    assert np.all(np.diff(chosen.waypoints[:, 0]) >= -1e-9)  # never west, back to the passed corner
