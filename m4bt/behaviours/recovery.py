@@ -166,7 +166,7 @@ class _RecoveryMove(Leaf):
         if twist is None:
             send_command(self, ZERO_TWIST)
             return Status.SUCCESS
-        if self.now() - self._started_s > self.config.recovery.motion_timeout_s:
+        if self.now() - self._started_s > self._time_allowance_s():
             send_command(self, ZERO_TWIST)
             return Status.FAILURE
         send_command(self, twist)
@@ -176,20 +176,35 @@ class _RecoveryMove(Leaf):
         if self.context is not None and self.context.services is not None:
             send_command(self, ZERO_TWIST)
 
+    def _time_allowance_s(self) -> float:
+        """How long (s) the move may take: its ``time_allowance_s`` parameter, else
+        ``recovery.motion_timeout_s``."""
+        return float(self.params.get("time_allowance_s") or self.config.recovery.motion_timeout_s)
+
+
+TIME_ALLOWANCE = ParamSpec(
+    float, default=0.0, unit="s", doc="give up after this long; 0: recovery.motion_timeout_s"
+)
+
 
 @behaviour(
     "BackUp",
     params={
         "distance_m": ParamSpec(
             float, default=0.0, unit="m", doc="how far to reverse; 0: recovery.backup_distance_m"
-        )
+        ),
+        "speed_mps": ParamSpec(
+            float, default=0.0, unit="m/s", doc="reversing speed; 0: recovery.backup_speed_mps"
+        ),
+        "time_allowance_s": TIME_ALLOWANCE,
     },
     reads={"odometry": ODOMETRY},
     writes={"command": COMMAND, "recovery": RECOVERY},
 )
 class BackUp(_RecoveryMove):
-    """Reverse straight at ``recovery.backup_speed_mps`` for the distance, or for the part of it
-    that the footprint check allows (halved down to 5 cm); SUCCESS when done."""
+    """Reverse straight at the speed (``recovery.backup_speed_mps``) for the distance, or for the
+    part of it that the footprint check allows (halved down to 5 cm); SUCCESS when done (Nav2's
+    BackUp)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -211,7 +226,7 @@ class BackUp(_RecoveryMove):
         moved_m = -((pose.x - start.x) * math.cos(start.yaw) + (pose.y - start.y) * math.sin(start.yaw))
         if moved_m >= self._distance_m:
             return None
-        return Twist2D(-self.config.recovery.backup_speed_mps, 0.0)
+        return Twist2D(-(self.params["speed_mps"] or self.config.recovery.backup_speed_mps), 0.0)
 
 
 @behaviour(
@@ -245,3 +260,65 @@ class TurnToGoal(_RecoveryMove):
             return None
         # Slow down into the heading: no faster than 2 rad/s per radian left.
         return Twist2D(0.0, math.copysign(min(recovery.turn_rate_rad_s, 2.0 * abs(error)), error))
+
+
+SPIN_TOLERANCE_RAD = 0.05
+"""A Spin ends within this angle (rad) of the turn it was asked for."""
+
+
+@behaviour(
+    "Spin",
+    params={
+        "angle_rad": ParamSpec(
+            float,
+            default=math.pi / 2,
+            unit="rad",
+            doc="turn on the spot by this angle (positive: left)",
+        ),
+        "time_allowance_s": TIME_ALLOWANCE,
+    },
+    reads={"odometry": ODOMETRY},
+    writes={"command": COMMAND, "recovery": RECOVERY},
+)
+class Spin(_RecoveryMove):
+    """Turn on the spot by ``angle_rad`` at ``recovery.turn_rate_rad_s`` (Nav2's Spin), so that
+    the tilted LiDAR looks round; SUCCESS once turned, FAILURE when the footprint cannot turn that
+    far safely or the turn times out."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._turned_rad = 0.0
+        self._last_yaw = 0.0
+
+    def plan(self, pose: Pose2D) -> bool:
+        angle = self.params["angle_rad"]
+        self._turned_rad, self._last_yaw = 0.0, pose.yaw
+        return self.services.controller.motion_is_safe(pose, self.services.perception.costmap(), 0.0, angle)
+
+    def command(self, pose: Pose2D) -> Twist2D | None:
+        self._turned_rad += math.remainder(pose.yaw - self._last_yaw, math.tau)
+        self._last_yaw = pose.yaw
+        angle = self.params["angle_rad"]
+        left = angle - self._turned_rad
+        if abs(left) <= SPIN_TOLERANCE_RAD or left * angle < 0.0:  # turned, or just past it
+            return None
+        # Slow down into the end of the turn: no faster than 2 rad/s per radian left.
+        return Twist2D(0.0, math.copysign(min(self.config.recovery.turn_rate_rad_s, 2.0 * abs(left)), left))
+
+
+@behaviour("ClearEntireCostmap", writes={"recovery": RECOVERY})
+class ClearEntireCostmap(Leaf):
+    """Forget the whole map (the costmap and the elevation map), to be observed afresh (Nav2's
+    ClearEntireCostmap); SUCCESS. Every cell becomes unseen, so the next plans go over unknown
+    ground until the scans map it again."""
+
+    def update(self) -> Status:
+        grid = self.services.perception.costmap()
+        rows, cols = grid.shape
+        width_m, height_m = cols * grid.resolution_m, rows * grid.resolution_m
+        centre_x, centre_y = grid.origin_x_m + width_m / 2.0, grid.origin_y_m + height_m / 2.0
+        radius_m = math.hypot(width_m, height_m) / 2.0 + grid.resolution_m
+        self.services.perception.clear_around(centre_x, centre_y, radius_m)
+        self.write("recovery", RecoveryState(self.now(), 0))
+        self.emit("costmap_cleared", x=centre_x, y=centre_y, radius_m=radius_m)
+        return Status.SUCCESS

@@ -96,16 +96,67 @@ LOWER_CASE_NAMES: dict[str, str] = {
 }
 """Names a BT.CPP or py_trees user may write in YAML, and the m4bt kind to write instead."""
 
-NAV2_LEAVES: dict[str, str] = {
-    "ComputePathToPose": "ComputeGroundPath",
-    "FollowPath": "FollowPath",
-    "GoalReached": "GoalReached",
-    "ClearEntireCostmap": "ClearEntireCostmap",
-    "ClearCostmapAroundRobot": "ClearCostmapAroundRobot",
-    "Spin": "Spin",
-    "BackUp": "BackUp",
+
+@dataclass(frozen=True)
+class Nav2Param:
+    """A Nav2 leaf's attribute that becomes a parameter of the m4bt behaviour: ``param`` is its
+    name, ``scale`` multiplies the value, ``magnitude`` drops its sign (Nav2's BackUp took a
+    negative ``backup_dist`` before Jazzy, a positive one since)."""
+
+    param: str
+    scale: float = 1.0
+    magnitude: bool = False
+
+
+@dataclass(frozen=True)
+class Nav2Leaf:
+    """A Nav2 behaviour-tree leaf and the registered m4bt behaviour it becomes on import."""
+
+    behaviour: str
+    params: Mapping[str, Nav2Param] = field(default_factory=dict)
+
+
+TIME_ALLOWANCE = Nav2Param("time_allowance_s")
+NAV2_LEAVES: dict[str, Nav2Leaf] = {
+    "ComputePathToPose": Nav2Leaf("ComputeGroundPath"),
+    "FollowPath": Nav2Leaf("FollowPath"),
+    "GoalReached": Nav2Leaf("GoalReached"),
+    "ClearEntireCostmap": Nav2Leaf("ClearEntireCostmap"),
+    # Nav2 clears a square of side reset_distance; m4bt clears a disc: the one inscribed in it.
+    "ClearCostmapAroundRobot": Nav2Leaf(
+        "ClearCostmapAroundRobot", {"reset_distance": Nav2Param("radius_m", scale=0.5)}
+    ),
+    "Spin": Nav2Leaf("Spin", {"spin_dist": Nav2Param("angle_rad"), "time_allowance": TIME_ALLOWANCE}),
+    "BackUp": Nav2Leaf(
+        "BackUp",
+        {
+            "backup_dist": Nav2Param("distance_m", magnitude=True),
+            "backup_speed": Nav2Param("speed_mps", magnitude=True),
+            "time_allowance": TIME_ALLOWANCE,
+        },
+    ),
 }
-"""Nav2 behaviour-tree leaves and the registered m4bt behaviour each becomes on import."""
+"""Nav2 behaviour-tree leaves and how each imports."""
+
+NAV2_DROPPED_ATTRIBUTES = frozenset(
+    {
+        "server_name",
+        "server_timeout",
+        "service_name",
+        "plugins",
+        "is_recovery",
+        "planner_id",
+        "controller_id",
+        "goal_checker_id",
+        "progress_checker_id",
+        "robot_base_frame",
+        "global_frame",
+        "error_code_id",
+        "error_msg",
+    }
+)
+"""Attributes of Nav2 leaves that name ROS servers, plugins, frames or error outputs: m4bt's
+services are in-process and need none of them, so an import drops them."""
 
 
 def suggestion_for(name: str) -> str | None:

@@ -27,7 +27,7 @@ import defusedxml
 import defusedxml.sax
 import yaml
 
-from m4bt.tree.btcpp import CONTROL_NAMES, NAV2_LEAVES, SWITCH_NAMES
+from m4bt.tree.btcpp import CONTROL_NAMES, NAV2_DROPPED_ATTRIBUTES, NAV2_LEAVES, SWITCH_NAMES, Nav2Leaf
 from m4bt.tree.errors import Location, TreeError, TreeLoadError
 from m4bt.tree.grammar import ACTIONS, COMPOSITES, CONDITION_KEYS, DECORATORS, ArgSpec
 from m4bt.tree.registry import Registry
@@ -395,9 +395,45 @@ class XmlTreeReader:
         if element.tag in (*COMPOSITES, *DECORATORS, *ACTIONS, "guard"):
             return self.native(element)
         name = element.tag
-        if name not in self.registry and name in NAV2_LEAVES:
-            name = NAV2_LEAVES[name]
+        nav2 = NAV2_LEAVES.get(name)
+        if nav2 is not None and (name not in self.registry or nav2.behaviour == name):
+            return self.nav2_leaf(element, nav2)  # not when a plugin registered the name for itself
         return self.leaf(element, name)
+
+    def nav2_leaf(self, element: XmlElement, nav2: Nav2Leaf) -> YamlMap | None:
+        """A Nav2 leaf as the m4bt behaviour it maps to: its numeric attributes renamed and scaled
+        to the behaviour's parameters, the attributes naming ROS servers dropped; any other
+        attribute (the behaviour's own parameters, ports in braces) is read as on any leaf."""
+        attrs: dict[str, str] = {}
+        for attr, text in element.attrs.items():
+            if attr in NAV2_DROPPED_ATTRIBUTES:
+                continue
+            if attr == "disable_collision_checks":
+                if text.strip().lower() != "false":
+                    self.error(
+                        element.loc,
+                        f"<{element.tag}> disable_collision_checks={text!r}: m4bt never moves the robot "
+                        "without its footprint check",
+                        expected='disable_collision_checks="false", or no such attribute',
+                    )
+                    return None
+                continue
+            param = nav2.params.get(attr)
+            if param is None:
+                attrs[attr] = text
+                continue
+            try:
+                value = float(text)
+            except ValueError:
+                self.error(
+                    element.loc,
+                    f"<{element.tag}> {attr}={text!r} is not a number",
+                    expected=f"a number (it becomes {nav2.behaviour}'s {param.param})",
+                )
+                return None
+            value = (abs(value) if param.magnitude else value) * param.scale
+            attrs[param.param] = repr(value)
+        return self.leaf(XmlElement(element.tag, attrs, element.loc, element.children), nav2.behaviour)
 
     def children(self, element: XmlElement) -> list[YamlMap] | None:
         built = [self.node(child) for child in element.children]

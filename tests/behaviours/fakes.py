@@ -134,12 +134,14 @@ class FakeController:
         return self.outputs.pop(0) if len(self.outputs) > 1 else self.outputs[0]
 
     safe_up_to_m: float = float("inf")
-    """motion_is_safe answers True for reverses up to this long (m) and for every turn."""
+    """motion_is_safe answers True for reverses up to this long (m)..."""
+    safe_turn_up_to_rad: float = float("inf")
+    """... and for turns on the spot up to this far (rad)."""
     safety_checks: list[tuple[float, float]] = field(default_factory=list)
 
     def motion_is_safe(self, pose: Pose2D, grid: CostGrid, forward_m: float, turn_rad: float) -> bool:
         self.safety_checks.append((forward_m, turn_rad))
-        return abs(forward_m) <= self.safe_up_to_m
+        return abs(forward_m) <= self.safe_up_to_m and abs(turn_rad) <= self.safe_turn_up_to_rad
 
 
 @dataclass

@@ -11,10 +11,13 @@ from py_trees.common import Status
 
 from m4bt.behaviours.detection import SpinDetector, StuckDetector
 from m4bt.behaviours.recovery import (
+    SPIN_TOLERANCE_RAD,
     BackUp,
     ClearCostmapAroundRobot,
+    ClearEntireCostmap,
     RecoveryAllowed,
     RecoveryState,
+    Spin,
     TurnToGoal,
 )
 from m4bt.behaviours.signals import NavigationAbort, Odometry, VelocityCommand
@@ -131,6 +134,55 @@ def test_back_up_times_out_and_stops(rig: Rig) -> None:
     at(rig)
     tick(leaf)
     rig.clock.advance(rig.config.recovery.motion_timeout_s + 0.1)
+    assert tick(leaf) == Status.FAILURE and rig.robot.commands[-1] == Twist2D(0.0, 0.0)
+
+
+def test_clearing_the_entire_costmap_forgets_every_cell(rig: Rig) -> None:
+    leaf = ClearEntireCostmap("ClearAll", context=rig.context)
+    assert tick(leaf) == Status.SUCCESS
+    [(x, y, radius_m)] = rig.perception.cleared
+    grid = rig.perception.grid
+    rows, cols = grid.shape
+    for corner_x, corner_y in [(0, 0), (cols, 0), (0, rows), (cols, rows)]:  # cell corners, in cells
+        corner = (
+            grid.origin_x_m + corner_x * grid.resolution_m,
+            grid.origin_y_m + corner_y * grid.resolution_m,
+        )
+        assert math.dist((x, y), corner) <= radius_m
+    assert isinstance(BB.get("/recovery"), RecoveryState)
+
+
+def test_back_up_takes_its_speed_and_time_allowance_as_parameters(rig: Rig) -> None:
+    leaf = BackUp("BackUp", context=rig.context, params={"speed_mps": 0.05, "time_allowance_s": 2.0})
+    at(rig)
+    assert tick(leaf) == Status.RUNNING and rig.robot.commands[-1] == Twist2D(-0.05, 0.0)
+    rig.clock.advance(2.1)
+    assert tick(leaf) == Status.FAILURE and rig.robot.commands[-1] == Twist2D(0.0, 0.0)
+
+
+@pytest.mark.parametrize("angle", [math.pi / 2, -2.0 * math.pi])
+def test_spin_turns_on_the_spot_by_its_angle_across_the_yaw_wrap(rig: Rig, angle: float) -> None:
+    leaf = Spin("Spin", context=rig.context, params={"angle_rad": angle})
+    yaw = 3.0  # the turn crosses +-pi
+    at(rig, yaw=yaw)
+    assert tick(leaf) == Status.RUNNING
+    assert rig.controller.safety_checks == [(0.0, angle)]
+    steps = 12
+    for step in range(1, steps):
+        command = rig.robot.commands[-1]
+        assert command.v_mps == 0.0 and math.copysign(1.0, command.w_rad_s) == math.copysign(1.0, angle)
+        at(rig, yaw=math.remainder(yaw + angle * step / steps, math.tau))
+        assert tick(leaf) == Status.RUNNING
+    at(rig, yaw=math.remainder(yaw + angle - math.copysign(SPIN_TOLERANCE_RAD / 2, angle), math.tau))
+    assert tick(leaf) == Status.SUCCESS and rig.robot.commands[-1] == Twist2D(0.0, 0.0)
+
+
+def test_spin_that_the_footprint_cannot_make_fails_standing(rig: Rig) -> None:
+    rig.controller.safe_turn_up_to_rad = 1.0
+    leaf = Spin("Spin", context=rig.context)  # Nav2's default: a quarter turn
+    at(rig)
+    assert tick(leaf) == Status.RUNNING and rig.robot.commands[-1] == Twist2D(0.0, 0.0)
+    rig.clock.advance(rig.config.recovery.observe_wait_s)
     assert tick(leaf) == Status.FAILURE and rig.robot.commands[-1] == Twist2D(0.0, 0.0)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 from typing import Any
@@ -435,3 +436,64 @@ def test_m4bt_run_runs_an_xml_tree(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     mission = write(tmp_path, "m.yaml", "tree: tree.xml\ngoals: [[1, 2]]\n")
     assert cli_main([str(mission), "--out", str(tmp_path / "out"), "--quiet"]) == 0
     assert (tmp_path / "out" / "events.jsonl").is_file()
+
+
+NAV2_RECOVERY = """
+<root BTCPP_format="4" main_tree_to_execute="Navigate">
+  <BehaviorTree ID="Navigate">
+    <Sequence>
+      <ReadOdometry/>
+      <NextGoal/>
+      <ComputePathToPose goal="{goal}" path="{path}" planner_id="GridBased" error_code_id="{code}"/>
+      <FollowPath path="{path}" controller_id="FollowPath" goal_checker_id="general_goal_checker"/>
+      <ClearEntireCostmap name="ClearGlobal" service_name="global_costmap/clear_entirely_global_costmap"/>
+      <ClearCostmapAroundRobot service_name="local_costmap/clear_around_local_costmap" reset_distance="2.0"/>
+      <Spin spin_dist="1.57" time_allowance="5" is_recovery="true" disable_collision_checks="false"/>
+      <BackUp backup_dist="-0.2" backup_speed="0.05" server_name="backup_server" server_timeout="10"/>
+      <BackUp name="Ours" distance_m="0.1"/>
+      <Wait wait_duration="1.0"/>
+    </Sequence>
+  </BehaviorTree>
+  <TreeNodesModel><SubTree ID="Navigate"><input_port name="goals"/></SubTree></TreeNodesModel>
+</root>
+"""
+
+
+def test_nav2_recovery_leaves_import_with_their_attributes_as_m4bt_parameters(tmp_path: Path) -> None:
+    """Nav2's leaves become m4bt's behaviours; the attributes that set what they do become
+    parameters (in m4bt's units: a radius for the side of Nav2's cleared square, a positive
+    reverse distance), those that name ROS servers, plugins and error outputs are dropped."""
+    path = write(tmp_path, "nav2.xml", NAV2_RECOVERY)
+    assert validate_file(path) == []
+    nodes = load(path).nodes
+    plan = nodes["/Navigate/ComputeGroundPath"]
+    assert (plan.ports["goal"], plan.ports["path"]) == ("/goal", "/path")
+    assert nodes["/Navigate/FollowPath"].ports["path"] == "/path"
+    assert nodes["/Navigate/ClearGlobal"].type_name == "ClearEntireCostmap"
+    assert nodes["/Navigate/ClearCostmapAroundRobot"].params == {"radius_m": 1.0}
+    assert nodes["/Navigate/Spin"].params == {"angle_rad": 1.57, "time_allowance_s": 5.0}
+    backup = nodes["/Navigate/BackUp"].params
+    assert (backup["distance_m"], backup["speed_mps"]) == (0.2, 0.05)
+    assert nodes["/Navigate/Ours"].params["distance_m"] == 0.1, "m4bt's own parameter names still work"
+    assert nodes["/Navigate/Wait"].params == {"seconds": 1.0}
+
+
+def test_a_nav2_leaf_without_collision_checks_or_with_a_bad_number_is_refused(tmp_path: Path) -> None:
+    unchecked = NAV2_RECOVERY.replace('disable_collision_checks="false"', 'disable_collision_checks="true"')
+    [error] = validate_file(write(tmp_path, "unchecked.xml", unchecked))
+    assert (error.line, error.message) == (
+        line_of(unchecked, "<Spin "),
+        "<Spin> disable_collision_checks='true': m4bt never moves the robot without its footprint check",
+    )
+    wordy = NAV2_RECOVERY.replace('backup_dist="-0.2"', 'backup_dist="far"')
+    [error] = validate_file(write(tmp_path, "wordy.xml", wordy))
+    assert (error.line, error.message) == (
+        line_of(wordy, "<BackUp backup_dist"),
+        "<BackUp> backup_dist='far' is not a number",
+    )
+
+
+def line_of(text: str, start: str) -> int:
+    """The 1-based line of the file written from ``text`` (as ``write`` writes it) that holds ``start``."""
+    lines = textwrap.dedent(text).lstrip("\n").splitlines()
+    return next(number for number, line in enumerate(lines, 1) if start in line)
