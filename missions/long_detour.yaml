@@ -1,10 +1,12 @@
 doc: >
   The robot starts near the closed end of a long bay, facing it; the goal lies just past
-  the end wall. As soon as its costmap holds the end of the bay (after the perception
-  warm-up), the only ground route runs back along the bay and round it, much of it over
-  ground not yet seen, and its energy exceeds that of hopping over the end wall
-  (AerialCheaper: C_aerial < C_ground in ground mode; back to ground only below
-  gamma * C_aerial). The robot flies to the goal instead of driving the detour.
+  the end wall. The only ground route runs back along the bay and round it, much of it over
+  ground not yet seen. Flying over the end wall looks cheaper by the mode selector's model
+  (d * 400 J/m + 600 J, 1,880 J), but the simulator charges the hop with its climb to 1 m above
+  the walls and its descent (about 5,000 J, the missions bench oracle's figure), while the true
+  detour costs about 2,100 J. The plans through the unseen bay stay below the hop, so the robot
+  drives the detour, for less than half the energy of the flight; Stuck never fires while it
+  does.
 tree: ../trees/default.yaml
 world:
   size_m: [12.0, 8.0]

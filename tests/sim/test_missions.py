@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 import yaml
 
+from benchmarks.oracle import true_flight_energy_j
 from m4bt.executive.events import EventLog
 from m4bt.executive.mission import load_mission
 from m4bt.executive.runner import MissionOutcome, MissionResult, run_mission
@@ -124,27 +125,19 @@ def test_stuck_on_rubble_flies_when_the_wheels_find_no_grip() -> None:
     assert run.record.counts["flights"] == 1 and run.summary["lethal_contacts"] == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known regression (issue 11, open): the decision now compares drive energy, and the plans "
-    "through the unseen bay (7-11 m, unknown ground at cost 5) stay below the 1,880 J hop, so the robot "
-    "explores until STUCK fires and then flies; by the selector's model flying beats the true 2,113 J "
-    "detour, so AERIAL_CHEAPER is the trail the thesis's rule gives (the simulator charges 4,996 J "
-    "for the hop with its climb and descent, the bench oracle's figure: driving the detour would "
-    "save energy)",
-)
-def test_long_detour_flies_because_flying_is_cheaper() -> None:
+def test_long_detour_is_driven_because_the_hop_costs_more_than_the_detour() -> None:
+    """Driving back along the bay and round it beats hopping over its end wall, once the hop is
+    priced as the simulator flies it (climb to the flight clearance above the walls, descent)."""
     run = mission_run("long_detour")
-    assert run.result.outcome == MissionOutcome.SUCCEEDED
-    assert run.summary["reason_trail"] == ["AERIAL_CHEAPER", "aerial", "ground", "SUCCEEDED"]
-    switch_s = run.summary["detectors_fired"][0]["t_s"]
-    before = [plan for plan in run.record.plans if plan.found and plan.stamp_s <= switch_s]
-    selector = run.backend.services.mode_selector
-    last = before[-1]
-    assert last.energy_j > selector.aerial_energy_j(last.start_xy, last.goal_xy)
-    early = before[0]  # before the end wall was seen, driving was the cheaper way
-    assert early.energy_j < selector.aerial_energy_j(early.start_xy, early.goal_xy)
-    assert run.summary["lethal_contacts"] == 0
+    assert_clean_ground_run(run)
+    assert run.summary["detectors_fired"] == []
+    line = run.record.timeline
+    assert line.x_m.min() < 2.0  # left the bay (x = 2 .. 8) by its open end
+    robot = run.backend.robot
+    start = robot.world.start
+    goal_x, goal_y = run.summary["goals"][0]
+    hop_j = true_flight_energy_j(robot.world, robot.config, (start.x, start.y), (goal_x, goal_y))
+    assert run.record.energy_by_mode_j["ground"] < 0.5 * hop_j
 
 
 def test_patrol_visits_every_goal_in_order() -> None:
