@@ -732,7 +732,7 @@ def summary_text(summary: dict[str, Any], max_items: int = 30) -> str:
         lines.append(f"  ... and {len(switches) - max_items} more switches (summary.json)")
     aborts = summary.get("controller_aborts", [])
     if aborts:
-        lines.append(f"controller   {len(aborts)} aborts")
+        lines.append(f"controller   {len(aborts)} abort{'' if len(aborts) == 1 else 's'}, why:")
     for abort in aborts[:max_items]:
         lines += textwrap.wrap(
             f"t={abort['t_s']:.1f} s {abort['detail'] or abort['reason']}",

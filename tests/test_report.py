@@ -165,7 +165,7 @@ def test_a_controller_abort_says_why_in_the_summary_and_the_report_text() -> Non
         {"t_s": 3.5, "reason": "CONTROLLER_ABORTED", "detail": detail, "xy": [0.88, 1.0]}
     ]
     text = summary_text(summary)
-    assert "controller   1 aborts" in text
+    assert "controller   1 abort, why:" in text
     assert " ".join(text[text.index("t=3.5 s") :].split()) == f"t=3.5 s {detail}"
     assert build_summary(Path("m.yaml"), RESULT, EVENTS, record())["controller_aborts"] == []
 
