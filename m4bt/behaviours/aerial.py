@@ -31,6 +31,14 @@ def _future_succeeded(future: Future[bool]) -> bool:
     return not future.cancelled() and future.exception() is None and future.result() is True
 
 
+def _report_failure(leaf: Leaf, future: Future[bool], action: str) -> None:
+    """Put why the robot failed or refused ``action`` in the event log (``robot_request_failed``),
+    when its future's exception says."""
+    error = None if future.cancelled() else future.exception()
+    if error is not None:
+        leaf.emit("robot_request_failed", action=action, error=str(error)[:500])
+
+
 def _failure_reason(future: Future[bool], default: ReasonCode) -> ReasonCode:
     """The reason code that a failed future's exception carries (its ``reason``), else ``default``.
 
@@ -74,6 +82,7 @@ class TransformTo(Leaf):
             self.write("robot_mode", self.target)
             return Status.SUCCESS
         if future.done():
+            _report_failure(self, future, f"transform to {self.target.value}")
             return self.fail(_failure_reason(future, ReasonCode.TRANSFORM_TIMEOUT))
         if self.elapsed(self._started_s, self.config.morphology.transform_timeout_s):
             future.cancel()
@@ -114,6 +123,7 @@ class FlyTo(Leaf):
             return Status.RUNNING
         if _future_succeeded(future):
             return Status.SUCCESS
+        _report_failure(self, future, "flight")
         return self.fail(_failure_reason(future, ReasonCode.FLIGHT_FAILED))
 
     def terminate(self, new_status: Status) -> None:

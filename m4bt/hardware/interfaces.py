@@ -13,7 +13,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from m4bt.types import Mode, Pose2D, Twist2D
+from m4bt.types import Mode, Pose2D, ReasonCode, Twist2D
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,16 @@ class PointCloudFrame:
     pose: Pose2D
     stamp_s: float
     ground_z_m: float = 0.0
+
+
+class RequestRefusedError(RuntimeError):
+    """A robot refused a transform or flight request: ``reason`` is TRANSFORM_REFUSED or
+    FLIGHT_REFUSED, and the message says why (``flight_outside_aerial_mode: ...``). The leaves
+    report the reason code; the message reaches the event log and, over ROS, the feedback."""
+
+    def __init__(self, reason: ReasonCode, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 class Robot(Protocol):
@@ -62,9 +72,14 @@ class Robot(Protocol):
         ...
 
     def transform(self, to_mode: Mode) -> Future[bool]:
-        """Start folding the appendages into ``to_mode``; the future resolves when done."""
+        """Start folding the appendages into ``to_mode``; the future resolves when done.
+
+        A request the robot refuses at once (busy) fails with :class:`RequestRefusedError`."""
         ...
 
     def fly_to(self, x: float, y: float) -> Future[bool]:
-        """Fly in aerial mode to (x, y) in the map frame and land there."""
+        """Fly in aerial mode to (x, y) in the map frame and land there.
+
+        A request the robot refuses at once (not in aerial mode, busy, a landing spot outside the
+        world or not free) fails with :class:`RequestRefusedError`."""
         ...

@@ -186,7 +186,12 @@ class ExecutiveNode:
                 "the last run ended in %s mode: folding back to ground before the next", robot.mode().value
             )
             folded = robot.transform(Mode.GROUND)
-            settled = wait(folded.done) and folded.result() is True and robot.mode() == Mode.GROUND
+            settled = (
+                wait(folded.done)
+                and folded.exception() is None  # refused or failed: the error is logged below
+                and folded.result() is True
+                and robot.mode() == Mode.GROUND
+            )
         if settled:
             # The ended run's aerial decision no longer holds: /m4bt/mode says ground, as the robot is.
             py_trees.blackboard.Blackboard.storage[SWITCH_REASON_KEY] = ReasonCode.NONE

@@ -331,10 +331,11 @@ class RobotCommandServer:
             if future.cancelled():
                 self._reply(key, False, "cancelled by the robot")
             elif (error := future.exception()) is not None:
-                self._reply(key, False, f"{type(error).__name__}: {error}", failure_reason(future))
+                reason = failure_reason(future)  # a refusal or failsafe says why; anything else is named
+                self._reply(key, False, str(error) if reason else f"{type(error).__name__}: {error}", reason)
             elif future.result() is True:
                 self._reply(key, True, "")
-            else:  # the robot refused or failed: say why when it tells (the simulator does)
+            else:  # failed or refused with False: say why when it tells (``last_refusal``)
                 self._reply(key, False, getattr(self._robot, "last_refusal", "") or "refused by the robot")
         self._running = still_running
 

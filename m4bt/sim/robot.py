@@ -44,14 +44,14 @@ import numpy.typing as npt
 from m4bt.clock import ManualClock
 from m4bt.config import EnergyConfig, M4Config, RobotConfig
 from m4bt.hardware.estimation import StateEstimate, StateEstimator
-from m4bt.hardware.interfaces import PointCloudFrame
+from m4bt.hardware.interfaces import PointCloudFrame, RequestRefusedError
 from m4bt.hardware.kinematics import DriveLogic, OdometryEstimate, WheelOdometry, wrap_angle
 from m4bt.planning.energy import drive_energy_per_m
 from m4bt.sim.lidar import BodyAttitude, Mid360, level_frame
 from m4bt.sim.localization import LioPose, SimulatedEncoders, SimulatedLio
 from m4bt.sim.terrain import Material
 from m4bt.sim.world import World
-from m4bt.types import Mode, Pose2D, Twist2D
+from m4bt.types import Mode, Pose2D, ReasonCode, Twist2D
 
 _WHEEL_OFFSETS = np.array([[0.5, 0.5], [0.5, -0.5], [-0.5, 0.5], [-0.5, -0.5]])
 """Wheel centres as fractions of (wheelbase, track): front-left, front-right, back-left, back-right."""
@@ -465,14 +465,14 @@ class SimRobot:
     def transform(self, to_mode: Mode) -> Future[bool]:
         """Fold into ``to_mode``; the future resolves True after ``transform_duration_s`` of sim time.
 
-        Already in ``to_mode``: True at once. While another transform or a flight runs: False at once.
+        Already in ``to_mode``: True at once. While another transform or a flight runs: refused at once
+        (:class:`RequestRefusedError`, TRANSFORM_REFUSED).
         The wheels are commanded to stop first.
         """
         self.last_refusal = ""
         if self._activity is not None:
-            self._refused["transform_while_busy"] += 1
-            self.last_refusal = "transform_while_busy"
-            return _resolved(False)
+            busy = "a transform or flight runs"
+            return self._refusal(ReasonCode.TRANSFORM_REFUSED, "transform_while_busy", busy)
         if to_mode is self._mode:
             return _resolved(True)
         self._drive.gate.clear()
@@ -484,26 +484,33 @@ class SimRobot:
         )
         return future
 
+    def _refusal(self, reason: ReasonCode, kind: str, why: str) -> Future[bool]:
+        """A request refused at once: counted by ``kind``, which ``last_refusal`` keeps, and a
+        future failed with :class:`RequestRefusedError` (``"kind: why"``)."""
+        self._refused[kind] += 1
+        self.last_refusal = kind
+        future: Future[bool] = Future()
+        future.set_exception(RequestRefusedError(reason, f"{kind}: {why}"))
+        return future
+
     def fly_to(self, x: float, y: float) -> Future[bool]:
         """Take off, fly straight to (x, y) at a safe altitude and land; True once landed.
 
-        False at once (and counted) when not in aerial mode, while busy, or when (x, y) lies outside
-        the world or is not free ground for the footprint.
+        Refused at once (counted; :class:`RequestRefusedError`, FLIGHT_REFUSED) when not in aerial mode,
+        while busy, or when (x, y) lies outside the world or is not free ground for the footprint.
         """
         self.last_refusal = ""
-        reason = None
+        refusal = None
         if self._mode is not Mode.AERIAL:
-            reason = "flight_outside_aerial_mode"
+            refusal = ("flight_outside_aerial_mode", "the robot is not in aerial mode")
         elif self._activity is not None:
-            reason = "flight_while_busy"
+            refusal = ("flight_while_busy", "a transform or flight runs")
         elif not (math.isfinite(x) and math.isfinite(y)) or not self.world.contains(x, y):
-            reason = "landing_outside_world"
+            refusal = ("landing_outside_world", f"({x:.2f}, {y:.2f}) is outside the world")
         elif not self.world.is_free(x, y):
-            reason = "landing_not_free"
-        if reason is not None:
-            self._refused[reason] += 1
-            self.last_refusal = reason
-            return _resolved(False)
+            refusal = ("landing_not_free", f"({x:.2f}, {y:.2f}) is not free ground for the footprint")
+        if refusal is not None:
+            return self._refusal(ReasonCode.FLIGHT_REFUSED, *refusal)
         land_heights, _ = self._contact.wheel_heights(x, y, self._yaw)
         land_z = float(land_heights.mean())
         start_xyz, end_xyz = (self._x, self._y, self._z), (x, y, land_z)

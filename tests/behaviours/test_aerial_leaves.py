@@ -11,6 +11,7 @@ from py_trees.common import Status
 from m4bt.behaviours.aerial import AerialCheaper, FlyTo, ResetDetectors, TransformTo
 from m4bt.behaviours.signals import StampedPlan
 from m4bt.config import M4Config, MorphologyConfig
+from m4bt.hardware.interfaces import RequestRefusedError
 from m4bt.types import Mode, ReasonCode
 from tests.behaviours.fakes import Rig, found_plan, make_rig, no_path, tick
 
@@ -117,6 +118,18 @@ def test_a_flight_failure_keeps_the_reason_code_of_its_failsafe(
     tick(leaf)
     rig.robot.flights[0][2].set_exception(FailsafeError())
     assert tick(leaf) == Status.FAILURE and leaf.reason == reported
+    failed = {"node": "FlyTo", "action": "flight", "error": "failsafe"}
+    assert rig.events[-1] == ("robot_request_failed", failed)
+
+
+def test_a_refused_request_fails_with_its_code_and_says_why_in_the_log(rig: Rig) -> None:
+    BB.set("/goal", (3.0, 4.0))
+    fly = FlyTo("FlyTo", context=rig.context)
+    tick(fly)
+    why = "landing_not_free: (3.00, 4.00) is not free ground for the footprint"
+    rig.robot.flights[0][2].set_exception(RequestRefusedError(ReasonCode.FLIGHT_REFUSED, why))
+    assert tick(fly) == Status.FAILURE and fly.reason == ReasonCode.FLIGHT_REFUSED
+    assert rig.events[-1] == ("robot_request_failed", {"node": "FlyTo", "action": "flight", "error": why})
 
 
 def test_fly_to_without_a_target_fails(rig: Rig) -> None:

@@ -28,12 +28,12 @@ from m4bt.ros.drops import DropCounter, DropReason
 from m4bt.ros.executive_node import ExecutiveNode
 from m4bt.ros.mount import LidarMount, SensorPose, lidar_mount
 from m4bt.ros.qos import state_qos
-from m4bt.ros.robot_commands import RobotCommandClient, RobotCommandServer
+from m4bt.ros.robot_commands import RobotCommandClient, RobotCommandServer, failure_reason
 from m4bt.ros.runtime import RosRuntime
 from m4bt.ros.scans import LioScans, nearest_index
 from m4bt.sim.robot import SimRobot
 from m4bt.sim.world import load_world, world_from_yaml
-from m4bt.types import Mode, Pose2D, Twist2D
+from m4bt.types import Mode, Pose2D, ReasonCode, Twist2D
 
 WaitFor = Callable[[Callable[[], bool], float, str | Callable[[], str]], None]
 MISSIONS = Path(__file__).resolve().parent / "missions"
@@ -232,7 +232,7 @@ def test_transforms_and_flights_go_to_the_robot_and_malformed_requests_are_count
         assert transform.result(timeout=0) is True and client.mode() is Mode.AERIAL
         flight = client.fly_to(50.0, 50.0)  # outside the world: the robot refuses
         wait_for(flight.done, TIMEOUT_S, "the refused flight")
-        assert flight.result() is False and client.malformed_feedback == 0
+        assert failure_reason(flight) is ReasonCode.FLIGHT_REFUSED and client.malformed_feedback == 0
 
 
 def test_goals_in_another_frame_or_not_finite_are_dropped_and_a_good_goal_is_taken(wait_for: WaitFor) -> None:

@@ -1,4 +1,4 @@
-"""A refused robot request says why, in its feedback and in the requester's log (real DDS)."""
+"""A refused robot request says why, in its feedback, its reason code and the requester's log (real DDS)."""
 
 from __future__ import annotations
 
@@ -16,8 +16,9 @@ from std_msgs.msg import String
 from m4bt.config import M4Config
 from m4bt.ros import topics
 from m4bt.ros.qos import state_qos
-from m4bt.ros.robot_commands import RobotCommandClient
+from m4bt.ros.robot_commands import RobotCommandClient, RobotRequestError
 from m4bt.ros.runtime import RosRuntime
+from m4bt.types import ReasonCode
 
 WORLD = Path(__file__).resolve().parent / "missions" / "system_world.yaml"
 
@@ -46,11 +47,17 @@ def test_a_flight_on_the_ground_is_refused_with_its_reason(
         with caplog.at_level(logging.WARNING, logger="m4bt.ros.robot_commands"):
             future = client.fly_to(2.0, 2.0)  # the robot is on the ground: a flight is refused
             wait_for(future.done, 30.0, lambda: f"the sim's feedback\n{sim.output()}")
-        assert future.result() is False
+        error = future.exception(timeout=0)
+        assert isinstance(error, RobotRequestError) and error.reason is ReasonCode.FLIGHT_REFUSED
+        why = "flight_outside_aerial_mode: the robot is not in aerial mode"
+        assert str(error) == why
 
         def refused() -> bool:
             with lock:
-                return bool(feedback) and feedback[-1]["error"] == "flight_outside_aerial_mode"
+                return bool(feedback) and (feedback[-1]["error"], feedback[-1].get("reason")) == (
+                    why,
+                    "FLIGHT_REFUSED",
+                )
 
         wait_for(refused, 10.0, lambda: f"the refusal in this test's feedback: {feedback}")
-        assert "failed: flight_outside_aerial_mode" in caplog.text
+        assert f"failed: {why}" in caplog.text

@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import math
+from concurrent.futures import Future
 
 import numpy as np
 import pytest
 
 from m4bt.clock import ManualClock
 from m4bt.config import M4Config, apply_overrides
-from m4bt.hardware.interfaces import Robot
+from m4bt.hardware.interfaces import RequestRefusedError, Robot
 from m4bt.perception.elevation_map import ElevationMap
 from m4bt.sim.robot import SimRobot
 from m4bt.sim.terrain import Box, Cloth, Ramp, Rubble
 from m4bt.sim.world import Wall, World, WorldSpec, build_world
-from m4bt.types import Mode, Pose2D, Twist2D
+from m4bt.types import Mode, Pose2D, ReasonCode, Twist2D
 
 START = Pose2D(1.0, 2.0, 0.0)
 
@@ -227,13 +228,20 @@ def test_stalled_on_a_slope_the_robot_still_turns() -> None:
     assert robot.status().stalled_time_s > 1.0
 
 
+def refusal(future: Future[bool]) -> tuple[ReasonCode, str]:
+    """The reason code and the kind (the message's first word) of a request refused at once."""
+    error = future.exception(timeout=0)
+    assert isinstance(error, RequestRefusedError), error
+    return error.reason, str(error).split(":")[0]
+
+
 def test_transform_takes_its_time_and_costs_one_c_t(floor: World) -> None:
     clock = ManualClock()
     config = M4Config()
     robot = SimRobot(floor, clock, config)
     done = robot.transform(Mode.AERIAL)
     assert not done.cancel()  # running: a transform cannot stop half-way
-    assert robot.transform(Mode.AERIAL).result() is False  # busy
+    assert refusal(robot.transform(Mode.AERIAL)) == (ReasonCode.TRANSFORM_REFUSED, "transform_while_busy")
     robot.send_velocity(Twist2D(0.3, 0.0))
     robot.step(config.sim.transform_duration_s - 0.02)
     assert not done.done() and robot.mode() is Mode.GROUND
@@ -266,11 +274,12 @@ def test_flight_goes_straight_at_1_5_mps_and_600_w_then_lands() -> None:
     clock = ManualClock()
     config = M4Config()
     robot = SimRobot(world, clock, config)
-    assert robot.fly_to(8.0, 2.0).result() is False  # not in aerial mode
+    assert refusal(robot.fly_to(8.0, 2.0)) == (ReasonCode.FLIGHT_REFUSED, "flight_outside_aerial_mode")
     robot.transform(Mode.AERIAL)
     robot.step(config.sim.transform_duration_s)
-    assert robot.fly_to(20.0, 2.0).result() is False  # outside the world
-    assert robot.fly_to(4.0, 2.0).result() is False  # onto the wall
+    assert refusal(robot.fly_to(20.0, 2.0)) == (ReasonCode.FLIGHT_REFUSED, "landing_outside_world")
+    assert refusal(robot.fly_to(4.0, 2.0)) == (ReasonCode.FLIGHT_REFUSED, "landing_not_free")  # a wall
+    assert robot.status().refused["landing_not_free"] == 1
     start_s = clock.now()
     landed = robot.fly_to(8.0, 2.0)
     altitudes = []
