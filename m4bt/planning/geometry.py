@@ -11,6 +11,19 @@ def arc_lengths(points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))))
 
 
+def segment_closest_points(
+    points: npt.NDArray[np.float64], query: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """For each segment of the polyline ``points`` (K >= 2): its point closest to ``query``
+    (K - 1, 2) and their distances (K - 1,), in m."""
+    starts, ends = points[:-1], points[1:]
+    direction = ends - starts
+    length2 = np.einsum("ij,ij->i", direction, direction)
+    t = np.einsum("ij,ij->i", query - starts, direction) / np.where(length2 > 0, length2, 1.0)
+    closest = starts + np.clip(t, 0.0, 1.0)[:, None] * direction
+    return closest, np.hypot(*(closest - query).T)
+
+
 def closest_point(
     points: npt.NDArray[np.float64], query: npt.NDArray[np.float64], first_segment: int = 0
 ) -> tuple[int, npt.NDArray[np.float64], float]:
@@ -18,12 +31,7 @@ def closest_point(
 
     Only segments from ``first_segment`` on are considered.
     """
-    starts, ends = points[first_segment:-1], points[first_segment + 1 :]
-    direction = ends - starts
-    length2 = np.einsum("ij,ij->i", direction, direction)
-    t = np.einsum("ij,ij->i", query - starts, direction) / np.where(length2 > 0, length2, 1.0)
-    closest = starts + np.clip(t, 0.0, 1.0)[:, None] * direction
-    distance = np.hypot(*(closest - query).T)
+    closest, distance = segment_closest_points(points[first_segment:], query)
     best = int(np.argmin(distance))
     return best + first_segment, closest[best], float(distance[best])
 

@@ -96,20 +96,16 @@ class PathKeeper:
         turned back and stood until Stuck fired (generated world 108 of the missions bench).
         """
         if len(waypoints) == 1:
-            if math.dist(waypoints[0], robot) > self._planner.replan_max_deviation_m:
+            distance_m = math.dist(waypoints[0], robot)
+            if distance_m > self._planner.replan_max_deviation_m:
                 return None
-            return np.array([robot] + ([waypoints[0]] if math.dist(waypoints[0], robot) > 0.0 else []))
-        starts, ends = waypoints[:-1], waypoints[1:]
-        direction = ends - starts
-        length2 = np.einsum("ij,ij->i", direction, direction)
-        t = np.einsum("ij,ij->i", robot - starts, direction) / np.where(length2 > 0, length2, 1.0)
-        joins = starts + np.clip(t, 0.0, 1.0)[:, None] * direction
-        distance = np.hypot(*(joins - robot).T)
+            return np.array([robot] + ([waypoints[0]] if distance_m > 0.0 else []))
+        joins, distance = geometry.segment_closest_points(waypoints, robot)
         nearest_m = float(distance.min())
         if nearest_m > self._planner.replan_max_deviation_m:
             return None
         arcs = geometry.arc_lengths(waypoints)
-        after_m = np.hypot(*(ends - joins).T) + (arcs[-1] - arcs[1:])
+        after_m = np.hypot(*(waypoints[1:] - joins).T) + (arcs[-1] - arcs[1:])
         way_on_m = np.where(distance <= nearest_m + 2.0 * cell_m, distance + after_m, np.inf)
         segment = int(np.argmin(way_on_m))
         rest = [robot]
