@@ -31,10 +31,15 @@ def _future_succeeded(future: Future[bool]) -> bool:
     return not future.cancelled() and future.exception() is None and future.result() is True
 
 
+def _error_of(future: Future[bool]) -> BaseException | None:
+    """The exception a finished future failed with (None when it returned or was cancelled)."""
+    return None if future.cancelled() else future.exception()
+
+
 def _report_failure(leaf: Leaf, future: Future[bool], action: str) -> None:
     """Put why the robot failed or refused ``action`` in the event log (``robot_request_failed``),
     when its future's exception says."""
-    error = None if future.cancelled() else future.exception()
+    error = _error_of(future)
     if error is not None:
         leaf.emit("robot_request_failed", action=action, error=str(error)[:500])
 
@@ -45,8 +50,7 @@ def _failure_reason(future: Future[bool], default: ReasonCode) -> ReasonCode:
     A transform refused while the wheels move or a flight failsafe (``m4bt.hardware.flight``)
     so reaches the mission result under its own code.
     """
-    error = None if future.cancelled() else future.exception()
-    reason = getattr(error, "reason", None)
+    reason = getattr(_error_of(future), "reason", None)
     return reason if isinstance(reason, ReasonCode) and reason is not ReasonCode.CANCELED else default
 
 
