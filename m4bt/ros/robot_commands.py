@@ -335,8 +335,8 @@ class RobotCommandServer:
                 self._reply(key, False, str(error) if reason else f"{type(error).__name__}: {error}", reason)
             elif future.result() is True:
                 self._reply(key, True, "")
-            else:  # failed or refused with False: say why when it tells (``last_refusal``)
-                self._reply(key, False, getattr(self._robot, "last_refusal", "") or "refused by the robot")
+            else:  # a robot that refuses says why in its exception (RequestRefusedError)
+                self._reply(key, False, "refused by the robot")
         self._running = still_running
 
     def _reply(self, key: tuple[str, int], ok: bool, error: str, reason: ReasonCode | None = None) -> None:

@@ -392,8 +392,6 @@ class SimRobot:
         self._ground_distance_m = self._wheel_distance_m = self._flight_distance_m = 0.0
         self._transforms = self._flights = 0
         self._refused: Counter[str] = Counter()
-        self.last_refusal = ""
-        """Why the latest refused transform or flight was refused (a key of ``refused``)."""
         self._trajectory: list[TrajectorySample] = []
         self._start_s = self._time_s
         self._lio_count = self._scan_count = self._sample_count = 0
@@ -469,7 +467,6 @@ class SimRobot:
         (:class:`RequestRefusedError`, TRANSFORM_REFUSED).
         The wheels are commanded to stop first.
         """
-        self.last_refusal = ""
         if self._activity is not None:
             busy = "a transform or flight runs"
             return self._refusal(ReasonCode.TRANSFORM_REFUSED, "transform_while_busy", busy)
@@ -485,10 +482,9 @@ class SimRobot:
         return future
 
     def _refusal(self, reason: ReasonCode, kind: str, why: str) -> Future[bool]:
-        """A request refused at once: counted by ``kind``, which ``last_refusal`` keeps, and a
-        future failed with :class:`RequestRefusedError` (``"kind: why"``)."""
+        """A request refused at once: counted by ``kind``, and a future failed with
+        :class:`RequestRefusedError` (``"kind: why"``)."""
         self._refused[kind] += 1
-        self.last_refusal = kind
         future: Future[bool] = Future()
         future.set_exception(RequestRefusedError(reason, f"{kind}: {why}"))
         return future
@@ -499,7 +495,6 @@ class SimRobot:
         Refused at once (counted; :class:`RequestRefusedError`, FLIGHT_REFUSED) when not in aerial mode,
         while busy, or when (x, y) lies outside the world or is not free ground for the footprint.
         """
-        self.last_refusal = ""
         refusal = None
         if self._mode is not Mode.AERIAL:
             refusal = ("flight_outside_aerial_mode", "the robot is not in aerial mode")
