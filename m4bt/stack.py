@@ -26,8 +26,9 @@ from m4bt.hardware.interfaces import PointCloudFrame, Robot
 from m4bt.perception.costmap import FootprintClearing
 from m4bt.perception.pipeline import PerceptionPipeline, TraversabilityModel
 from m4bt.planning.controller import LocalController
+from m4bt.planning.geofence import Bounds
 from m4bt.planning.modes import ModeSelector
-from m4bt.planning.service import Bounds, PlanningService
+from m4bt.planning.service import PlanningService
 from m4bt.types import CostGrid, Mode
 
 

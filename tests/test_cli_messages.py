@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -65,3 +67,20 @@ def test_train_help_says_the_weights_go_to_a_run_folder(capsys: pytest.CaptureFi
         train_main(["--help"])
     help_text = " ".join(capsys.readouterr().out.split())
     assert "runs/train-traversability-NNN/" in help_text and "unless --output is given" in help_text
+
+
+def test_validating_a_mission_loads_no_compiled_kernel_search_or_network() -> None:
+    """``m4bt validate`` stays quick (every shipped mission in under 2 s on the 2-core machine)
+    by not loading what only a run needs: numba (its import alone is 0.3 s), the A* search,
+    the footprint check and torch. A module that validation imports and that pulls one of them
+    in again fails here."""
+    code = (
+        "import sys\n"
+        "from m4bt import cli\n"
+        "status = cli.main(['validate', 'missions/default.yaml'])\n"
+        "heavy = ('numba', 'torch', 'm4bt.planning.astar', 'm4bt.planning.footprint')\n"
+        "print(status, sorted(m for m in heavy if m in sys.modules))\n"
+    )
+    completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert completed.returncode == 0, completed.stderr
+    assert completed.stdout.strip().splitlines()[-1] == "0 []"

@@ -22,8 +22,8 @@ from m4bt.behaviours.detectors import NoPathMonitor, PathProgress, RetryLoopMoni
 from m4bt.behaviours.navigation import ABORT, COMMAND, GOAL, ODOMETRY, PATH, PLAN
 from m4bt.behaviours.recovery import RECOVERY
 from m4bt.behaviours.signals import NavigationAbort, Odometry, Point2D, StampedPlan, VelocityCommand
-from m4bt.planning.footprint import Footprint, label_radius_m
 from m4bt.planning.geometry import length_left_m
+from m4bt.planning.shape import Footprint, label_radius_m
 from m4bt.types import ZERO_TWIST, ReasonCode
 
 

@@ -20,7 +20,7 @@ from m4bt.behaviours.services import LeafContext
 from m4bt.behaviours.signals import Point2D
 from m4bt.config import ConfigError, ConfigProblem, M4Config, apply_overrides, override_problems
 from m4bt.executive.backends import DEFAULT_BACKEND, backend_errors, backend_keys, backend_names
-from m4bt.planning.service import mission_area
+from m4bt.planning.geofence import mission_area
 from m4bt.tree import (
     LeafOverride,
     LoadedTree,
