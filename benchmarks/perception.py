@@ -194,7 +194,8 @@ def _costmap_figures(
     def one_update() -> None:
         nonlocal update_index
         corner = (update_index % 50) * resolution_m - 2.5
-        costmap.update_from_elevation(traversability, corner, corner, resolution_m)
+        centre = corner + cells * resolution_m / 2.0
+        costmap.update_from_elevation(traversability, corner, corner, resolution_m, (centre, centre))
         update_index += 1
 
     for _ in range(config.costmap.warmup_updates):

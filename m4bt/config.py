@@ -634,6 +634,13 @@ class CostmapConfig(_Checked):
     """Removed from each side of the crop."""
     warmup_updates: int = number(20, "count", ge=0)
     """The first elevation updates are discarded."""
+    nearer_view_slack_m: float = number(0.0, "m", ge=0)
+    """A cell's cost is replaced only by a view from no farther than the view it was written
+    from, plus this, unless the new cost is an obstacle's (``max_cost``): the nearest view of a
+    cell wins (``docs/perception-mapping.md``). A large value (100 m, the grid's side) restores
+    the thesis's rule that the last view wins. [!] 0.25 m let the farther views that reopen a
+    narrow way win often enough that the robot still turned back and forth (world 14 of the
+    missions bench)."""
     publish_rate_hz: float = number(2.0, "Hz", gt=0, le=1000)
     detail_publish_m: float = number(8.0, "m", gt=0, le=100)
     """Side of the square of the costmap's fine detail (the traversability layer's own cells, which

@@ -13,7 +13,16 @@ traversable). Each elevation update, after the first ``warmup_updates``:
    never cheaper than any of them; a costmap cell with no known elevation cell is left as
    it was (unknown elevation never overwrites known cost); costmap cells only partly
    inside the crop are not written;
-4. writes what falls inside the world grid and counts what falls outside.
+4. keeps the nearest view: each cell remembers how far the robot was when its cost was
+   written, and a new cost replaces it only when the robot is no farther now than then plus
+   ``nearer_view_slack_m`` (0 by default), or when it is an obstacle (``max_cost``), which is
+   written from any distance so that something put down where the robot once saw floor is
+   still seen. The map's view of a cell 1.5 m away is sparser and more shadowed than its view
+   from 0.5 m, and it changes with where the robot stands: with the last view winning, narrow
+   ways that looked closed from beside them looked open again from farther off, and the robot
+   turned back and forth between two of them until Stuck fired (generated worlds 3 and 14 of
+   the missions bench);
+5. writes what falls inside the world grid and counts what falls outside.
 """
 
 from __future__ import annotations
@@ -100,6 +109,9 @@ class CostmapUpdateStats:
     """Costmap cells of the crop with no known elevation cell: left as they were."""
     cells_clipped: int = 0
     """Costmap cells of the crop outside the world grid: not written."""
+    cells_kept_nearer: int = 0
+    """Costmap cells with a known cost in the crop that kept a nearer view's cost instead (the new
+    cost was lower than an obstacle's and seen from farther)."""
 
 
 class Costmap:
@@ -110,9 +122,14 @@ class Costmap:
         self.resolution_m = config.resolution_m
         self.cells = round(config.size_m / config.resolution_m)
         self._data = np.full((self.cells, self.cells), config.initial_cost, dtype=np.int8)
+        self._view_m = np.full((self.cells, self.cells), np.inf, dtype=np.float16)
+        """How far (m) the robot was from each cell when its cost was written (inf: never);
+        half precision (1 mm at 2 m) keeps the fine layer's copy at 2 bytes a cell."""
         self._detail: npt.NDArray[np.int8] | None = None
         """The costs at the traversability layer's own resolution (allocated at the first update,
         every cell -1 until seen): the grid's ``detail``."""
+        self._detail_view_m: npt.NDArray[np.float16] | None = None
+        """``_view_m`` of the detail's cells."""
         self._detail_resolution_m = math.nan
         self._lock = threading.Lock()
         self._updates = 0
@@ -164,10 +181,26 @@ class Costmap:
         ``initial_cost``, to be observed afresh. Returns the number of cells cleared."""
         with self._lock:
             cleared = _clear_disc(
-                self._data, self.resolution_m, self.config, x_m, y_m, radius_m, self.config.initial_cost
+                self._data,
+                self._view_m,
+                self.resolution_m,
+                self.config,
+                x_m,
+                y_m,
+                radius_m,
+                self.config.initial_cost,
             )
-            if self._detail is not None:
-                _clear_disc(self._detail, self._detail_resolution_m, self.config, x_m, y_m, radius_m, -1)
+            if self._detail is not None and self._detail_view_m is not None:
+                _clear_disc(
+                    self._detail,
+                    self._detail_view_m,
+                    self._detail_resolution_m,
+                    self.config,
+                    x_m,
+                    y_m,
+                    radius_m,
+                    -1,
+                )
             if cleared:
                 self._version += 1
         return cleared
@@ -178,11 +211,15 @@ class Costmap:
         origin_x_m: float,
         origin_y_m: float,
         resolution_m: float,
+        robot_xy: tuple[float, float],
     ) -> CostmapUpdateStats:
         """Fold one traversability layer (H, W; NaN unknown) into the grid.
 
         ``origin_x_m``, ``origin_y_m``: world corner of the layer's cell (0, 0); rows are y,
         columns x, cells ``resolution_m`` wide (the elevation map's ``grid_origin``).
+        ``robot_xy``: where the robot stands, world metres: a cell's cost is replaced only from a
+        view no farther than the one it was written from (plus ``nearer_view_slack_m``), or by
+        an obstacle's cost (``max_cost``).
         """
         self._updates += 1
         if self._updates <= self.config.warmup_updates:
@@ -210,32 +247,48 @@ class Costmap:
         # Max over the fine cells that overlap each coarse cell, separably: columns, then rows.
         coarse = fine_cost[:, col_taps].max(axis=2)[row_taps, :].max(axis=1)
         known = coarse >= 0
-        written = int(known.sum())
+        rows_slice = slice(row_cells[0], row_cells[-1] + 1)
+        cols_slice = slice(col_cells[0], col_cells[-1] + 1)
+        view_m = _distances(
+            self.config.origin_x_m + (col_cells + 0.5) * self.resolution_m,
+            self.config.origin_y_m + (row_cells + 0.5) * self.resolution_m,
+            robot_xy,
+        )
         with self._lock:
-            target = self._data[row_cells[0] : row_cells[-1] + 1, col_cells[0] : col_cells[-1] + 1]
-            target[known] = coarse[known]
-            if written:
-                self._write_detail(fine_cost, crop_x0, crop_y0, resolution_m)
+            nearer = view_m <= self._view_m[rows_slice, cols_slice] + self.config.nearer_view_slack_m
+            accepted = known & (nearer | (coarse >= self.config.max_cost))
+            written = int(accepted.sum())
+            self._data[rows_slice, cols_slice][accepted] = coarse[accepted]
+            self._view_m[rows_slice, cols_slice][accepted] = view_m[accepted]
+            if int(known.sum()):
+                self._write_detail(fine_cost, crop_x0, crop_y0, resolution_m, robot_xy)
                 self._version += 1
         return CostmapUpdateStats(
             update_index=self._updates,
             warmup=False,
             cells_written=written,
-            cells_unknown=int(known.size) - written,
+            cells_unknown=int(known.size) - int(known.sum()),
             cells_clipped=clipped,
+            cells_kept_nearer=int(known.sum()) - written,
         )
 
     def _write_detail(
-        self, fine_cost: npt.NDArray[np.int8], x0_m: float, y0_m: float, resolution_m: float
+        self,
+        fine_cost: npt.NDArray[np.int8],
+        x0_m: float,
+        y0_m: float,
+        resolution_m: float,
+        robot_xy: tuple[float, float],
     ) -> None:
         """Copy the known cells of the crop's fine costs (corner at x0_m, y0_m) into the detail
-        layer, allocated at the first update's resolution; the crop is placed on the nearest fine
-        cell (the elevation map's cells are world-aligned, so it fits exactly), and what falls
-        outside the world is dropped. Called under the lock."""
-        if self._detail is None:
+        layer, allocated at the first update's resolution, under the grid's nearer-view rule; the
+        crop is placed on the nearest fine cell (the elevation map's cells are world-aligned, so
+        it fits exactly), and what falls outside the world is dropped. Called under the lock."""
+        if self._detail is None or self._detail_view_m is None:
             self._detail_resolution_m = resolution_m
             side = round(self.config.size_m / resolution_m)
             self._detail = np.full((side, side), -1, dtype=np.int8)
+            self._detail_view_m = np.full((side, side), np.inf, dtype=np.float16)
         if abs(resolution_m - self._detail_resolution_m) > GRID_TOLERANCE_M:
             return  # a layer of another resolution: the detail keeps the first one's
         side = self._detail.shape[0]
@@ -247,8 +300,17 @@ class Costmap:
         if r_lo >= r_hi or c_lo >= c_hi:
             return
         source = fine_cost[r_lo - row0 : r_hi - row0, c_lo - col0 : c_hi - col0]
-        known = source >= 0
-        self._detail[r_lo:r_hi, c_lo:c_hi][known] = source[known]
+        origin_x, origin_y = self.config.origin_x_m, self.config.origin_y_m
+        view_m = _distances(
+            origin_x + (np.arange(c_lo, c_hi) + 0.5) * resolution_m,
+            origin_y + (np.arange(r_lo, r_hi) + 0.5) * resolution_m,
+            robot_xy,
+        )
+        kept_view_m = self._detail_view_m[r_lo:r_hi, c_lo:c_hi]
+        nearer = view_m <= kept_view_m + self.config.nearer_view_slack_m
+        accepted = (source >= 0) & (nearer | (source >= self.config.max_cost))
+        self._detail[r_lo:r_hi, c_lo:c_hi][accepted] = source[accepted]
+        kept_view_m[accepted] = view_m[accepted]
 
     def _crop_cells(self, map_cells: int, resolution_m: float) -> int:
         """Cells per side of the trusted crop of a map ``map_cells`` wide."""
@@ -280,8 +342,19 @@ class Costmap:
         return coarse_cells, np.clip(index, 0, crop_cells - 1)
 
 
+def _distances(
+    centre_x_m: npt.NDArray[np.float64], centre_y_m: npt.NDArray[np.float64], robot_xy: tuple[float, float]
+) -> npt.NDArray[np.float16]:
+    """(rows, cols) distances (m) from ``robot_xy`` to the cells with these centre columns and
+    rows, in the view layers' half precision (so that a view compares equal to itself)."""
+    dx = centre_x_m[None, :] - robot_xy[0]
+    dy = centre_y_m[:, None] - robot_xy[1]
+    return np.hypot(dx, dy).astype(np.float16)
+
+
 def _clear_disc(
     data: npt.NDArray[np.int8],
+    view_m: npt.NDArray[np.float16],
     resolution_m: float,
     config: CostmapConfig,
     x_m: float,
@@ -290,11 +363,13 @@ def _clear_disc(
     value: int,
 ) -> int:
     """Set the cells of a world grid (``config``'s origin, ``resolution_m`` cells) whose centre lies
-    within ``radius_m`` of (x_m, y_m) to ``value``, in place; returns how many."""
+    within ``radius_m`` of (x_m, y_m) to ``value``, and their view distance to never seen, in place;
+    returns how many."""
     rows, cols, inside = CostGrid(data, resolution_m, config.origin_x_m, config.origin_y_m).cells_within(
         x_m, y_m, radius_m
     )
     data[rows, cols][inside] = value
+    view_m[rows, cols][inside] = np.inf
     return int(inside.sum())
 
 

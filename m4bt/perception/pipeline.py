@@ -114,7 +114,11 @@ class PerceptionPipeline:
             inferred_s = self._timer.now()
             origin_x, origin_y = elevation_map.grid_origin
             self.last_costmap_stats = self.world_costmap.update_from_elevation(
-                elevation_map.traversability, origin_x, origin_y, elevation_map.resolution_m
+                elevation_map.traversability,
+                origin_x,
+                origin_y,
+                elevation_map.resolution_m,
+                (frame.pose.x, frame.pose.y),
             )
             costed_s = self._timer.now()
         if accepted:

@@ -16,6 +16,7 @@ from m4bt.perception.costmap import Costmap, traversability_to_cost
 FINE_M = 0.04
 MAP_CELLS = 125
 ROBOT_CORNER = (-62 * FINE_M, -62 * FINE_M)  # grid_origin of a 5 m map centred on a robot at (0, 0)
+ROBOT_XY = (0.0, 0.0)
 
 
 def make_costmap(**changes: Any) -> Costmap:
@@ -27,7 +28,7 @@ def warmed_up(**changes: Any) -> Costmap:
     costmap = make_costmap(**changes)
     unknown = np.full((MAP_CELLS, MAP_CELLS), np.nan, np.float32)
     for _ in range(costmap.config.warmup_updates):
-        assert costmap.update_from_elevation(unknown, *ROBOT_CORNER, FINE_M).warmup
+        assert costmap.update_from_elevation(unknown, *ROBOT_CORNER, FINE_M, ROBOT_XY).warmup
     return costmap
 
 
@@ -88,10 +89,10 @@ def test_new_costmap_is_all_fifty_with_occupancy_grid_metadata() -> None:
 def test_first_twenty_updates_are_warm_up() -> None:
     costmap = make_costmap()
     for index in range(1, 21):
-        stats = costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M)
+        stats = costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M, ROBOT_XY)
         assert stats.warmup and stats.update_index == index and stats.cells_written == 0
     assert (costmap.grid().data == 50).all()
-    stats = costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M)
+    stats = costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M, ROBOT_XY)
     assert not stats.warmup and stats.cells_written > 0
     assert costmap.updates_seen == 21
 
@@ -99,7 +100,7 @@ def test_first_twenty_updates_are_warm_up() -> None:
 def test_only_the_central_three_metres_update_the_costmap() -> None:
     """Crop min(6 m, 5 m) minus 1 m each side: fine cells 25..99, x in [-1.48, 1.52)."""
     costmap = warmed_up()
-    stats = costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M)
+    stats = costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M, ROBOT_XY)
     written = np.argwhere(costmap.grid().data != 50)
     # Costmap cells wholly inside [-1.48, 1.52): x from -1.4 to 1.5, columns 486..500.
     assert written[:, 0].min() == written[:, 1].min() == 486
@@ -113,7 +114,7 @@ def test_resampling_takes_the_highest_cost_of_the_fine_cells_it_covers() -> None
     traversability = rng.uniform(0.0, 1.0, (MAP_CELLS, MAP_CELLS)).astype(np.float32)
     traversability[rng.random(traversability.shape) < 0.3] = np.nan
     costmap = warmed_up()
-    costmap.update_from_elevation(traversability, *ROBOT_CORNER, FINE_M)
+    costmap.update_from_elevation(traversability, *ROBOT_CORNER, FINE_M, ROBOT_XY)
     grid = costmap.grid()
     fine_cost = traversability_to_cost(traversability).astype(int)
     checked = 0
@@ -142,7 +143,7 @@ def test_one_bad_fine_cell_marks_every_coarse_cell_it_touches() -> None:
     traversability[62, 60] = 0.0
     traversability[70, 54] = 0.3  # x in [-0.32, -0.28), y in [0.32, 0.36): columns 496 and 497, row 503
     costmap = warmed_up()
-    costmap.update_from_elevation(traversability, *ROBOT_CORNER, FINE_M)
+    costmap.update_from_elevation(traversability, *ROBOT_CORNER, FINE_M, ROBOT_XY)
     data = costmap.grid().data
     assert data[500, 499] == 100
     assert data[503, 496] == 60 and data[503, 497] == 60
@@ -151,14 +152,14 @@ def test_one_bad_fine_cell_marks_every_coarse_cell_it_touches() -> None:
 
 def test_unknown_elevation_never_overwrites_known_cost() -> None:
     costmap = warmed_up()
-    costmap.update_from_elevation(layer(0.3), *ROBOT_CORNER, FINE_M)
+    costmap.update_from_elevation(layer(0.3), *ROBOT_CORNER, FINE_M, ROBOT_XY)
     before = costmap.grid().data.copy()
-    stats = costmap.update_from_elevation(layer(np.nan), *ROBOT_CORNER, FINE_M)
+    stats = costmap.update_from_elevation(layer(np.nan), *ROBOT_CORNER, FINE_M, ROBOT_XY)
     assert stats.cells_written == 0 and stats.cells_unknown == 29 * 29
     np.testing.assert_array_equal(costmap.grid().data, before)
     partly = layer(np.nan)
     partly[25:50, 25:50] = 1.0
-    costmap.update_from_elevation(torch.from_numpy(partly), *ROBOT_CORNER, FINE_M)
+    costmap.update_from_elevation(torch.from_numpy(partly), *ROBOT_CORNER, FINE_M, ROBOT_XY)
     data = costmap.grid().data
     assert data[487, 487] == 0  # known part now free
     assert data[510, 510] == 60  # unknown part kept the earlier cost
@@ -167,13 +168,13 @@ def test_unknown_elevation_never_overwrites_known_cost() -> None:
 def test_writes_at_the_world_edge_are_clipped_and_counted() -> None:
     costmap = warmed_up()
     corner = (49.0 - 62 * FINE_M, 49.5 - 62 * FINE_M)  # robot at (49, 49.5): crop reaches 50.5 and 51
-    stats = costmap.update_from_elevation(layer(0.0), *corner, FINE_M)
+    stats = costmap.update_from_elevation(layer(0.0), *corner, FINE_M, ROBOT_XY)
     data = costmap.grid().data
     assert stats.cells_clipped > 0 and stats.cells_written > 0
     assert data[-1, -1] == 100 and data[-1, 980] == 100
     assert stats.cells_written == 24 * 19  # x from 47.6 to 50.0, y from 48.1 to 50.0
     assert stats.cells_written + stats.cells_clipped == 29 * 29
-    outside = costmap.update_from_elevation(layer(0.0), 80.0, -200.0, FINE_M)
+    outside = costmap.update_from_elevation(layer(0.0), 80.0, -200.0, FINE_M, ROBOT_XY)
     assert outside.cells_written == 0 and outside.cells_clipped > 0
 
 
@@ -182,7 +183,7 @@ def test_planner_views_normalised_cost_and_lethal_mask() -> None:
     traversability = layer(1.0)
     traversability[40:60, 40:60] = 0.0
     traversability[70:80, 70:80] = 0.3
-    costmap.update_from_elevation(traversability, *ROBOT_CORNER, FINE_M)
+    costmap.update_from_elevation(traversability, *ROBOT_CORNER, FINE_M, ROBOT_XY)
     terrain = costmap.terrain_cost()
     lethal = costmap.lethal_mask()
     data = costmap.grid().data
@@ -200,20 +201,20 @@ def test_grid_snapshot_is_read_only_and_stable() -> None:
     assert costmap.grid() is first  # unchanged grid: no new copy
     with pytest.raises(ValueError):
         first.data[0, 0] = 3
-    costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M)
+    costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M, ROBOT_XY)
     assert (first.data == 50).all() and costmap.grid() is not first
 
 
 def test_a_crop_that_leaves_nothing_is_a_clear_error() -> None:
     costmap = warmed_up(edge_buffer_m=2.5)
     with pytest.raises(ValueError, match="leaves nothing"):
-        costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M)
+        costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M, ROBOT_XY)
 
 
 def test_clearing_round_a_point_sets_those_cells_back_to_the_initial_cost() -> None:
     costmap = make_costmap()
     for _ in range(21):
-        costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M)
+        costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M, ROBOT_XY)
     before = costmap.grid()
     written = before.data != 50
     assert written.any()
@@ -239,7 +240,7 @@ def test_the_detail_keeps_the_fine_costs_where_they_were_seen() -> None:
     traversability[rng.random(traversability.shape) < 0.3] = np.nan
     costmap = warmed_up()
     assert costmap.grid().detail is None  # nothing seen yet: no detail to give
-    costmap.update_from_elevation(traversability, *ROBOT_CORNER, FINE_M)
+    costmap.update_from_elevation(traversability, *ROBOT_CORNER, FINE_M, ROBOT_XY)
     detail = costmap.grid().detail
     assert detail is not None and detail.resolution_m == FINE_M
     assert (detail.origin_x_m, detail.origin_y_m) == (-50.0, -50.0)
@@ -256,7 +257,7 @@ def test_the_detail_keeps_the_fine_costs_where_they_were_seen() -> None:
     outside[row0 : row0 + crop, col0 : col0 + crop] = False
     assert (detail.data[outside] == -1).all()  # nothing beyond the crop, nothing unseen written
     # A later update with unknown cells keeps what was seen there.
-    costmap.update_from_elevation(layer(np.nan), *ROBOT_CORNER, FINE_M)
+    costmap.update_from_elevation(layer(np.nan), *ROBOT_CORNER, FINE_M, ROBOT_XY)
     assert np.array_equal(costmap.grid().detail.data[row0 : row0 + crop, col0 : col0 + crop], window)
 
 
@@ -264,7 +265,7 @@ def test_clearing_and_the_footprint_clear_the_detail_too() -> None:
     from m4bt.perception.costmap import FootprintClearing
 
     costmap = warmed_up()
-    costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M)
+    costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M, ROBOT_XY)
     detail = costmap.grid().detail
     assert detail is not None and (detail.data[1230:1270, 1230:1270] == 100).all()
     cleared = FootprintClearing(0.235).apply(costmap.grid(), 0.0, 0.0)
@@ -278,3 +279,62 @@ def test_clearing_and_the_footprint_clear_the_detail_too() -> None:
     inside = np.hypot(xs[None, :], xs[:, None]) <= 0.5
     assert (after.data[1230:1270, 1230:1270][inside] == -1).all()  # unseen again
     assert (after.data[1230:1270, 1230:1270][~inside] == 100).all()
+
+
+# ------------------------------------------------------------------------------ the nearer view wins
+def cost_at(costmap: Costmap, x_m: float, y_m: float, detail: bool = False) -> int:
+    grid = costmap.grid()
+    if detail:
+        assert grid.detail is not None
+        grid = grid.detail
+    row, col = grid.world_to_cell(x_m, y_m)
+    return int(grid.data[row, col])
+
+
+def test_a_cost_seen_from_near_is_not_lowered_from_farther_away() -> None:
+    """Cell (0, 0) is seen as a steep slope (T = 0.2) with the robot 0.5 m from it; a later view
+    from 1.2 m that calls it free does not replace that, in the grid and in its detail alike; a
+    view from 0.5 m does."""
+    costmap = warmed_up()
+    first = costmap.update_from_elevation(layer(0.2), *ROBOT_CORNER, FINE_M, (0.5, 0.0))
+    steep = int(traversability_to_cost(np.float32(0.2)))
+    assert cost_at(costmap, 0.0, 0.0) == steep and cost_at(costmap, 0.0, 0.0, detail=True) == steep
+    farther = costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M, (1.2, 0.0))
+    assert cost_at(costmap, 0.0, 0.0) == steep and cost_at(costmap, 0.0, 0.0, detail=True) == steep
+    # Cells nearer the robot's second position than its first take the new view.
+    assert cost_at(costmap, 1.4, 0.0) == 0
+    assert farther.cells_kept_nearer > 0
+    assert farther.cells_written + farther.cells_kept_nearer == first.cells_written
+    costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M, (0.5, 0.0))
+    assert cost_at(costmap, 0.0, 0.0) == 0 and cost_at(costmap, 0.0, 0.0, detail=True) == 0
+
+
+def test_an_obstacle_is_written_from_any_distance() -> None:
+    """Floor seen from right above (0 m) still takes an obstacle seen 1.4 m away: something put
+    down on the robot's old path is not hidden by the nearer view of the floor before it."""
+    costmap = warmed_up()
+    costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M, (0.0, 0.0))
+    costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M, (1.4, 0.0))
+    assert cost_at(costmap, 0.0, 0.0) == 100 and cost_at(costmap, 0.0, 0.0, detail=True) == 100
+    # It is cleared again only from a view no farther than the one it was seen from.
+    costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M, (0.0, 1.45))
+    assert cost_at(costmap, 0.0, 0.0) == 100
+    costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M, (0.0, 1.0))
+    assert cost_at(costmap, 0.0, 0.0) == 0
+
+
+def test_a_cleared_cell_takes_the_next_view_from_any_distance() -> None:
+    costmap = warmed_up()
+    costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M, (0.2, 0.0))
+    costmap.clear_within(0.0, 0.0, 0.3)
+    costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M, (1.4, 0.0))
+    assert cost_at(costmap, 0.0, 0.0) == 0 and cost_at(costmap, 0.0, 0.0, detail=True) == 0
+    # Outside the cleared disc the nearer view of the obstacle holds.
+    assert cost_at(costmap, -0.6, 0.0) == 100 and cost_at(costmap, -0.6, 0.0, detail=True) == 100
+
+
+def test_a_large_slack_restores_the_last_view_wins() -> None:
+    costmap = warmed_up(nearer_view_slack_m=100.0)
+    costmap.update_from_elevation(layer(0.0), *ROBOT_CORNER, FINE_M, (0.0, 0.0))
+    costmap.update_from_elevation(layer(1.0), *ROBOT_CORNER, FINE_M, (1.4, 1.4))
+    assert cost_at(costmap, 0.0, 0.0) == 0 and cost_at(costmap, -1.4, -1.4) == 0
