@@ -183,6 +183,19 @@ def test_a_detour_round_rubble_is_not_called_stuck() -> None:
     assert at_bank.any() and np.all(line.y_m[at_bank] < 2.0)  # round the bank's southern end
 
 
+def test_two_narrow_ways_that_close_when_seen_from_near_are_not_tried_again() -> None:
+    """The robot drives into the channel, sees both narrow ways closed from beside them, and
+    leaves by the way it came, round by the south wall, instead of turning between them until
+    Stuck fires (as it did when the last view of a cell won)."""
+    run = mission_run("two_narrow_ways")
+    assert_clean_ground_run(run)
+    assert not run.fired("*/Stuck:SUCCESS")
+    line = run.record.timeline
+    in_channel = (np.abs(line.x_m - 5.8) < 0.25) & (line.y_m > 3.0) & (line.y_m < 4.0)
+    assert in_channel.any()  # it did go and look
+    assert line.y_m.min() < 1.0  # and drove round by the south
+
+
 def test_missions_run_at_full_fidelity() -> None:
     run = mission_run("highbay_cloth")
     summary = run.summary
