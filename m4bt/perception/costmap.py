@@ -246,7 +246,6 @@ class Costmap:
         fine_cost = traversability_to_cost(np.asarray(crop))
         # Max over the fine cells that overlap each coarse cell, separably: columns, then rows.
         coarse = fine_cost[:, col_taps].max(axis=2)[row_taps, :].max(axis=1)
-        known = coarse >= 0
         rows_slice = slice(row_cells[0], row_cells[-1] + 1)
         cols_slice = slice(col_cells[0], col_cells[-1] + 1)
         view_m = _distances(
@@ -254,22 +253,25 @@ class Costmap:
             self.config.origin_y_m + (row_cells + 0.5) * self.resolution_m,
             robot_xy,
         )
+        known_count = int((coarse >= 0).sum())
         with self._lock:
-            nearer = view_m <= self._view_m[rows_slice, cols_slice] + self.config.nearer_view_slack_m
-            accepted = known & (nearer | (coarse >= self.config.max_cost))
-            written = int(accepted.sum())
-            self._data[rows_slice, cols_slice][accepted] = coarse[accepted]
-            self._view_m[rows_slice, cols_slice][accepted] = view_m[accepted]
-            if int(known.sum()):
+            written = _write_nearer_views(
+                self._data[rows_slice, cols_slice],
+                self._view_m[rows_slice, cols_slice],
+                coarse,
+                view_m,
+                self.config,
+            )
+            if known_count:
                 self._write_detail(fine_cost, crop_x0, crop_y0, resolution_m, robot_xy)
                 self._version += 1
         return CostmapUpdateStats(
             update_index=self._updates,
             warmup=False,
             cells_written=written,
-            cells_unknown=int(known.size) - int(known.sum()),
+            cells_unknown=int(coarse.size) - known_count,
             cells_clipped=clipped,
-            cells_kept_nearer=int(known.sum()) - written,
+            cells_kept_nearer=known_count - written,
         )
 
     def _write_detail(
@@ -306,11 +308,13 @@ class Costmap:
             origin_y + (np.arange(r_lo, r_hi) + 0.5) * resolution_m,
             robot_xy,
         )
-        kept_view_m = self._detail_view_m[r_lo:r_hi, c_lo:c_hi]
-        nearer = view_m <= kept_view_m + self.config.nearer_view_slack_m
-        accepted = (source >= 0) & (nearer | (source >= self.config.max_cost))
-        self._detail[r_lo:r_hi, c_lo:c_hi][accepted] = source[accepted]
-        kept_view_m[accepted] = view_m[accepted]
+        _write_nearer_views(
+            self._detail[r_lo:r_hi, c_lo:c_hi],
+            self._detail_view_m[r_lo:r_hi, c_lo:c_hi],
+            source,
+            view_m,
+            self.config,
+        )
 
     def _crop_cells(self, map_cells: int, resolution_m: float) -> int:
         """Cells per side of the trusted crop of a map ``map_cells`` wide."""
@@ -340,6 +344,24 @@ class Costmap:
         taps = int((hi - lo).max()) if len(coarse_cells) else 1
         index = np.minimum(lo[:, None] + np.arange(taps, dtype=np.int64)[None, :], hi[:, None] - 1)
         return coarse_cells, np.clip(index, 0, crop_cells - 1)
+
+
+def _write_nearer_views(
+    costs: npt.NDArray[np.int8],
+    views_m: npt.NDArray[np.float16],
+    new_costs: npt.NDArray[np.int8],
+    new_views_m: npt.NDArray[np.float16],
+    config: CostmapConfig,
+) -> int:
+    """The nearer-view rule on one block, in place: write the known ``new_costs`` (-1 unknown) into
+    ``costs`` where their view is no farther than the kept one (``views_m``) plus
+    ``nearer_view_slack_m``, or where they are an obstacle's (``max_cost``), and keep their view
+    distances there. Returns the cells written."""
+    nearer = new_views_m <= views_m + config.nearer_view_slack_m
+    accepted = (new_costs >= 0) & (nearer | (new_costs >= config.max_cost))
+    costs[accepted] = new_costs[accepted]
+    views_m[accepted] = new_views_m[accepted]
+    return int(accepted.sum())
 
 
 def _distances(
