@@ -68,13 +68,12 @@ from m4bt.config import ControllerConfig, DriveConfig, M4Config, PlannerConfig, 
 from m4bt.planning import geometry
 from m4bt.planning.energy import COST_MAX, cost_table, value_codes
 from m4bt.planning.footprint import (
-    Footprint,
     footprint_clearance_m,
     footprint_hits,
-    label_radius_m,
     obstacle_mask,
 )
 from m4bt.planning.raster import UNKNOWN_CODE
+from m4bt.planning.shape import Footprint, label_radius_m
 from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCode, Twist2D
 
 

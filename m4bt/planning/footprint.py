@@ -40,15 +40,6 @@ from m4bt.config import M4Config
 from m4bt.planning.shape import Footprint, label_radius_m
 from m4bt.types import CostGrid
 
-__all__ = [
-    "Footprint",
-    "FootprintSearch",
-    "footprint_clearance_m",
-    "footprint_hits",
-    "label_radius_m",
-    "obstacle_mask",
-]
-
 
 def obstacle_mask(
     lethal: npt.NDArray[np.bool_],

@@ -12,13 +12,12 @@ from m4bt.config import ControllerConfig, DriveConfig, M4Config, RobotConfig
 from m4bt.planning import geometry
 from m4bt.planning.controller import LocalController, wheel_speed_limit_mps
 from m4bt.planning.footprint import (
-    Footprint,
     footprint_clearance_m,
     footprint_hits,
-    label_radius_m,
     obstacle_mask,
 )
 from m4bt.planning.geometry import closest_point
+from m4bt.planning.shape import Footprint, label_radius_m
 from m4bt.types import ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCode, Twist2D
 
 CONTROLLER = ControllerConfig()

@@ -11,13 +11,12 @@ import pytest
 from m4bt.config import EnergyConfig, M4Config, PlannerConfig
 from m4bt.planning.astar import GroundPlanner
 from m4bt.planning.footprint import (
-    Footprint,
     FootprintSearch,
     footprint_clearance_m,
     footprint_hits,
-    label_radius_m,
     obstacle_mask,
 )
+from m4bt.planning.shape import Footprint, label_radius_m
 from m4bt.types import CostGrid, ReasonCode
 
 CONFIG = M4Config()
