@@ -116,7 +116,7 @@ def event_matches(event: Event, pattern: str) -> bool:
 
     * ``"NODE:STATUS"``: NODE went to STATUS. NODE is a glob over the node's name or path
       (``"/Mission/Navigate/AerialNeeded/Spin"``), or a path suffix (``"GroundNavigation"``,
-      ``"*/AerialNeeded/Spin"``). STATUS is SUCCESS, FAILURE, RUNNING, INVALID or ``*``.
+      ``"*/AerialNeeded/Spin"``). STATUS is SUCCESS, FAILURE, RUNNING, INVALID, SKIPPED or ``*``.
     * ``"NODE:OLD->NEW"``: that exact transition; ``"NODE:FAILURE[TRANSFORM_TIMEOUT]"``: with
       that reason.
     * ``"/key"``: the blackboard key changed; ``"/key=VALUE"``: changed to a value whose JSON

@@ -31,6 +31,7 @@ from m4bt.executive.backends import Backend
 from m4bt.executive.events import EventLog, to_json
 from m4bt.executive.mission import Mission, build_tree
 from m4bt.tree import LeafOverride
+from m4bt.tree.controls import status_name
 from m4bt.types import ZERO_TWIST, ReasonCode
 
 
@@ -107,7 +108,8 @@ class TreeRunner:
         self.events = events
         self.paths = node_paths(root)
         self._nodes = list(root.iterate())
-        self._last_status = {id(node): node.status for node in self._nodes}
+        self._last_status = {id(node): status_name(node) for node in self._nodes}
+        """Each node's last recorded status name (:func:`~m4bt.tree.controls.status_name`)."""
         for node in self._nodes:
             self._record_stops_of(node)
         self._stats = {id(node): NodeStats() for node in self._nodes}
@@ -136,7 +138,7 @@ class TreeRunner:
         for node in self.root.tick():
             stats = self._stats[id(node)]
             stats.ticks += 1
-            name = node.status.name
+            name = status_name(node)
             stats.statuses[name] = stats.statuses.get(name, 0) + 1
             self._record_transition(node)
         self._record_halted()
@@ -162,22 +164,22 @@ class TreeRunner:
         return {self.paths[id(node)]: self._stats[id(node)] for node in self._nodes}
 
     def _record_transition(self, node: Behaviour) -> None:
-        old = self._last_status[id(node)]
-        if node.status == old:
+        old, new = self._last_status[id(node)], status_name(node)
+        if new == old:
             return
-        self._last_status[id(node)] = node.status
+        self._last_status[id(node)] = new
         reason = getattr(node, "reason", ReasonCode.NONE)
         self.events.record(
             "status",
             node=self.paths[id(node)],
-            old=old.name,
-            new=node.status.name,
+            old=old,
+            new=new,
             reason=reason.value if isinstance(reason, ReasonCode) else str(reason),
         )
 
     def _record_halted(self) -> None:
         for node in self._nodes:
-            if node.status != self._last_status[id(node)]:
+            if status_name(node) != self._last_status[id(node)]:
                 self._record_transition(node)
 
     def _record_key_changes(self) -> None:

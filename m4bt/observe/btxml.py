@@ -9,7 +9,7 @@ builtin ones: a sequence without memory is a ``ReactiveSequence``, a selector a
 ``ReactiveFallback`` or ``Fallback``; other types keep their class name.
 
 Statuses map to BT.CPP's ``NodeStatus`` codes: INVALID -> IDLE (0), RUNNING 1, SUCCESS 2,
-FAILURE 3.
+FAILURE 3, and a skipped node (:func:`m4bt.tree.controls.is_skipped`) SKIPPED 4.
 """
 
 from __future__ import annotations
@@ -19,22 +19,16 @@ from dataclasses import dataclass
 
 import py_trees
 from py_trees.behaviour import Behaviour
-from py_trees.common import Status
+
+from m4bt.tree.controls import Fallback, status_name
 
 TREE_ID = "MainTree"
 """The ``BehaviorTree`` ID (and the one blackboard name) that m4bt serves."""
 
-BTCPP_STATUS: dict[Status, int] = {
-    Status.INVALID: 0,
-    Status.RUNNING: 1,
-    Status.SUCCESS: 2,
-    Status.FAILURE: 3,
-}
-"""py_trees status -> BT.CPP ``NodeStatus`` (IDLE, RUNNING, SUCCESS, FAILURE)."""
 STATUS_NAMES = ("IDLE", "RUNNING", "SUCCESS", "FAILURE", "SKIPPED")
 """BT.CPP ``NodeStatus`` code -> name."""
-PY_TREES_STATUS = {"INVALID": 0, "RUNNING": 1, "SUCCESS": 2, "FAILURE": 3}
-"""py_trees status name (as in ``events.jsonl``) -> BT.CPP code."""
+PY_TREES_STATUS = {"INVALID": 0, "RUNNING": 1, "SUCCESS": 2, "FAILURE": 3, "SKIPPED": 4}
+"""Status name as in ``events.jsonl`` (py_trees' names, and SKIPPED) -> BT.CPP code."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +49,10 @@ def _type_of(node: Behaviour) -> tuple[str, str]:
         return "Parallel", "Control"
     if isinstance(node, py_trees.composites.Sequence) and type(node) is py_trees.composites.Sequence:
         return ("SequenceWithMemory" if node.memory else "ReactiveSequence"), "Control"
-    if isinstance(node, py_trees.composites.Selector) and type(node) is py_trees.composites.Selector:
+    if isinstance(node, py_trees.composites.Selector) and type(node) in (
+        Fallback,
+        py_trees.composites.Selector,
+    ):
         return ("Fallback" if node.memory else "ReactiveFallback"), "Control"
     if isinstance(node, py_trees.composites.Composite):
         return type(node).__name__, "Control"
@@ -83,7 +80,7 @@ class TreeIndex:
 
     def statuses(self) -> list[tuple[int, int]]:
         """(uid, BT.CPP status) of every node now."""
-        return [(entry.uid, BTCPP_STATUS[entry.node.status]) for entry in self.nodes]
+        return [(entry.uid, PY_TREES_STATUS[status_name(entry.node)]) for entry in self.nodes]
 
     def to_xml(self) -> str:
         """The tree as BT.CPP 4 XML with ``_uid``/``_fullpath`` metadata and its node models."""

@@ -55,6 +55,7 @@ from m4bt.executive.runner import MissionResult, TreeRunner
 from m4bt.hardware.interfaces import PointCloudFrame, Robot
 from m4bt.observe.msgdefs import schema_text
 from m4bt.report import MODE_KEY, RunRecord
+from m4bt.tree.controls import status_name
 from m4bt.types import CostGrid, PlanResult, Pose2D, Twist2D
 
 MCAP_FILE = "run.mcap"
@@ -456,7 +457,7 @@ class McapRunLog:
 
     def _record_tree(self, runner: TreeRunner, now_s: float, halted: bool = False) -> None:
         """Every node not IDLE; ``halted`` marks the state after the end halted the tree."""
-        statuses = {runner.paths[id(node)]: node.status.name for node in runner.root.iterate()}
+        statuses = {runner.paths[id(node)]: status_name(node) for node in runner.root.iterate()}
         shown = {path: status for path, status in statuses.items() if status != "INVALID"}
         line: dict[str, Any] = {"tick": runner.ticks, "t": now_s, "status": shown}
         if halted:

@@ -19,7 +19,7 @@ from m4bt.tree.btcpp import suggestion_for
 from m4bt.tree.build_errors import plain, suggest, with_article
 from m4bt.tree.build_keys import KeyUse, PortsAndKeys
 from m4bt.tree.build_scope import Scope
-from m4bt.tree.controls import attach_conditions
+from m4bt.tree.controls import Fallback, attach_conditions, report_skips
 from m4bt.tree.decorators import Guard
 from m4bt.tree.errors import Location
 from m4bt.tree.grammar import (
@@ -359,12 +359,13 @@ class NodeParser(PortsAndKeys, ABC):
         elif kind == "sequence":
             composite = py_trees.composites.Sequence(name, memory=args["memory"], children=children)
         elif kind == "selector":
-            composite = py_trees.composites.Selector(name, memory=args["memory"], children=children)
+            composite = Fallback(name, memory=args["memory"], children=children)
         else:
             policy = self.parallel_policy(node, args, children, path)
             if policy is None:
                 return None
             composite = py_trees.composites.Parallel(name, policy=policy, children=children)
+        report_skips(composite)
         self.record(path, kind, kind, loc, composite, self.recorded_args(args))
         return composite
 
@@ -471,6 +472,7 @@ class NodeParser(PortsAndKeys, ABC):
         if child is None or args is None or not ok:
             return None
         decorator = spec.build(path.rsplit("/", 1)[1], child, args, self.clock)
+        report_skips(decorator)
         self.record(path, kind, kind, loc, decorator, self.recorded_args(args))
         return decorator
 

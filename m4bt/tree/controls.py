@@ -205,6 +205,58 @@ class Precondition(py_trees.decorators.Decorator):
 # --------------------------------------------------------------------------- composites
 
 
+class Fallback(py_trees.composites.Selector):
+    """BehaviorTree.CPP's Fallback (``memory``) or ReactiveFallback: py_trees' selector, except
+    that a skipped child (:func:`is_skipped`) is passed over like a failed one instead of ending
+    the fallback with SUCCESS. When every child was skipped the fallback is skipped too; when
+    some failed and the rest were skipped it fails."""
+
+    def __init__(self, name: str, memory: bool, children: Sequence[Behaviour]) -> None:
+        super().__init__(name, memory=memory, children=list(children))
+        self.child_failed = False
+        """Whether a child failed in this run (else every child passed over was skipped)."""
+
+    def tick(self) -> Iterator[Behaviour]:
+        _set_skipped(self, False)
+        if self.status != Status.RUNNING:
+            self.current_child = self.children[0] if self.children else None
+            self.initialise()
+        if not self.children:
+            self.stop(Status.FAILURE)
+            yield self
+            return
+        start = 0
+        if self.memory and self.status == Status.RUNNING and self.current_child is not None:
+            start = self.children.index(self.current_child)
+        else:
+            self.child_failed = False
+        for earlier in self.children[:start]:  # with memory they are done with: shown idle
+            if earlier.status != Status.INVALID:
+                earlier.stop(Status.INVALID)
+        previous = self.current_child
+        for index in range(start, len(self.children)):
+            child = self.children[index]
+            yield from child.tick()
+            if child.status == Status.FAILURE or is_skipped(child):
+                self.child_failed = self.child_failed or child.status == Status.FAILURE
+                continue
+            self.current_child = child
+            if child is not previous:  # another child took over: halt those of lower priority
+                for lower in self.children[index + 1 :]:
+                    if lower.status != Status.INVALID:
+                        lower.stop(Status.INVALID)
+            if child.status == Status.SUCCESS:
+                self.stop(Status.SUCCESS)
+            else:
+                self.status = child.status
+            yield self
+            return
+        self.current_child = self.children[-1]
+        self.stop(Status.FAILURE if self.child_failed else Status.SUCCESS)
+        _set_skipped(self, not self.child_failed)
+        yield self
+
+
 class _Control(py_trees.composites.Composite):
     """A composite whose ``tick`` ticks chosen children; ``halt_child`` stops one if it runs."""
 
@@ -465,6 +517,49 @@ ControlBuilder = Callable[[str, list[Behaviour], dict[str, Any], Clock], Behavio
 # --------------------------------------------------------------------------- pre- and post-conditions
 
 _BEFORE_START = (("_failureIf", Status.FAILURE), ("_successIf", Status.SUCCESS), ("_skipIf", Status.SUCCESS))
+_SKIPPED_ATTRIBUTE = "m4bt_skipped"
+
+
+def is_skipped(node: Behaviour) -> bool:
+    """True when ``node`` last ended SKIPPED (BT.CPP's fifth status): its status is SUCCESS, as
+    py_trees has no SKIPPED, and ``_skipIf`` or ``_while`` skipped it (or every child of it
+    was skipped, see :func:`report_skips`)."""
+    return node.status == Status.SUCCESS and getattr(node, _SKIPPED_ATTRIBUTE, False)
+
+
+def status_name(node: Behaviour) -> str:
+    """``node``'s status as the event log, the Groot2 monitor and ``tree.btlog`` name it: py_trees'
+    name (INVALID, RUNNING, SUCCESS, FAILURE), or SKIPPED for a skipped node."""
+    return "SKIPPED" if is_skipped(node) else node.status.name
+
+
+def _set_skipped(node: Behaviour, skipped: bool) -> None:
+    setattr(node, _SKIPPED_ATTRIBUTE, skipped)
+
+
+def report_skips(node: Behaviour) -> None:
+    """Give a composite or decorator BT.CPP's rule for SKIPPED children: when every child of
+    ``node`` was skipped, ``node`` is skipped too (a decorator then passes its skipped child
+    on instead of mapping its status: an inverter over a skipped child is skipped, not
+    FAILURE). :class:`Fallback` passes over skipped children itself."""
+    original_tick = node.tick
+    decorated = getattr(node, "decorated", None)
+    if isinstance(node, py_trees.decorators.Decorator) and decorated is not None:
+        original_update = node.update
+
+        def update() -> Status:
+            return Status.SUCCESS if is_skipped(decorated) else original_update()
+
+        setattr(node, "update", update)  # noqa: B010  (an instance attribute shadows the method)
+
+    def tick() -> Iterator[Behaviour]:
+        _set_skipped(node, False)
+        for visited in original_tick():
+            if visited is node and node.status == Status.SUCCESS and node.children:
+                _set_skipped(node, all(is_skipped(child) for child in node.children))
+            yield visited
+
+    setattr(node, "tick", tick)  # noqa: B010
 
 
 def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> None:
@@ -472,7 +567,8 @@ def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> No
 
     Before the node starts (when it is not RUNNING) ``_failureIf``, ``_successIf`` and
     ``_skipIf`` are checked in that order: the first that holds sets the node's status without
-    ticking it (a skipped node counts as SUCCESS, py_trees having no SKIPPED). ``_while`` is
+    ticking it (a skipped node's status is SUCCESS, py_trees having no SKIPPED, and
+    :func:`is_skipped` tells it from a success: a :class:`Fallback` passes over it). ``_while`` is
     checked every tick: when false, a RUNNING node is halted and the node is skipped. When the
     node finishes with SUCCESS, ``_onSuccess`` then ``_post`` run; with FAILURE, ``_onFailure``
     then ``_post``; a halt while RUNNING runs ``_onHalted``. A condition that cannot be
@@ -485,6 +581,7 @@ def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> No
     original_tick = node.tick
     original_stop = node.stop
     while_script = scripts.get("_while")
+    before_start_keys = [key for key, _ in _BEFORE_START if key in scripts]
     before_start = [(scripts[key], status) for key, status in _BEFORE_START if key in scripts]
     after = {
         Status.SUCCESS: [scripts[key] for key in ("_onSuccess", "_post") if key in scripts],
@@ -492,9 +589,10 @@ def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> No
     }
     on_halted = scripts.get("_onHalted")
 
-    def settle(status: Status, message: str) -> Iterator[Behaviour]:
+    def settle(status: Status, message: str, skipped: bool = False) -> Iterator[Behaviour]:
         node.status = status
         node.feedback_message = message
+        _set_skipped(node, skipped)
         return iter((node,))
 
     def tick() -> Iterator[Behaviour]:
@@ -503,15 +601,16 @@ def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> No
             if while_script is not None and not while_script.truth(values):
                 if node.status == Status.RUNNING:
                     node.stop(Status.INVALID)
-                return settle(Status.SUCCESS, "skipped: _while is false")
+                return settle(Status.SUCCESS, "skipped: _while is false", skipped=True)
             if node.status != Status.RUNNING:
-                for condition, status in before_start:
+                for (condition, status), key in zip(before_start, before_start_keys, strict=True):
                     if condition.truth(values):
-                        return settle(status, f"{condition.source!r} holds")
+                        return settle(status, f"{condition.source!r} holds", skipped=key == "_skipIf")
         except ScriptRuntimeError as error:
             if node.status == Status.RUNNING:
                 node.stop(Status.INVALID)
             return settle(Status.FAILURE, str(error))
+        _set_skipped(node, False)
         return original_tick()
 
     def stop(new_status: Status = Status.INVALID) -> None:

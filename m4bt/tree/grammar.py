@@ -345,8 +345,8 @@ COMMON_KEYS: dict[str, str] = {
 CONDITION_KEYS: dict[str, str] = {
     "_failureIf": "condition script checked before the node starts: true -> FAILURE without ticking it",
     "_successIf": "condition script checked before the node starts: true -> SUCCESS without ticking it",
-    "_skipIf": "condition script checked before the node starts: true -> skip it (SUCCESS)",
-    "_while": "condition script checked every tick: false -> halt the node if it runs, and skip it (SUCCESS)",
+    "_skipIf": "condition script checked before the node starts: true -> skip it (SKIPPED)",
+    "_while": "condition script checked every tick: false -> halt the node if it runs, and skip it (SKIPPED)",
     "_onSuccess": "script run when the node succeeds",
     "_onFailure": "script run when the node fails",
     "_onHalted": "script run when the node is halted while RUNNING",

@@ -9,7 +9,11 @@ import pytest
 from py_trees.common import Status
 
 from m4bt.clock import ManualClock
+from m4bt.executive.events import EventLog
+from m4bt.executive.runner import TreeRunner
+from m4bt.observe.btxml import TreeIndex
 from m4bt.tree import LoadedTree, PortSpec, Registry, TreeError, load_tree, register_behaviour, validate_file
+from m4bt.tree.controls import is_skipped
 from m4bt.tree.script import ScriptError, ScriptRuntimeError, compile_script
 from m4bt.types import Mode
 from tests.tree.tree_testing import REGISTRY, RecordingLeaf, write
@@ -551,3 +555,151 @@ def test_show_describes_the_new_nodes(tmp_path: Path) -> None:
     drawn = text_tree(tree, style="ascii")
     assert "W  [wait 0.5 s]" in drawn
     assert "Set  [script: @x := 1 _post(@y := 2)]" in drawn
+
+
+# --------------------------------------------------------------------------- SKIPPED (BT.CPP's fifth status)
+
+
+def test_a_fallback_passes_over_a_skipped_child(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          selector: F
+          memory: false
+          children:
+            - {behaviour: Scripted, name: Skipped, _skipIf: "true"}
+            - {behaviour: Scripted, name: Next, params: {script: [RUNNING, SUCCESS]}}
+        """,
+    )
+    assert tick(tree, 2) == [Status.RUNNING, Status.SUCCESS], "a skipped child neither ends nor blocks it"
+    assert leaf(tree, "/F/Skipped").ticks == 0 and leaf(tree, "/F/Next").ticks == 2
+    assert not is_skipped(tree.root), "a fallback whose child succeeded is not skipped"
+
+
+def test_a_fallback_with_memory_passes_over_a_skipped_child_and_keeps_its_place(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          selector: F
+          memory: true
+          children:
+            - {behaviour: Scripted, name: First, params: {script: [FAILURE]}}
+            - {behaviour: Scripted, name: Skipped, _skipIf: "true"}
+            - {behaviour: Scripted, name: Last, params: {script: [RUNNING, RUNNING, SUCCESS]}}
+        """,
+    )
+    assert tick(tree, 3) == [Status.RUNNING, Status.RUNNING, Status.SUCCESS]
+    assert leaf(tree, "/F/First").ticks == 1, "with memory the failed child is not ticked again"
+    assert leaf(tree, "/F/Last").ticks == 3
+
+
+def test_skipped_children_and_failures_fail_a_fallback_and_all_skipped_skip_it(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        inputs: {skip_all: "skip every branch"}
+        root:
+          sequence: S
+          memory: false
+          children:
+            - selector: Branches
+              memory: false
+              children:
+                - {behaviour: Scripted, name: A, _skipIf: "true"}
+                - {behaviour: Scripted, name: B, _skipIf: "skip_all", params: {script: [FAILURE]}}
+            - {behaviour: Scripted, name: After}
+        """,
+    )
+    storage["/skip_all"] = False
+    assert tick(tree) == [Status.FAILURE], "one failed, one skipped: the fallback fails"
+    assert leaf(tree, "/S/After").ticks == 0
+    storage["/skip_all"] = True
+    assert tick(tree) == [Status.SUCCESS], "every branch skipped: the fallback is skipped, the rest runs"
+    assert is_skipped(tree.nodes["/S/Branches"].behaviour) and not is_skipped(tree.root)
+    assert leaf(tree, "/S/After").ticks == 1
+
+
+def test_a_sequence_of_skipped_children_is_skipped_and_its_fallback_goes_on(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          selector: F
+          memory: false
+          children:
+            - sequence: Skipped
+              memory: true
+              children:
+                - {behaviour: Scripted, name: A, _skipIf: "true"}
+                - {behaviour: Scripted, name: B, _skipIf: "true"}
+            - {behaviour: Scripted, name: Fallen, params: {script: [SUCCESS]}}
+        """,
+    )
+    assert tick(tree) == [Status.SUCCESS]
+    assert leaf(tree, "/F/Fallen").ticks == 1, "a skip taken as a success would end the fallback here"
+
+
+def test_a_decorator_passes_a_skipped_child_on_unmapped(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        root:
+          sequence: S
+          memory: false
+          children:
+            - inverter: Not
+              child: {behaviour: Scripted, name: Skipped, _skipIf: "true"}
+            - {behaviour: Scripted, name: After}
+        """,
+    )
+    assert tick(tree) == [Status.SUCCESS], "an inverter over a skipped child is skipped, not FAILURE"
+    assert is_skipped(tree.nodes["/S/Not"].behaviour)
+    assert leaf(tree, "/S/After").ticks == 1
+
+
+def test_a_node_skipped_by_while_is_skipped_for_its_fallback(tmp_path: Path) -> None:
+    tree = build(
+        tmp_path,
+        """
+        inputs: {go: "keep going"}
+        root:
+          selector: F
+          memory: false
+          children:
+            - {behaviour: Scripted, name: Work, _while: "go", params: {script: [RUNNING]}}
+            - {behaviour: Scripted, name: Instead, params: {script: [RUNNING]}}
+        """,
+    )
+    storage["/go"] = True
+    assert tick(tree) == [Status.RUNNING] and leaf(tree, "/F/Instead").ticks == 0
+    storage["/go"] = False
+    assert tick(tree) == [Status.RUNNING]
+    assert leaf(tree, "/F/Work").halts == 1 and leaf(tree, "/F/Instead").ticks == 1
+
+
+def test_the_event_log_the_groot2_statuses_and_an_xml_fallback_show_skipped(tmp_path: Path) -> None:
+    path = write(
+        tmp_path,
+        "t.xml",
+        """<root BTCPP_format="4" main_tree_to_execute="Main">
+          <BehaviorTree ID="Main">
+            <ReactiveFallback>
+              <Scripted name="Skipped" _skipIf="true"/>
+              <Scripted name="Next"/>
+            </ReactiveFallback>
+          </BehaviorTree>
+        </root>""",
+    )
+    clock = ManualClock()
+    tree = load_tree(path, registry=REGISTRY, clock=clock)
+    events = EventLog(clock)
+    runner = TreeRunner(tree.root, events)
+    assert runner.tick() == Status.SUCCESS
+    assert leaf(tree, "/Main/Next").ticks == 1, "the XML fallback passes over the skipped child too"
+    news = {event.node: event.new for event in events.events if event.kind == "status"}
+    assert news["/Main/Skipped"] == "SKIPPED" and news["/Main/Next"] == "SUCCESS"
+    index = TreeIndex(tree.root, runner.paths)
+    codes = dict(index.statuses())
+    assert codes[index.uid_of_path["/Main/Skipped"]] == 4 and codes[index.uid_of_path["/Main/Next"]] == 2
