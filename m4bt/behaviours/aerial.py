@@ -19,10 +19,10 @@ from m4bt.tree.registry import ParamSpec, PortSpec
 from m4bt.types import Mode, ReasonCode
 
 SWITCH_REASON = PortSpec(
-    "/switch_reason", "why the robot last left ground navigation (a ReasonCode; NONE after reset)"
+    "/switch_reason", "why the robot last left ground navigation (a ReasonCode; NONE after reset)", ReasonCode
 )
 RESET_STAMP = PortSpec(
-    "/detector_reset_s", "clock time (s) of the last ResetDetectors; detectors ignore older samples"
+    "/detector_reset_s", "clock time (s) of the last ResetDetectors; detectors ignore older samples", float
 )
 
 
@@ -101,7 +101,7 @@ class TransformTo(Leaf):
 
 @behaviour(
     "FlyTo",
-    reads={"target": PortSpec("/goal", "where to fly and land: (x, y) in metres, map frame")},
+    reads={"target": PortSpec("/goal", "where to fly and land: (x, y) in metres, map frame", tuple)},
 )
 class FlyTo(Leaf):
     """Fly to the target and land there; SUCCESS when landed, FLIGHT_FAILED when the robot reports failure.

@@ -19,14 +19,18 @@ from m4bt.behaviours.worker import Worker
 from m4bt.tree.registry import PortSpec
 from m4bt.types import ZERO_TWIST, ControlStatus, CostGrid, Mode, PlanResult, ReasonCode, Twist2D
 
-ODOMETRY = PortSpec("/odometry", "the robot's latest Odometry (pose, twist, stamp)")
-GOAL = PortSpec("/goal", "the current goal (x, y) in metres, map frame")
-GOALS = PortSpec("/goals", "goals not yet started, in order: a tuple of (x, y) in metres")
-PLAN = PortSpec("/plan", "the latest StampedPlan (planner result with its start, goal and arrival time)")
-PATH = PortSpec("/path", "the path being followed: (K, 2) float64 map-frame x, y in metres")
-ROBOT_MODE = PortSpec("/mode", "the robot's locomotion Mode after the last transform")
-ABORT = PortSpec("/nav_abort", "the latest NavigationAbort (failed plan or controller abort)")
-COMMAND = PortSpec("/cmd_vel", "the latest VelocityCommand sent to the robot (stamp, twist)")
+ODOMETRY = PortSpec("/odometry", "the robot's latest Odometry (pose, twist, stamp)", Odometry)
+GOAL = PortSpec("/goal", "the current goal (x, y) in metres, map frame", tuple)
+GOALS = PortSpec("/goals", "goals not yet started, in order: a tuple of (x, y) in metres", tuple)
+PLAN = PortSpec(
+    "/plan", "the latest StampedPlan (planner result with its start, goal and arrival time)", StampedPlan
+)
+PATH = PortSpec("/path", "the path being followed: (K, 2) float64 map-frame x, y in metres", np.ndarray)
+ROBOT_MODE = PortSpec("/mode", "the robot's locomotion Mode after the last transform", Mode)
+ABORT = PortSpec(
+    "/nav_abort", "the latest NavigationAbort (failed plan or controller abort)", NavigationAbort
+)
+COMMAND = PortSpec("/cmd_vel", "the latest VelocityCommand sent to the robot (stamp, twist)", VelocityCommand)
 
 
 def send_command(leaf: Leaf, twist: Twist2D) -> None:
@@ -73,7 +77,9 @@ class ReadOdometry(Leaf):
 
 @behaviour(
     "UpdatePerception",
-    writes={"map_stamp": PortSpec("/map_stamp", "stamp (s) of the newest scan fused into the costmap")},
+    writes={
+        "map_stamp": PortSpec("/map_stamp", "stamp (s) of the newest scan fused into the costmap", float)
+    },
 )
 class UpdatePerception(Leaf):
     """Fuse the newest scan into the map in a worker; SUCCESS on the tick the fusion finishes.

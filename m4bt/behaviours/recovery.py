@@ -30,7 +30,9 @@ from m4bt.tree.registry import ParamSpec, PortSpec
 from m4bt.types import ZERO_TWIST, Pose2D, Twist2D
 
 CONTROLLER_ABORT = PortSpec(
-    "/controller_abort", "the latest NavigationAbort of the local controller, before any recovery"
+    "/controller_abort",
+    "the latest NavigationAbort of the local controller, before any recovery",
+    NavigationAbort,
 )
 
 
@@ -42,7 +44,9 @@ class RecoveryState:
     attempt: int
 
 
-RECOVERY = PortSpec("/recovery", "the latest RecoveryState: a ground recovery is running (stamp, attempt)")
+RECOVERY = PortSpec(
+    "/recovery", "the latest RecoveryState: a ground recovery is running (stamp, attempt)", RecoveryState
+)
 
 
 @behaviour(

@@ -72,9 +72,11 @@ class KeyUse:
 
 
 def types_agree(first: type, second: type) -> bool:
-    numbers = (int, float)
-    if first in numbers and second in numbers:
-        return True
+    """Whether one key may hold both: one type a subclass of the other, or both numbers (int and
+    float), or both sequences (list and tuple: a tree file writes a tuple as a list)."""
+    for family in ((int, float), (list, tuple)):
+        if first in family and second in family:
+            return True
     return issubclass(first, second) or issubclass(second, first)
 
 

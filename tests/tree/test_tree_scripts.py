@@ -427,6 +427,24 @@ def test_a_writer_and_a_reader_that_disagree_on_a_key_type(tmp_path: Path) -> No
     assert "is an int for port 'out' here, but a str for /S/Set" in clash.message
 
 
+def test_the_shipped_behaviours_ports_are_typed(tmp_path: Path) -> None:
+    head = "inputs: {goals: g}\nroot:\n  sequence: S\n  memory: true\n  children:\n"
+    wrong = head + "    - {set_blackboard: Set, key: '{/goal}', value: 'the door'}\n    - behaviour: FlyTo\n"
+    [error] = validate_file(write(tmp_path, "t.yaml", wrong))
+    assert error.node_path == "/S/FlyTo" and (
+        "blackboard key '/goal' is a tuple for port 'target' here, but a str for /S/Set" in error.message
+    )
+    mode = (
+        "inputs: {goals: g, goal: g, odometry: o}\n"
+        + head.split("\n", 1)[1]
+        + "    - {set_blackboard: Set, key: '{/mode}', value: 'ground'}\n    - behaviour: AllGoalsReached\n"
+    )
+    [clash] = validate_file(write(tmp_path, "u.yaml", mode))
+    assert "'/mode' is a Mode for port 'robot_mode' here, but a str" in clash.message
+    literal = head + "    - behaviour: FlyTo\n      ports: {target: [4.0, 0.5]}\n"
+    assert validate_file(write(tmp_path, "v.yaml", literal)) == [], "a literal (x, y) list fits a tuple"
+
+
 def test_a_required_port_must_be_mapped(tmp_path: Path) -> None:
     registry = typed_registry()
     [error] = validate_file(write(tmp_path, "t.yaml", "root:\n  behaviour: NeedsTarget\n"), registry=registry)

@@ -271,6 +271,24 @@ def test_schema_format_groot_lists_every_behaviour(tmp_path: Path) -> None:
         and path.get("default") == "{" + DEFAULT_REGISTRY.get("FollowPath").reads["path"].key + "}"
     )
     assert by_id["rate_limiter"].tag == "Decorator"
+    port_types = {
+        (leaf, port.get("name")): port.get("type")
+        for leaf in ("ComputeGroundPath", "FollowPath", "TransformTo")
+        for port in by_id[leaf]
+    }
+    assert port_types[("ComputeGroundPath", "goal")] == "tuple"
+    assert port_types[("ComputeGroundPath", "odometry")] == "Odometry"
+    assert port_types[("ComputeGroundPath", "plan")] == "StampedPlan"
+    assert port_types[("FollowPath", "path")] == "ndarray"
+    assert port_types[("FollowPath", "command")] == "VelocityCommand"
+    assert port_types[("TransformTo", "robot_mode")] == "Mode"
+    untyped = [
+        f"{spec.name}.{name}"
+        for spec in DEFAULT_REGISTRY
+        for name, port in {**spec.reads, **spec.writes}.items()
+        if port.type is None
+    ]
+    assert untyped == [], "every port of a shipped behaviour declares its type"
 
 
 EVERY_KIND = """
