@@ -6,8 +6,10 @@ map recentres as on the robot. The CNN figures come from ``benchmarks/perception
 
 ``pipeline_loaded_ms`` repeats ``pipeline_ms`` while a busy process of the bench's own spins on
 the last CPU. The pipeline runs as configured (incremental traversability on);
-``pipeline_full_refresh_ms`` is the same drive with ``incremental_traversability`` off, and
-``pipeline_evaluated_fraction`` the median share of the map the network evaluated per refresh.
+``pipeline_full_refresh_ms`` is the same drive with ``incremental_traversability`` off,
+``pipeline_whole_map_ms`` with ``traversability_area: map`` (the network on every cell, not only
+on the costmap's crop), and ``pipeline_evaluated_fraction`` the median share of the map the
+network evaluated per refresh.
 """
 
 from __future__ import annotations
@@ -109,6 +111,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     )
     full = _pipeline_figures(full_refresh, device, np.random.default_rng(args.seed), args)
     figures["pipeline_full_refresh_ms"] = full["pipeline_ms"]
+    whole_map = dataclasses.replace(
+        config, perception=dataclasses.replace(config.perception, traversability_area="map")
+    )
+    figures["pipeline_whole_map_ms"] = _pipeline_figures(
+        whole_map, device, np.random.default_rng(args.seed), args
+    )["pipeline_ms"]
     cnn = _cnn_module()
     if cnn is not None:
         figures.update(cnn.cnn_figures(args))

@@ -666,7 +666,12 @@ class PerceptionConfig(_Checked):
     incremental_traversability: bool = True
     """Run the traversability model only where the map changed since its last run (the cells
     whose inputs reach a changed cell) and keep its earlier values elsewhere: the same result
-    as a full run, see ``docs/perception.md``. False runs it on the whole map every time."""
+    as a full run, see ``docs/perception-mapping.md``. False runs it on the whole map every time."""
+    traversability_area: str = choice("crop", among=("crop", "map"))
+    """Where the traversability model runs: 'crop', on the cells that the costmap reads (its
+    trusted crop, ``costmap.crop_m`` less ``costmap.edge_buffer_m``; about half the work on the
+    5 m map), leaving the layer NaN elsewhere; 'map', on every cell of the elevation map (the
+    thesis's layer, for a display of the whole map). The costmap is the same either way."""
 
 
 @dataclass(frozen=True)

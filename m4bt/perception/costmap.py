@@ -224,10 +224,11 @@ class Costmap:
         self._updates += 1
         if self._updates <= self.config.warmup_updates:
             return CostmapUpdateStats(update_index=self._updates, warmup=True)
-        rows, cols = int(traversability.shape[0]), int(traversability.shape[1])
-        crop_rows = self._crop_cells(rows, resolution_m)
-        crop_cols = self._crop_cells(cols, resolution_m)
-        first_row, first_col = (rows - crop_rows) // 2, (cols - crop_cols) // 2
+        rows_crop, cols_crop = self.crop_slices(
+            int(traversability.shape[0]), int(traversability.shape[1]), resolution_m
+        )
+        first_row, first_col = rows_crop.start, cols_crop.start
+        crop_rows, crop_cols = rows_crop.stop - first_row, cols_crop.stop - first_col
         crop_x0 = origin_x_m + first_col * resolution_m
         crop_y0 = origin_y_m + first_row * resolution_m
         col_cells, col_taps = self._cover(crop_x0, crop_cols, resolution_m, self.config.origin_x_m)
@@ -315,6 +316,15 @@ class Costmap:
             view_m,
             self.config,
         )
+
+    def crop_slices(self, rows: int, cols: int, resolution_m: float) -> tuple[slice, slice]:
+        """The trusted crop of a traversability layer of ``rows`` x ``cols`` cells ``resolution_m``
+        wide (the central ``crop_m`` less ``edge_buffer_m`` each side): its row and column slices,
+        the only cells :meth:`update_from_elevation` reads."""
+        crop_rows = self._crop_cells(rows, resolution_m)
+        crop_cols = self._crop_cells(cols, resolution_m)
+        first_row, first_col = (rows - crop_rows) // 2, (cols - crop_cols) // 2
+        return slice(first_row, first_row + crop_rows), slice(first_col, first_col + crop_cols)
 
     def _crop_cells(self, map_cells: int, resolution_m: float) -> int:
         """Cells per side of the trusted crop of a map ``map_cells`` wide."""

@@ -32,6 +32,7 @@ class TraversabilityModel(Protocol):
         valid: torch.Tensor,
         changed: torch.Tensor | None = None,
         previous: torch.Tensor | None = None,
+        wanted: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """T in [0, 1] (H, W) for an elevation layer (H, W, metres, NaN unknown) and its known mask;
         NaN unknown.
@@ -39,6 +40,9 @@ class TraversabilityModel(Protocol):
         ``changed`` (H, W) bool, when given, marks the cells whose elevation or known state
         changed since the map that gave ``previous`` (the model's last result, same cell frame).
         A model may use them to recompute only what those cells reach, or ignore them.
+        ``wanted`` (H, W) bool, when given, marks the cells whose T the caller reads (the
+        costmap's crop, ``perception.traversability_area``); a model may leave the others NaN,
+        or compute them anyway.
         """
         ...
 

@@ -70,6 +70,8 @@ class PerceptionPipeline:
             model if model is not None else build_traversability_model(config.traversability, self.device)
         )
         self.world_costmap = Costmap(config.costmap)
+        self._wanted: torch.Tensor | None = None
+        """The cells of the traversability layer that the costmap reads (built at the first refresh)."""
         self._timer = timer or WallClock()
         self._last_refresh_s = -math.inf
         self._layers: ElevationLayers | None = None
@@ -100,15 +102,17 @@ class PerceptionPipeline:
             self._last_refresh_s = frame.stamp_s
             elevation_map = self.elevation_map
             changed = elevation_map.take_changed()
+            wanted = self._wanted_cells()
             if self.config.perception.incremental_traversability:
                 traversability = self.model.infer(
                     elevation_map.elevation,
                     elevation_map.valid,
                     changed=changed,
                     previous=elevation_map.traversability,
+                    wanted=wanted,
                 )
             else:
-                traversability = self.model.infer(elevation_map.elevation, elevation_map.valid)
+                traversability = self.model.infer(elevation_map.elevation, elevation_map.valid, wanted=wanted)
             elevation_map.set_traversability(traversability)
             self._synchronise()
             inferred_s = self._timer.now()
@@ -130,6 +134,18 @@ class PerceptionPipeline:
             "costmap_ms": (costed_s - inferred_s) * 1e3,
             "total_ms": (end_s - start_s) * 1e3,
         }
+
+    def _wanted_cells(self) -> torch.Tensor | None:
+        """The elevation map's cells whose traversability the costmap reads (its crop), with
+        ``perception.traversability_area`` 'crop'; None ('map': every cell)."""
+        if self.config.perception.traversability_area == "map":
+            return None
+        if self._wanted is None:
+            cells = self.elevation_map.cells
+            rows, cols = self.world_costmap.crop_slices(cells, cells, self.elevation_map.resolution_m)
+            self._wanted = torch.zeros((cells, cells), dtype=torch.bool, device=self.device)
+            self._wanted[rows, cols] = True
+        return self._wanted
 
     def costmap(self) -> CostGrid:
         """The latest world costmap (read-only snapshot; cheap when unchanged)."""

@@ -471,6 +471,7 @@ class TraversabilityEstimator:
         valid: torch.Tensor,
         changed: torch.Tensor | None = None,
         previous: torch.Tensor | None = None,
+        wanted: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """T (H, W) float32 of the map, all cells at once (dense, a trous); NaN where unusable.
 
@@ -482,23 +483,29 @@ class TraversabilityEstimator:
         cell frame). Then only the cells whose inputs can have changed (:meth:`reach_cells` around
         a changed cell) go through the network and the others keep ``previous``: the same result
         as a full inference up to float rounding. Give both or neither.
+
+        ``wanted`` (H, W) bool, when given, marks the cells whose T the caller needs: only they go
+        through the network, and the others are NaN (or keep ``previous`` where nothing they
+        read changed), each needed cell's value being the one a full inference gives.
         """
         if (changed is None) != (previous is None):
             raise ValueError("changed and previous go together: give both or neither")
         prepared = self._prepare(elevation, valid)
         usable = prepared.usable
-        if changed is not None and previous is not None:
-            if changed.shape != usable.shape or previous.shape != usable.shape:
+        for name, mask in (("changed", changed), ("previous", previous), ("wanted", wanted)):
+            if mask is not None and mask.shape != usable.shape:
                 raise ValueError(
-                    f"changed and previous must have the map's shape {tuple(usable.shape)}, found "
-                    f"{tuple(changed.shape)} and {tuple(previous.shape)}"
+                    f"{name} must have the map's shape {tuple(usable.shape)}, found {tuple(mask.shape)}"
                 )
+        if changed is not None and previous is not None:
             affected = self._affected(changed.to(self.device, torch.bool))
             result = torch.where(usable & ~affected, previous.to(self.device, torch.float32), math.nan)
             evaluate = usable & affected
         else:
             result = torch.full(usable.shape, math.nan, dtype=torch.float32, device=self.device)
             evaluate = usable
+        if wanted is not None:
+            evaluate = evaluate & wanted.to(self.device, torch.bool)
         self.last_evaluated_cells = 0
         used_rows, used_cols = evaluate.any(dim=1).nonzero(), evaluate.any(dim=0).nonzero()
         if used_rows.numel() == 0:

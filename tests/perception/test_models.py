@@ -41,6 +41,7 @@ class SteepnessModel:
         valid: torch.Tensor,
         changed: torch.Tensor | None = None,
         previous: torch.Tensor | None = None,
+        wanted: torch.Tensor | None = None,
     ) -> torch.Tensor:
         self.calls += 1
         height = torch.where(valid, elevation, 0.0)[None, None]

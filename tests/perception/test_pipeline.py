@@ -41,8 +41,9 @@ class HeightRangeStandIn:
         valid: torch.Tensor,
         changed: torch.Tensor | None = None,
         previous: torch.Tensor | None = None,
+        wanted: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Ignores ``changed`` and ``previous``: recomputes the whole map."""
+        """Ignores ``changed``, ``previous`` and ``wanted``: recomputes the whole map."""
         self.calls += 1
         height = torch.where(valid, elevation.abs(), 0.0)[None, None]
         highest = torch.nn.functional.max_pool2d(height, 3, 1, 1)[0, 0]
@@ -199,3 +200,56 @@ def test_default_model_is_the_shipped_cnn() -> None:
     assert known.sum() > 0.2 * known.size
     assert (layers.traversability[known] >= 0.0).all() and (layers.traversability[known] <= 1.0).all()
     assert not known[~layers.valid].any()  # never a value where the elevation is unknown
+
+
+def test_the_cnn_runs_on_the_costmaps_crop_only_and_the_costmap_is_the_same() -> None:
+    """``traversability_area: crop`` (the default) runs the shipped CNN on the cells that the
+    costmap reads; the costmap and those cells' T equal a run on the whole map."""
+    rng = np.random.default_rng(3)
+    driven = [
+        PointCloudFrame(
+            synthetic_scan(rng, Pose2D(0.05 * i, 0.0, 0.0), box_terrain),
+            SENSOR,
+            Pose2D(0.05 * i, 0.0, 0.0),
+            0.1 * i,
+        )
+        for i in range(8)
+    ]
+    pipelines = {}
+    for area in ("crop", "map"):
+        config = M4Config()
+        config = dataclasses.replace(
+            config,
+            perception=dataclasses.replace(config.perception, traversability_area=area),
+            costmap=dataclasses.replace(config.costmap, warmup_updates=0),
+        )
+        pipeline = PerceptionPipeline(config, device="cpu")
+        evaluated = []
+        for frame in driven:
+            pipeline.update(frame)
+            model = pipeline.model
+            assert isinstance(model, TraversabilityEstimator)
+            evaluated.append(model.last_evaluated_cells)
+        pipelines[area] = (pipeline, evaluated)
+    crop, crop_evaluated = pipelines["crop"]
+    whole, whole_evaluated = pipelines["map"]
+    assert M4Config().perception.traversability_area == "crop"
+    assert np.array_equal(crop.costmap().data, whole.costmap().data), "the costmap does not change"
+    assert sum(crop_evaluated) < 0.6 * sum(whole_evaluated), "about half the cells go through the network"
+    cells = crop.elevation_map.cells
+    rows, cols = crop.world_costmap.crop_slices(cells, cells, crop.elevation_map.resolution_m)
+    crop_layers, whole_layers = crop.layers(), whole.layers()
+    assert crop_layers is not None and whole_layers is not None
+    inside_crop, inside_whole = (
+        crop_layers.traversability[rows, cols],
+        whole_layers.traversability[rows, cols],
+    )
+    assert np.array_equal(np.isnan(inside_crop), np.isnan(inside_whole))
+    assert np.nanmax(np.abs(inside_crop - inside_whole)) <= 1e-5
+    outside = np.ones((cells, cells), dtype=bool)
+    outside[rows, cols] = False
+    assert np.isfinite(whole_layers.traversability[outside]).sum() > 1000, "the whole map has values there"
+    assert (
+        np.isfinite(crop_layers.traversability[outside]).sum()
+        < 0.2 * np.isfinite(whole_layers.traversability[outside]).sum()
+    ), "outside the crop only cells kept from an earlier crop (their inputs unchanged) have T"
