@@ -512,8 +512,9 @@ class ElevationMap:
         x = offset_x + cos_yaw * points[:, 0] - sin_yaw * points[:, 1]
         y = offset_y + sin_yaw * points[:, 0] + cos_yaw * points[:, 1]
         z = points[:, 2]
-        col = torch.floor(x / self.resolution_m)
-        row = torch.floor(y / self.resolution_m)
+        inverse_resolution = 1.0 / self.resolution_m  # as the numba kernel: the same cells
+        col = torch.floor(x * inverse_resolution)
+        row = torch.floor(y * inverse_resolution)
         outside = ~near & ((col < 0) | (col >= n) | (row < 0) | (row >= n))
         out_of_band = ~near & ~outside & ((z < band_m[0]) | (z > band_m[1]))
         keep = ~(near | outside | out_of_band)
@@ -666,11 +667,13 @@ def _fuse_scan_kernel(
     nonfinite = too_close = out_of_map = height_band = outliers = fused = 0
     touched_count = 0
     min_distance_sq = min_distance * min_distance
+    inverse_resolution = 1.0 / resolution  # a product instead of two divisions per point
+    gate_sq = gate * gate
     for i in range(points.shape[0]):
         px = np.float64(points[i, 0])
         py = np.float64(points[i, 1])
         pz = np.float64(points[i, 2])
-        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
+        if not math.isfinite(px + py + pz):  # NaN or inf in any (float32 values cannot overflow it)
             nonfinite += 1
             continue
         dx = px - sensor_x
@@ -681,8 +684,8 @@ def _fuse_scan_kernel(
             too_close += 1
             continue
         # Fractional cell coordinates; compared as floats so that far points cannot overflow.
-        col = (offset_x + cos_yaw * px - sin_yaw * py) / resolution
-        row = (offset_y + sin_yaw * px + cos_yaw * py) / resolution
+        col = (offset_x + cos_yaw * px - sin_yaw * py) * inverse_resolution
+        row = (offset_y + sin_yaw * px + cos_yaw * py) * inverse_resolution
         if not (0.0 <= col < cells and 0.0 <= row < cells):
             out_of_map += 1
             continue
@@ -695,7 +698,8 @@ def _fuse_scan_kernel(
             touched[touched_count] = cell
             touched_count += 1
         prior_h = np.float64(elevation[cell])
-        if not math.isnan(prior_h) and abs(pz - prior_h) > gate * math.sqrt(
+        residual = pz - prior_h  # |residual| > gate * sigma, squared: no square root
+        if not math.isnan(prior_h) and residual * residual > gate_sq * (
             np.float64(variance[cell]) + measurement_var
         ):
             outlier_count[cell] += 1
@@ -710,14 +714,16 @@ def _fuse_scan_kernel(
         if weight_sum[cell] > 0.0:
             prior_h = np.float64(elevation[cell])
             if math.isnan(prior_h):
-                precision = weight_sum[cell]
-                height = weighted_height_sum[cell] / precision
+                posterior_variance = 1.0 / weight_sum[cell]
+                height = weighted_height_sum[cell] * posterior_variance
             else:
-                prior_precision = 1.0 / np.float64(variance[cell])
-                precision = prior_precision + weight_sum[cell]
-                height = (prior_h * prior_precision + weighted_height_sum[cell]) / precision
+                # (h / v + S) / (1 / v + W), with one division: (h + S v) / (1 + W v)
+                prior_variance = np.float64(variance[cell])
+                scale = 1.0 / (1.0 + weight_sum[cell] * prior_variance)
+                height = (prior_h + weighted_height_sum[cell] * prior_variance) * scale
+                posterior_variance = prior_variance * scale
             elevation[cell] = height
-            variance[cell] = 1.0 / precision + outlier_variance * outlier_count[cell]
+            variance[cell] = posterior_variance + outlier_variance * outlier_count[cell]
             changed[cell] = True
         else:
             variance[cell] = np.float64(variance[cell]) + outlier_variance * outlier_count[cell]
