@@ -137,16 +137,48 @@ class PortsAndKeys(ErrorRecorder):
 
     @staticmethod
     def script_location(loc: Location, offset: int) -> Location:
-        """Where character ``offset`` of a script written at ``loc`` is: past the opening quote of
-        a quoted YAML value. In XML only the element is known (expat gives no attribute places)."""
+        """Where character ``offset`` of a script whose YAML value starts at ``loc`` is.
+
+        A value on one line: past the opening quote, if quoted. A block scalar (``|`` or ``>``):
+        in its indented lines. A plain or quoted value folded over several lines: in its
+        continuation lines, each starting at its first non-blank character. Each line break
+        counts as one character of the script, as YAML loads it. (Escapes in double quotes are
+        not unfolded.) In XML only the element is known (expat gives no attribute places).
+        """
         if is_xml(Path(loc.file)):
             return loc
         try:
-            line = Path(loc.file).read_text(encoding="utf-8").splitlines()[loc.line - 1]
-        except (OSError, IndexError, UnicodeDecodeError):
-            line = ""
-        quoted = line[loc.column - 1 : loc.column] in ("'", '"')
-        return Location(loc.file, loc.line, loc.column + offset + int(quoted))
+            lines = Path(loc.file).read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError):
+            return loc
+        if not 0 < loc.line <= len(lines):
+            return loc
+        first = lines[loc.line - 1][loc.column - 1 :]
+        segments: list[tuple[int, int, str]] = []
+        """(line, column of its first character, text) of each line of the value, in order."""
+        if first[:1] in ("|", ">"):
+            body = lines[loc.line :]
+            indent = next((len(text) - len(text.lstrip()) for text in body if text.strip()), 0)
+            for number, text in enumerate(body, start=loc.line + 1):
+                if text.strip() and len(text) - len(text.lstrip()) < indent:
+                    break
+                segments.append((number, indent + 1, text[indent:]))
+        else:
+            quoted = int(first[:1] in ("'", '"'))
+            segments.append((loc.line, loc.column + quoted, first[quoted:]))
+            key_line = lines[loc.line - 1]
+            key_indent = len(key_line) - len(key_line.lstrip())
+            for number, text in enumerate(lines[loc.line :], start=loc.line + 1):
+                stripped = text.lstrip()
+                if not stripped or len(text) - len(stripped) <= key_indent:
+                    break  # a continuation line is indented past its key
+                segments.append((number, len(text) - len(stripped) + 1, stripped))
+        remaining = offset
+        for number, column, text in segments:
+            if remaining <= len(text):
+                return Location(loc.file, number, column + remaining)
+            remaining -= len(text) + 1
+        return Location(loc.file, loc.line, loc.column)
 
     def args(
         self, node: YamlMap, specs: Mapping[str, ArgSpec], kind: str, path: str, scope: Scope

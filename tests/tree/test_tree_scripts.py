@@ -159,6 +159,21 @@ def test_a_script_error_names_file_line_and_column(tmp_path: Path) -> None:
     assert "the condition gives a number, not true or false" in not_boolean.message
 
 
+def test_a_script_error_in_a_value_of_several_lines_names_its_own_line_and_column(tmp_path: Path) -> None:
+    literal = "root:\n  script: S\n  code: |\n    a := 1;\n    b := a == = 2\n"
+    [error] = errors(tmp_path, literal)
+    assert (error.line, error.column) == (5, 15), "the lone '=' after '==', in the block's second line"
+    folded = "root:\n  script: S\n  code: >-\n    a := 1;\n      b := a == = 2\n"
+    [error] = errors(tmp_path, folded)
+    assert (error.line, error.column) == (5, 17), "a more indented line keeps its indentation"
+    plain = "root:\n  script: S\n  code: a := 1;\n    b := a == = 2\n"
+    [error] = errors(tmp_path, plain)
+    assert (error.line, error.column) == (4, 15), "a plain value folded onto the next line"
+    quoted = 'root:\n  script: S\n  code: "a := 1;\n    b := a == = 2"\n'
+    [error] = errors(tmp_path, quoted)
+    assert (error.line, error.column) == (4, 15), "a quoted value folded onto the next line"
+
+
 def test_pre_and_post_conditions(tmp_path: Path) -> None:
     tree = build(
         tmp_path,
