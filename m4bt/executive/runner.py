@@ -108,8 +108,9 @@ class TreeRunner:
         self.events = events
         self.paths = node_paths(root)
         self._nodes = list(root.iterate())
-        self._last_status = {id(node): status_name(node) for node in self._nodes}
-        """Each node's last recorded status name (:func:`~m4bt.tree.controls.status_name`)."""
+        self._last_status = {id(node): (node.status, status_name(node)) for node in self._nodes}
+        """Each node's last recorded status and its name (:func:`~m4bt.tree.controls.status_name`:
+        SKIPPED is a SUCCESS by status)."""
         for node in self._nodes:
             self._record_stops_of(node)
         self._stats = {id(node): NodeStats() for node in self._nodes}
@@ -138,9 +139,8 @@ class TreeRunner:
         for node in self.root.tick():
             stats = self._stats[id(node)]
             stats.ticks += 1
-            name = status_name(node)
+            name = self._record_transition(node)
             stats.statuses[name] = stats.statuses.get(name, 0) + 1
-            self._record_transition(node)
         self._record_halted()
         self._record_key_changes()
         return self.root.status
@@ -163,11 +163,16 @@ class TreeRunner:
     def node_stats(self) -> dict[str, NodeStats]:
         return {self.paths[id(node)]: self._stats[id(node)] for node in self._nodes}
 
-    def _record_transition(self, node: Behaviour) -> None:
-        old, new = self._last_status[id(node)], status_name(node)
+    def _record_transition(self, node: Behaviour) -> str:
+        """Record ``node``'s change of status, if it changed; returns its status name."""
+        status = node.status
+        old_status, old = self._last_status[id(node)]
+        if status is old_status and status is not Status.SUCCESS:
+            return old  # unchanged (only a SUCCESS can turn into a SKIPPED and back)
+        new = status_name(node)
+        self._last_status[id(node)] = (status, new)
         if new == old:
-            return
-        self._last_status[id(node)] = new
+            return new
         reason = getattr(node, "reason", ReasonCode.NONE)
         self.events.record(
             "status",
@@ -176,10 +181,13 @@ class TreeRunner:
             new=new,
             reason=reason.value if isinstance(reason, ReasonCode) else str(reason),
         )
+        return new
 
     def _record_halted(self) -> None:
+        """Record the nodes whose status changed without their being ticked (halted ones): a
+        skip only changes in a tick, so comparing the status alone is enough here."""
         for node in self._nodes:
-            if status_name(node) != self._last_status[id(node)]:
+            if node.status is not self._last_status[id(node)][0]:
                 self._record_transition(node)
 
     def _record_key_changes(self) -> None:

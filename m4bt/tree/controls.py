@@ -213,11 +213,11 @@ class Fallback(py_trees.composites.Selector):
 
     def __init__(self, name: str, memory: bool, children: Sequence[Behaviour]) -> None:
         super().__init__(name, memory=memory, children=list(children))
+        report_skips(self)
         self.child_failed = False
         """Whether a child failed in this run (else every child passed over was skipped)."""
 
     def tick(self) -> Iterator[Behaviour]:
-        _set_skipped(self, False)
         if self.status != Status.RUNNING:
             self.current_child = self.children[0] if self.children else None
             self.initialise()
@@ -252,8 +252,7 @@ class Fallback(py_trees.composites.Selector):
             yield self
             return
         self.current_child = self.children[-1]
-        self.stop(Status.FAILURE if self.child_failed else Status.SUCCESS)
-        _set_skipped(self, not self.child_failed)
+        self.stop(Status.FAILURE if self.child_failed else Status.SUCCESS)  # SUCCESS: all skipped
         yield self
 
 
@@ -518,19 +517,33 @@ ControlBuilder = Callable[[str, list[Behaviour], dict[str, Any], Clock], Behavio
 
 _BEFORE_START = (("_failureIf", Status.FAILURE), ("_successIf", Status.SUCCESS), ("_skipIf", Status.SUCCESS))
 _SKIPPED_ATTRIBUTE = "m4bt_skipped"
+_PASSES_SKIPS_ATTRIBUTE = "m4bt_passes_skips"
 
 
 def is_skipped(node: Behaviour) -> bool:
     """True when ``node`` last ended SKIPPED (BT.CPP's fifth status): its status is SUCCESS, as
-    py_trees has no SKIPPED, and ``_skipIf`` or ``_while`` skipped it (or every child of it
-    was skipped, see :func:`report_skips`)."""
-    return node.status == Status.SUCCESS and getattr(node, _SKIPPED_ATTRIBUTE, False)
+    py_trees has no SKIPPED, and ``_skipIf`` or ``_while`` skipped it, or it passes skips up
+    (:func:`report_skips`) and every child of it was skipped."""
+    if node.status is not Status.SUCCESS:
+        return False
+    if getattr(node, _SKIPPED_ATTRIBUTE, False):
+        return True
+    return (
+        getattr(node, _PASSES_SKIPS_ATTRIBUTE, False)
+        and bool(node.children)
+        and all(is_skipped(child) for child in node.children)
+    )
 
 
 def status_name(node: Behaviour) -> str:
     """``node``'s status as the event log, the Groot2 monitor and ``tree.btlog`` name it: py_trees'
     name (INVALID, RUNNING, SUCCESS, FAILURE), or SKIPPED for a skipped node."""
-    return "SKIPPED" if is_skipped(node) else node.status.name
+    status = node.status  # compared by identity: an Enum's name and hash are slow in a tick
+    if status is Status.SUCCESS:
+        return "SKIPPED" if is_skipped(node) else "SUCCESS"
+    if status is Status.RUNNING:
+        return "RUNNING"
+    return "FAILURE" if status is Status.FAILURE else "INVALID"
 
 
 def _set_skipped(node: Behaviour, skipped: bool) -> None:
@@ -539,10 +552,11 @@ def _set_skipped(node: Behaviour, skipped: bool) -> None:
 
 def report_skips(node: Behaviour) -> None:
     """Give a composite or decorator BT.CPP's rule for SKIPPED children: when every child of
-    ``node`` was skipped, ``node`` is skipped too (a decorator then passes its skipped child
-    on instead of mapping its status: an inverter over a skipped child is skipped, not
-    FAILURE). :class:`Fallback` passes over skipped children itself."""
-    original_tick = node.tick
+    ``node`` was skipped, ``node`` is skipped too (:func:`is_skipped` finds it from the
+    children's statuses, so ticks cost nothing more). A decorator then passes its skipped child
+    on instead of mapping its status: an inverter over a skipped child is skipped, not FAILURE.
+    :class:`Fallback` passes over skipped children itself."""
+    setattr(node, _PASSES_SKIPS_ATTRIBUTE, True)
     decorated = getattr(node, "decorated", None)
     if isinstance(node, py_trees.decorators.Decorator) and decorated is not None:
         original_update = node.update
@@ -551,15 +565,6 @@ def report_skips(node: Behaviour) -> None:
             return Status.SUCCESS if is_skipped(decorated) else original_update()
 
         setattr(node, "update", update)  # noqa: B010  (an instance attribute shadows the method)
-
-    def tick() -> Iterator[Behaviour]:
-        _set_skipped(node, False)
-        for visited in original_tick():
-            if visited is node and node.status == Status.SUCCESS and node.children:
-                _set_skipped(node, all(is_skipped(child) for child in node.children))
-            yield visited
-
-    setattr(node, "tick", tick)  # noqa: B010
 
 
 def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> None:
