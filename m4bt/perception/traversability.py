@@ -498,8 +498,10 @@ class TraversabilityEstimator:
                     f"{name} must have the map's shape {tuple(usable.shape)}, found {tuple(mask.shape)}"
                 )
         if changed is not None and previous is not None:
-            affected = self._affected(changed.to(self.device, torch.bool))
-            result = torch.where(usable & ~affected, previous.to(self.device, torch.float32), math.nan)
+            kept = previous.to(self.device, torch.float32)
+            # A usable cell without a previous value (outside an earlier ``wanted``) is computed too.
+            affected = self._affected(changed.to(self.device, torch.bool)) | torch.isnan(kept)
+            result = torch.where(usable & ~affected, kept, math.nan)
             evaluate = usable & affected
         else:
             result = torch.full(usable.shape, math.nan, dtype=torch.float32, device=self.device)

@@ -586,8 +586,10 @@ def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> No
     original_tick = node.tick
     original_stop = node.stop
     while_script = scripts.get("_while")
-    before_start_keys = [key for key, _ in _BEFORE_START if key in scripts]
-    before_start = [(scripts[key], status) for key, status in _BEFORE_START if key in scripts]
+    before_start = [
+        (scripts[key], status, key == "_skipIf") for key, status in _BEFORE_START if key in scripts
+    ]
+    """(condition, the status it sets, whether that is a skip), in the order they are checked."""
     after = {
         Status.SUCCESS: [scripts[key] for key in ("_onSuccess", "_post") if key in scripts],
         Status.FAILURE: [scripts[key] for key in ("_onFailure", "_post") if key in scripts],
@@ -608,9 +610,9 @@ def attach_conditions(node: Behaviour, scripts: dict[str, CompiledScript]) -> No
                     node.stop(Status.INVALID)
                 return settle(Status.SUCCESS, "skipped: _while is false", skipped=True)
             if node.status != Status.RUNNING:
-                for (condition, status), key in zip(before_start, before_start_keys, strict=True):
+                for condition, status, skips in before_start:
                     if condition.truth(values):
-                        return settle(status, f"{condition.source!r} holds", skipped=key == "_skipIf")
+                        return settle(status, f"{condition.source!r} holds", skipped=skips)
         except ScriptRuntimeError as error:
             if node.status == Status.RUNNING:
                 node.stop(Status.INVALID)

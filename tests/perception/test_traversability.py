@@ -297,3 +297,22 @@ def test_cloth_scores_low_and_open_floor_high(estimator: TraversabilityEstimator
     assert np.isfinite(traversability[on_cloth]).mean() > 0.9
     assert np.nanmedian(traversability[on_cloth]) < 0.4
     assert np.nanmedian(traversability[open_floor]) > 0.85
+
+
+def test_wanted_cells_without_a_previous_value_are_computed(
+    estimator: TraversabilityEstimator, obstacle_map: ElevationMap
+) -> None:
+    """With ``wanted`` (the costmap's crop), a cell that had no value before (it was outside an
+    earlier crop) is computed even though nothing it reads changed."""
+    elevation, valid = obstacle_map.elevation, obstacle_map.valid
+    full = estimator.infer(elevation, valid)
+    wanted = torch.zeros_like(valid)
+    wanted[30:90, 30:90] = True
+    previous = full.clone()
+    previous[50:70, 50:70] = math.nan
+    unchanged = torch.zeros_like(valid)
+    result = estimator.infer(elevation, valid, changed=unchanged, previous=previous, wanted=wanted)
+    assert torch.equal(torch.isnan(result[wanted]), torch.isnan(full[wanted]))
+    judged = wanted & ~torch.isnan(full)
+    assert float((result - full)[judged].abs().max()) <= 1e-5
+    assert estimator.last_evaluated_cells <= 20 * 20, "only the cells without a value went through"
