@@ -227,10 +227,9 @@ class Costmap:
         rows_crop, cols_crop = self.crop_slices(
             int(traversability.shape[0]), int(traversability.shape[1]), resolution_m
         )
-        first_row, first_col = rows_crop.start, cols_crop.start
-        crop_rows, crop_cols = rows_crop.stop - first_row, cols_crop.stop - first_col
-        crop_x0 = origin_x_m + first_col * resolution_m
-        crop_y0 = origin_y_m + first_row * resolution_m
+        crop_rows, crop_cols = rows_crop.stop - rows_crop.start, cols_crop.stop - cols_crop.start
+        crop_x0 = origin_x_m + cols_crop.start * resolution_m
+        crop_y0 = origin_y_m + rows_crop.start * resolution_m
         col_cells, col_taps = self._cover(crop_x0, crop_cols, resolution_m, self.config.origin_x_m)
         row_cells, row_taps = self._cover(crop_y0, crop_rows, resolution_m, self.config.origin_y_m)
         in_world_cols = (col_cells >= 0) & (col_cells < self.cells)
@@ -241,7 +240,7 @@ class Costmap:
         if len(col_cells) == 0 or len(row_cells) == 0:
             return CostmapUpdateStats(update_index=self._updates, warmup=False, cells_clipped=clipped)
 
-        crop = traversability[first_row : first_row + crop_rows, first_col : first_col + crop_cols]
+        crop = traversability[rows_crop, cols_crop]
         if isinstance(crop, torch.Tensor):
             crop = crop.detach().cpu().numpy()
         fine_cost = traversability_to_cost(np.asarray(crop))
