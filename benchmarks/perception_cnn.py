@@ -12,15 +12,17 @@ reference evaluated.
 ``cnn_dense_loaded_ms`` repeats ``cnn_dense_ms`` while a busy process of the bench's own
 spins on the last CPU. ``cnn_network_ms`` (and ``cnn_network_loaded_ms``) time the network
 alone on the map's canvas in every way tried, called in turn: torch with NCHW or channels-last
-tensors and ONNX Runtime, each with 1 and 2 threads; ``..._pinned`` runs with this process
-held to the first CPU. The estimator runs the ones chosen in ``m4bt/config.py``
-(``traversability.runtime``, ``perception.torch_threads``), reported as ``cnn_runtime`` and
-``cnn_threads``.
+tensors and ONNX Runtime, each with 1 and 2 threads, and ONNX Runtime in 2 and 3 bands of rows
+(one single-threaded session each, ``traversability.onnx_bands``); ``..._pinned`` runs with this
+process held to the first CPU. The estimator runs the ones chosen in ``m4bt/config.py``
+(``traversability.runtime`` and ``onnx_bands``, ``perception.torch_threads``), reported as
+``cnn_runtime``, ``cnn_bands`` (0: torch) and ``cnn_threads``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import os
 import time
@@ -115,6 +117,7 @@ def cnn_figures(args: argparse.Namespace) -> dict[str, Any]:
         "cnn_multiply_adds_per_patch": multiply_adds_per_patch(config.traversability),
         "cnn_runtime": estimator.runtime,
         "cnn_threads": threads,
+        "cnn_bands": estimator.last_bands,
         "cnn_dense_ms": round(dense_ms, 2),
         "cnn_dense_loaded_ms": round(dense_loaded_ms, 2),
         "cnn_network_ms": network_ms,
@@ -168,6 +171,14 @@ def _network_variants(
             if onnx_available:
                 session = OnnxDense(net, count)
                 variants[f"onnxruntime_{count}t"] = with_threads(count, functools.partial(session, nchw))
+        if onnx_available:
+            for bands in (2, 3):
+                config = dataclasses.replace(estimator.config, onnx_bands=bands)
+                banded = TraversabilityEstimator(
+                    config, device="cpu", weights=estimator.weights_path, runtime="onnxruntime"
+                )
+                run_banded = functools.partial(banded._dense, nchw)
+                variants[f"onnxruntime_{bands}bands"] = with_threads(1, run_banded)
         variants["torch_channels_last_1t_pinned"] = pinned(variants["torch_channels_last_1t"])
         if onnx_available:
             variants["onnxruntime_1t_pinned"] = pinned(variants["onnxruntime_1t"])

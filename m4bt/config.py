@@ -595,10 +595,16 @@ class TraversabilityConfig(_Checked):
     """Trained weights (``torch.load(..., weights_only=True)``); empty: the file shipped in
     ``m4bt/data``."""
     runtime: str = choice("auto", among=("auto", "torch", "onnxruntime"))
-    """What runs the dense network: 'torch', 'onnxruntime' (CPU only, one thread: the same graph
-    built from the weights, run by ONNX Runtime, faster than torch on one thread here), or
+    """What runs the dense network: 'torch', 'onnxruntime' (CPU only, single-threaded sessions in
+    bands, see ``onnx_bands``: the same graph built from the weights, run by ONNX Runtime,
+    faster than torch on one thread here), or
     'auto' (onnxruntime on CPU when perception runs one intra-op thread, else torch). Both give
     the same result to float rounding."""
+    onnx_bands: int = number(0, "count", ge=0, le=64)
+    """With ONNX Runtime: the rows to compute are cut into this many bands (each with the rows
+    its cells read above and below), run side by side, one single-threaded session and thread
+    each; 0 picks the CPUs this process may run on. A band has at least 16 rows, so a small
+    area takes fewer. The result is one band's, to float rounding (to the bit on this CPU)."""
     capability: CapabilityConfig = field(default_factory=CapabilityConfig)
     training: TraversabilityTrainingConfig = field(default_factory=TraversabilityTrainingConfig)
 

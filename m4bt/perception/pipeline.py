@@ -48,7 +48,8 @@ class PerceptionPipeline:
     ``config.perception.device``; ``model`` defaults to the one ``config.traversability.model``
     names (:func:`~m4bt.perception.models.build_traversability_model`); ``timer`` (default:
     the wall clock) only measures :attr:`last_timings`. torch's intra-op threads for the process
-    become :func:`perception_threads` of ``config.perception.torch_threads``.
+    become :func:`perception_threads` of ``config.perception.torch_threads``, and each update
+    sets them so again if other code changed them.
     """
 
     def __init__(
@@ -63,7 +64,9 @@ class PerceptionPipeline:
         self.on_ground = on_ground
         self.scans_off_ground = 0
         """Scans dropped because the robot was off the ground when they came."""
-        torch.set_num_threads(perception_threads(config.perception.torch_threads))
+        self.threads = perception_threads(config.perception.torch_threads)
+        """torch's intra-op threads while this pipeline runs (set again by :meth:`update` if changed)."""
+        torch.set_num_threads(self.threads)
         self.device = resolve_device(device if device is not None else config.perception.device)
         self.elevation_map = ElevationMap(config.elevation_map, self.device)
         self.model = (
@@ -89,6 +92,10 @@ class PerceptionPipeline:
         if self.on_ground is not None and not self.on_ground():
             self.scans_off_ground += 1
             return
+        if torch.get_num_threads() != self.threads:
+            # torch's count is OpenMP's, which other code in the process may set: numba's OpenMP
+            # threading layer (the simulator's LiDAR) sets it to every CPU on its first launch.
+            torch.set_num_threads(self.threads)
         start_s = self._timer.now()
         stats = self.elevation_map.update(
             frame.points, frame.sensor_origin, frame.pose, frame.stamp_s, frame.ground_z_m

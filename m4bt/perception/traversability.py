@@ -37,7 +37,10 @@ in per-patch training).
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -60,6 +63,10 @@ SHIPPED_WEIGHTS = "traversability_cnn.pt"
 INPUT_CHANNELS = 2
 """Relative height, known mask."""
 KERNEL = 3
+MIN_BAND_ROWS = 16
+"""Fewest output rows in a band of :meth:`TraversabilityEstimator._onnx_bands`: the early layers of a
+band also run on the rows around it that its cells read (45 more canvas rows than output rows), so
+thinner bands cost more than they save."""
 
 
 class WeightsError(ValueError):
@@ -172,7 +179,9 @@ class OnnxDense:
     convolutions, dilations and poolings, with any canvas size. ``threads`` is ONNX Runtime's
     intra-op thread count: keep it at 1. With 2 (onnxruntime 1.32, this CPU, under heavy load)
     4 of about 25 sessions gave a wrong value at one cell of the test map (0.002 off), which one
-    thread never did; the bench still times 2 threads.
+    thread never did; the bench still times 2 threads. Their threads do not spin-wait between
+    runs, so that they leave the CPUs to the code that runs beside them (band threads, other
+    processes) at once.
     """
 
     def __init__(self, net: TraversabilityNet, threads: int = 1) -> None:
@@ -181,6 +190,7 @@ class OnnxDense:
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
         self.session = onnxruntime.InferenceSession(
             _dense_graph(net), options, providers=["CPUExecutionProvider"]
@@ -452,8 +462,12 @@ class TraversabilityEstimator:
         self.runtime = resolve_runtime(requested, self.device)
         """What runs the dense network: 'torch' or 'onnxruntime' (see :meth:`_dense`)."""
         self._auto_runtime = requested == "auto"
-        self._onnx: OnnxDense | None = None
-        """Built at the first inference."""
+        self._onnx: list[OnnxDense] = []
+        """One session per band (:meth:`_onnx_bands`), built at the first inference."""
+        self._band_pool: ThreadPoolExecutor | None = None
+        """Runs every band but the first, which the calling thread runs (built with the sessions)."""
+        self.last_bands = 0
+        """Bands of rows the last dense inference ran in (:meth:`_onnx_bands`; 0 when torch ran it)."""
         self.last_evaluated_cells = 0
         """Cells the network evaluated in the last :meth:`infer` (the box around the cells to compute)."""
         self.nonfinite_known_total = 0
@@ -528,20 +542,43 @@ class TraversabilityEstimator:
     def _dense(self, canvas: torch.Tensor) -> torch.Tensor:
         """T (h, w) of a canvas (1, 2, h + read - 1, w + read - 1) by the chosen runtime.
 
-        ONNX Runtime runs single-threaded (see :class:`OnnxDense`). So with 'auto', the first
+        ONNX Runtime runs single-threaded sessions, one per band of rows, side by side (see
+        :class:`OnnxDense` and ``TraversabilityConfig.onnx_bands``). So with 'auto', the first
         inference keeps it only when torch has one intra-op thread (what the pipeline sets on two
         cores); with more, torch's threads run the network instead.
         """
-        if self.runtime == "onnxruntime" and self._onnx is None:
+        if self.runtime == "onnxruntime" and not self._onnx:
             if self._auto_runtime and torch.get_num_threads() > 1:
                 self.runtime = "torch"
             else:
-                self._onnx = OnnxDense(self.net)
-        if self._onnx is not None:
-            return self._onnx(canvas)
+                bands = self.config.onnx_bands or len(os.sched_getaffinity(0))
+                self._onnx = [OnnxDense(self.net) for _ in range(bands)]
+                if bands > 1:
+                    self._band_pool = ThreadPoolExecutor(bands - 1, thread_name_prefix="m4bt-cnn-band")
+        if self._onnx:
+            return self._onnx_bands(canvas)
+        self.last_bands = 0
         if self.device.type == "cpu":
             canvas = canvas.contiguous(memory_format=torch.channels_last)
         return torch.sigmoid(self.net.dense(canvas)[0])
+
+    def _onnx_bands(self, canvas: torch.Tensor) -> torch.Tensor:
+        """:meth:`_dense` by ONNX Runtime: the output rows in bands of at least ``MIN_BAND_ROWS``,
+        band i on session i; the calling thread runs the first band and waits for the others."""
+        span = self.geometry.read - 1
+        rows = canvas.shape[2] - span
+        bands = max(1, min(len(self._onnx), rows // MIN_BAND_ROWS))
+        self.last_bands = bands
+        if bands == 1 or self._band_pool is None:
+            return self._onnx[0](canvas)
+        edges = [round(rows * band / bands) for band in range(bands + 1)]
+        pieces = [canvas[:, :, start : end + span] for start, end in itertools.pairwise(edges)]
+        others = [
+            self._band_pool.submit(session, piece)
+            for session, piece in zip(self._onnx[1:bands], pieces[1:], strict=True)
+        ]
+        first = self._onnx[0](pieces[0])
+        return torch.cat([first, *(future.result() for future in others)])
 
     def reach_cells(self) -> tuple[int, int]:
         """How far a cell's inputs reach: (before, after) in cells, the same along rows and columns.

@@ -185,6 +185,26 @@ def test_onnx_runtime_and_torch_give_the_same_map(obstacle_map: ElevationMap) ->
         TraversabilityEstimator(CONFIG.traversability, device="cpu", runtime="tensorrt")
 
 
+def test_onnx_runtime_in_bands_gives_the_map_of_one_band(obstacle_map: ElevationMap) -> None:
+    elevation, valid = obstacle_map.elevation, obstacle_map.valid
+    results = {}
+    for bands in (1, 2, 3):
+        config = dataclasses.replace(CONFIG.traversability, onnx_bands=bands)
+        estimator = TraversabilityEstimator(config, device="cpu", runtime="onnxruntime")
+        results[bands] = estimator.infer(elevation, valid)
+        assert estimator.last_bands == bands
+        # Fewer rows to compute than two bands' (16 each): one band.
+        wanted = torch.zeros(valid.shape, dtype=torch.bool)
+        wanted[valid.shape[0] // 2 : valid.shape[0] // 2 + 20] = True
+        estimator.infer(elevation, valid, wanted=wanted)
+        assert estimator.last_bands == 1 and estimator.last_evaluated_cells > 0
+    judged = ~torch.isnan(results[1])
+    assert int(judged.sum()) > 5000
+    for bands in (2, 3):
+        assert torch.equal(judged, ~torch.isnan(results[bands]))
+        assert float((results[bands] - results[1])[judged].abs().max()) <= 1e-6
+
+
 def test_auto_runtime_is_onnx_runtime_with_one_thread_and_torch_with_more(obstacle_map: ElevationMap) -> None:
     before = torch.get_num_threads()
     chosen = {}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -140,3 +142,44 @@ def test_a_goal_on_an_obstacle_is_a_mission_error(tmp_path: Path) -> None:
     path = corridor_mission(tmp_path, goals="  - [3.0, 0.1]")
     with pytest.raises(TreeLoadError, match=r"goal 1 \(3, 0.1\) is not free ground.*nearest free point"):
         create_backend(load_mission(path))
+
+
+THREADS_AFTER_SCANS = """\
+import sys
+import torch
+from m4bt.executive.mission import load_mission
+from m4bt.sim.backend import create_backend
+
+backend = create_backend(load_mission(sys.argv[1]))
+torch.nn.functional.conv2d(torch.ones(1, 2, 64, 64), torch.ones(4, 2, 3, 3))  # torch's pool starts
+fused = 0
+while fused < 3:
+    backend.wait_until(backend.clock.now() + 0.05)
+    frame = backend.robot.point_cloud()
+    if frame is not None:
+        backend.services.perception.update(frame)
+        fused += 1
+print(torch.get_num_threads(), backend.estimator.runtime)
+"""
+
+
+def test_the_simulators_lidar_does_not_change_the_threads_perception_runs_on(tmp_path: Path) -> None:
+    # numba's OpenMP layer sets OpenMP's thread count (torch's) to every CPU on its first
+    # parallel launch, the LiDAR's first scan; a fresh process shows that first launch.
+    mission = (
+        corridor_mission(tmp_path)
+        .read_text()
+        .replace(
+            "executive: {tick_rate_hz: 20.0}",
+            "executive: {tick_rate_hz: 20.0}\n  perception: {torch_threads: 1, traversability_period_s: 0.0}",
+        )
+    )
+    path = tmp_path / "one_thread.yaml"
+    path.write_text(mission)
+    script = tmp_path / "threads.py"
+    script.write_text(THREADS_AFTER_SCANS)
+    done = subprocess.run(
+        [sys.executable, str(script), str(path)], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["1", "onnxruntime"]
