@@ -7,9 +7,10 @@ cloth), and what the cheapest way costs: the shortest such route at the drive en
 (``energy.drive_power_w / drive_speed_mps``, 150 J/m on any traversable cell), or flying the hop
 as the simulator flies it and charges it (:func:`m4bt.sim.robot.flight_profile`: the climb to the
 flight clearance above the highest true ground under the line, the cruise and the descent, all at
-the flight power, plus both transforms), whichever is less. The flight costs more than the mode
-selector's model d * P_f / v_f + 2 * C_t by the climb and the descent: 2,400 J for 1 m of clearance
-at 0.5 m/s over flat ground.
+the flight power, plus both transforms), whichever is less. Over flat ground that is the mode
+selector's model (d * P_f / v_f + 2 * C_t plus the climb and the descent, 2,400 J for 1 m of
+clearance at 0.5 m/s); over taller obstacles under the line the flight climbs higher and costs
+more.
 
 The capability labels are pooled onto the costmap's grid (``costmap.resolution_m``): a coarse
 cell is traversable only when every fine cell in it is, so a route the oracle finds is one the

@@ -233,7 +233,7 @@ class ModeConfig(_Checked):
     [!] The thesis's C_ground = sum d * c / 2 is not an energy. Both sides are compared in
     joules: C_ground is the drive energy of the remaining ground path (its length at
     C_d = P_d / v_d, plus ``terrain_energy_weight`` on costly cells), C_aerial the direct hop
-    d * P_f / v_f + 2 * C_t (``docs/planning.md``).
+    d * P_f / v_f + 2 * C_t, plus the climb and the descent (``count_climb``; ``docs/planning.md``).
     """
 
     hysteresis_gamma: float = number(0.8, "1", gt=0, le=1)
@@ -253,6 +253,11 @@ class ModeConfig(_Checked):
     simulated missions'). 0 judges unseen ground as free floor, the least it can cost, so the
     robot flies only when even that loses to flying; the planner still prefers seen ground, and
     what the unseen ground turns out to be reaches the detectors (NO_PATH, STUCK)."""
+    count_climb: bool = True
+    """C_aerial counts the climb to ``flight.clearance_m`` and the descent from it, each at
+    ``energy.flight_power_w`` for clearance / ``flight.vertical_speed_mps`` (2 x 1,200 J with
+    the defaults), as every flight spends them; False: the thesis's d * P_f / v_f + 2 * C_t,
+    which prices a flight that much below what it costs."""
 
 
 @dataclass(frozen=True)
@@ -929,11 +934,6 @@ class SimConfig(_Checked):
     transform_duration_s: float = number(3.0, "s", gt=0)
     """Time to fold the appendages between wheels and propeller shrouds (not in the thesis; must stay
     below ``MorphologyConfig.transform_timeout_s``). Costs ``EnergyConfig.transform_energy_j``."""
-    flight_clearance_m: float = number(1.0, "m", ge=0)
-    """Cruise altitude above the highest ground under the straight flight line (not in the thesis)."""
-    flight_vertical_speed_mps: float = number(0.5, "m/s", gt=0)
-    """Climb and descent speed; climbing and descending draw ``EnergyConfig.flight_power_w``, so a
-    flight costs more than the planner's d * P_f / v_f by the time spent climbing (not in the thesis)."""
     lio_rate_hz: float = number(10.0, "Hz", gt=0, le=1000)
     """Rate of the simulated FAST-LIO ``/Odometry`` poses: one per 10 Hz scan, as FAST-LIO publishes
     after each scan's update. (The thesis's "100+ Hz" is its IMU-propagated map->odom transform.)"""
@@ -1065,7 +1065,13 @@ class FlightConfig(_Checked):
     setpoint_rate_hz: float = number(10.0, "Hz", gt=0, le=1000)
     """SET_POSITION_TARGET_LOCAL_NED stream rate (PX4 offboard needs more than 2 Hz)."""
     clearance_m: float = number(1.0, "m", gt=0)
-    """Take-off and cruise height above the take-off point, m."""
+    """Take-off and cruise height above the take-off point, m (the bridge's NAV_TAKEOFF). The
+    simulator flies it above the highest ground under the straight line, and the mode selector's
+    aerial energy counts the climb to it and the descent (``modes.count_climb``)."""
+    vertical_speed_mps: float = number(0.5, "m/s", gt=0)
+    """Climb and descent speed of the flights, m/s: the simulator's, and the mode selector's model
+    of the autopilot's (set it to the autopilot's own, e.g. ArduCopter's WPNAV_SPEED_UP). Climbing
+    and descending draw ``energy.flight_power_w``."""
     arrival_tolerance_m: float = number(0.3, "m", gt=0)
     """Horizontal distance to the target under which the cruise has arrived, m."""
     guided_mode: int = number(4, "id", ge=0)

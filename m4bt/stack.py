@@ -94,6 +94,6 @@ def build_services(
         perception=view,
         planner=planner,
         controller=follower,
-        mode_selector=ModeSelector(config.modes, config.energy),
+        mode_selector=ModeSelector(config.modes, config.energy, config.flight),
     )
     return ServiceStack(services, pipeline, view, planner, follower)

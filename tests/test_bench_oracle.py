@@ -34,7 +34,7 @@ def test_open_floor_has_a_straight_ground_route_at_the_drive_energy(tmp_path: Pa
     drive_j_per_m = CONFIG.energy.drive_power_w / CONFIG.energy.drive_speed_mps
     assert leg.ground_route and leg.ground_cheaper
     assert leg.ground_j == pytest.approx(6.0 * drive_j_per_m, rel=0.03)
-    climb_s = CONFIG.sim.flight_clearance_m / CONFIG.sim.flight_vertical_speed_mps
+    climb_s = CONFIG.flight.clearance_m / CONFIG.flight.vertical_speed_mps
     climb_and_descent_j = 2 * climb_s * CONFIG.energy.flight_power_w
     assert leg.aerial_j == pytest.approx(aerial_energy_j(6.0, CONFIG.energy) + climb_and_descent_j)
     assert leg.best_j == leg.ground_j

@@ -48,9 +48,15 @@ def ground_energy_per_m(cost: float | npt.NDArray[np.float64], energy: EnergyCon
     return drive_energy_per_m(energy) * (1.0 + energy.terrain_weight * np.asarray(cost) / COST_MAX)
 
 
-def aerial_energy_j(distance_m: float, energy: EnergyConfig) -> float:
-    """Energy (J) of a direct flight of ``distance_m``: d * P_f / v_f + 2 * C_t."""
-    return distance_m * energy.flight_power_w / energy.flight_speed_mps + 2.0 * energy.transform_energy_j
+def aerial_energy_j(
+    distance_m: float, energy: EnergyConfig, climb_m: float = 0.0, vertical_speed_mps: float = 1.0
+) -> float:
+    """Energy (J) of a direct flight of ``distance_m``: d * P_f / v_f + 2 * C_t, plus the climb of
+    ``climb_m`` and the same descent at ``vertical_speed_mps``, 2 * h * P_f / v_z (0 by default:
+    the thesis's model)."""
+    cruise_j = distance_m * energy.flight_power_w / energy.flight_speed_mps
+    vertical_j = 2.0 * climb_m * energy.flight_power_w / vertical_speed_mps
+    return cruise_j + vertical_j + 2.0 * energy.transform_energy_j
 
 
 def cost_table(planner: PlannerConfig) -> npt.NDArray[np.float64]:

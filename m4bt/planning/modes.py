@@ -4,13 +4,14 @@ Both costs are energies in joules (``m4bt.planning.energy``): the ground cost is
 energy of the planned ground path, C_d * (1 + w_e * C / 100) per metre with
 ``ModeConfig.terrain_energy_weight`` w_e (the planner's own objective weighs terrain by w_t, a
 preference rather than an energy; None compares that objective, the thesis's rule), the aerial
-cost that of the direct hop, d * P_f / v_f + 2 * C_t. With hysteresis gamma: in ground mode,
-go aerial when aerial < ground; in aerial mode, go back to ground only when ground < gamma *
-aerial. The impassable check fires when the highest cost along the path exceeds ``ModeConfig.impassable_cost``
-(optionally read on the costmap past the path's first metres, see :meth:`ModeSelector.impassable`).
-The tree's AerialCheaper and Impassable conditions call this service. With
-``ModeConfig.unknown_ground_cost`` >= 0 the ground side counts unseen cells at that cost
-(:meth:`ModeSelector.ground_energy_j`).
+cost that of the direct hop, d * P_f / v_f + 2 * C_t, plus the climb to the flight clearance and
+the descent at the flight power (``ModeConfig.count_climb``; without it, the thesis's model).
+With hysteresis gamma: in ground mode, go aerial when aerial < ground; in aerial mode, go back
+to ground only when ground < gamma * aerial. The impassable check fires when the highest cost
+along the path exceeds ``ModeConfig.impassable_cost`` (optionally read on the costmap past the
+path's first metres, see :meth:`ModeSelector.impassable`). The tree's AerialCheaper and
+Impassable conditions call this service. With ``ModeConfig.unknown_ground_cost`` >= 0 the
+ground side counts unseen cells at that cost (:meth:`ModeSelector.ground_energy_j`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from m4bt.config import EnergyConfig, ModeConfig, PlannerConfig
+from m4bt.config import EnergyConfig, FlightConfig, ModeConfig, PlannerConfig
 from m4bt.planning import energy as energy_model
 from m4bt.planning import geometry
 from m4bt.types import CostGrid, Mode, PlanResult
@@ -30,13 +31,18 @@ from m4bt.types import CostGrid, Mode, PlanResult
 class ModeSelector:
     """Compares ground and aerial energy with hysteresis; flags impassable paths."""
 
-    def __init__(self, modes: ModeConfig, energy: EnergyConfig) -> None:
+    def __init__(self, modes: ModeConfig, energy: EnergyConfig, flight: FlightConfig | None = None) -> None:
         self._modes = modes
         self._energy = energy
+        self._flight = flight if flight is not None else FlightConfig()
 
     def aerial_energy_j(self, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> float:
-        """Energy (J) of flying straight from ``start_xy`` to ``goal_xy`` (one takeoff, one landing)."""
-        return energy_model.aerial_energy_j(math.dist(start_xy, goal_xy), self._energy)
+        """Energy (J) of flying straight from ``start_xy`` to ``goal_xy`` (one takeoff, one landing;
+        with ``modes.count_climb``, the climb to ``flight.clearance_m`` and the descent)."""
+        climb_m = self._flight.clearance_m if self._modes.count_climb else 0.0
+        return energy_model.aerial_energy_j(
+            math.dist(start_xy, goal_xy), self._energy, climb_m, self._flight.vertical_speed_mps
+        )
 
     def prefer_aerial(self, mode: Mode, ground_energy_j: float, aerial_energy_j: float) -> bool:
         """True when the robot, now in ``mode``, should be (or stay) aerial.

@@ -26,7 +26,7 @@ command limits, the motors' speed limit with the curvature kept, the deadband an
 
 Aerial mode: :meth:`SimRobot.transform` takes ``SimConfig.transform_duration_s`` and
 ``EnergyConfig.transform_energy_j``; :meth:`SimRobot.fly_to` climbs vertically to
-``flight_clearance_m`` above the highest ground under the line, flies straight at
+``FlightConfig.clearance_m`` above the highest ground under the line, flies straight at
 ``flight_speed_mps`` and lands, drawing ``flight_power_w`` all the while.
 """
 
@@ -306,21 +306,21 @@ def flight_profile(
 ) -> FlightProfile:
     """How the simulated robot flies from ``start_xyz`` to land at ``end_xyz`` (m, world frame).
 
-    It climbs at ``sim.flight_vertical_speed_mps`` to ``sim.flight_clearance_m`` above the highest
+    It climbs at ``flight.vertical_speed_mps`` to ``flight.clearance_m`` above the highest
     true ground under the straight line, cruises at ``energy.flight_speed_mps`` and descends.
     """
     (x0, y0, z0), (x1, y1, z1) = start_xyz, end_xyz
-    sim = config.sim
+    flight = config.flight
     distance = math.hypot(x1 - x0, y1 - y0)
     samples = max(2, math.ceil(distance / world.terrain.resolution_m) + 1)
     line = np.linspace(0.0, 1.0, samples)
     under = world.terrain.height_at(x0 + line * (x1 - x0), y0 + line * (y1 - y0))
-    cruise_z = float(np.nanmax(under)) + sim.flight_clearance_m
+    cruise_z = float(np.nanmax(under)) + flight.clearance_m
     return FlightProfile(
         cruise_z_m=cruise_z,
-        climb_s=max(0.0, cruise_z - z0) / sim.flight_vertical_speed_mps,
+        climb_s=max(0.0, cruise_z - z0) / flight.vertical_speed_mps,
         cruise_s=distance / config.energy.flight_speed_mps,
-        descend_s=max(0.0, cruise_z - z1) / sim.flight_vertical_speed_mps,
+        descend_s=max(0.0, cruise_z - z1) / flight.vertical_speed_mps,
     )
 
 

@@ -8,3 +8,6 @@ m4bt_executive:
       executive_controller: builtin
     executive:
       tick_rate_hz: 10.0
+    flight:                           # the flights the mode selector prices (modes.count_climb)
+      clearance_m: 1.0                # PLACEHOLDER: as m4bt_flight.yaml
+      vertical_speed_mps: 0.5         # PLACEHOLDER: the autopilot's climb and descent speed

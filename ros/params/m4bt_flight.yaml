@@ -10,7 +10,7 @@ m4bt_flight:
       autopilot_system_id: 1
       guided_mode: 4               # ArduCopter GUIDED
       land_mode: 9                 # ArduCopter LAND
-      clearance_m: 1.0
+      clearance_m: 1.0             # also in m4bt_executive.yaml, where the mode selector prices flights
       local_origin_x_m: 0.0        # map-frame position of the autopilot's local NED origin
       local_origin_y_m: 0.0
       local_north_yaw_rad: 1.5707963267948966

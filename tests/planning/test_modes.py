@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from m4bt.config import EnergyConfig, ModeConfig
+from m4bt.config import EnergyConfig, FlightConfig, ModeConfig
 from m4bt.planning.energy import path_metrics as energy_path_metrics
 from m4bt.planning.modes import ModeSelector
 from m4bt.types import CostGrid, Mode, PlanResult, ReasonCode
@@ -16,9 +16,24 @@ from m4bt.types import CostGrid, Mode, PlanResult, ReasonCode
 SELECTOR = ModeSelector(ModeConfig(), EnergyConfig())
 
 
-def test_aerial_energy_is_400_j_per_m_plus_two_transformations() -> None:
-    assert SELECTOR.aerial_energy_j((0.0, 0.0), (3.0, 4.0)) == pytest.approx(5.0 * 400.0 + 2 * 300.0)
-    assert SELECTOR.aerial_energy_j((1.0, 1.0), (1.0, 1.0)) == pytest.approx(600.0)
+def test_aerial_energy_is_400_j_per_m_plus_two_transformations_and_the_climb() -> None:
+    climb_and_descent_j = 2 * 1.0 / 0.5 * 600.0  # 1 m of clearance at 0.5 m/s, up and down, at 600 W
+    assert SELECTOR.aerial_energy_j((0.0, 0.0), (3.0, 4.0)) == pytest.approx(
+        5.0 * 400.0 + 2 * 300.0 + climb_and_descent_j
+    )
+    assert SELECTOR.aerial_energy_j((1.0, 1.0), (1.0, 1.0)) == pytest.approx(600.0 + climb_and_descent_j)
+    higher = ModeSelector(ModeConfig(), EnergyConfig(), FlightConfig(clearance_m=2.0, vertical_speed_mps=1.0))
+    assert higher.aerial_energy_j((1.0, 1.0), (1.0, 1.0)) == pytest.approx(600.0 + 2 * 2.0 / 1.0 * 600.0)
+    thesis = ModeSelector(ModeConfig(count_climb=False), EnergyConfig())
+    assert thesis.aerial_energy_j((0.0, 0.0), (3.0, 4.0)) == pytest.approx(5.0 * 400.0 + 2 * 300.0)
+
+
+def test_a_hop_whose_cruise_is_cheaper_than_the_ground_but_not_with_the_climb_drives() -> None:
+    ground_j = 20.0 * 150.0  # a 20 m ground route round an obstacle: 3,000 J
+    start, goal = (0.0, 0.0), (5.0, 0.0)  # the hop: 2,600 J without the climb, 5,000 J with it
+    assert not SELECTOR.prefer_aerial(Mode.GROUND, ground_j, SELECTOR.aerial_energy_j(start, goal))
+    thesis = ModeSelector(ModeConfig(count_climb=False), EnergyConfig())
+    assert thesis.prefer_aerial(Mode.GROUND, ground_j, thesis.aerial_energy_j(start, goal))
 
 
 def test_hysteresis_gamma() -> None:
@@ -98,7 +113,7 @@ def test_the_decision_counts_terrain_as_drive_energy_not_as_the_planners_prefere
     plan = PlanResult(ReasonCode.NONE, waypoints, length_m=metrics.length_m, energy_j=metrics.energy_j)
     assert SELECTOR.ground_energy_j(plan) == pytest.approx(150.0 * 10 * 1.5, rel=1e-6)
     assert SELECTOR.ground_energy_j(plan, grid) == pytest.approx(150.0 * 10 * 1.5, rel=1e-6)
-    aerial = SELECTOR.aerial_energy_j((0.05, 0.5), (10.05, 0.5))  # 4,600 J
+    aerial = SELECTOR.aerial_energy_j((0.05, 0.5), (10.05, 0.5))  # 7,000 J
     assert not SELECTOR.prefer_aerial(Mode.GROUND, SELECTOR.ground_energy_j(plan), aerial)
     thesis = ModeSelector(dataclasses.replace(ModeConfig(), terrain_energy_weight=None), plan_energy)
     assert thesis.prefer_aerial(Mode.GROUND, thesis.ground_energy_j(plan), aerial)

@@ -287,8 +287,8 @@ def test_flight_goes_straight_at_1_5_mps_and_600_w_then_lands() -> None:
         robot.step(0.1)
         altitudes.append(robot.truth_z_m())
     assert landed.result() is True
-    cruise_z = 0.6 + config.sim.flight_clearance_m
-    expected_s = 2 * cruise_z / config.sim.flight_vertical_speed_mps + 7.0 / config.energy.flight_speed_mps
+    cruise_z = 0.6 + config.flight.clearance_m
+    expected_s = 2 * cruise_z / config.flight.vertical_speed_mps + 7.0 / config.energy.flight_speed_mps
     assert clock.now() - start_s == pytest.approx(expected_s, abs=0.1)
     assert max(altitudes) == pytest.approx(cruise_z, abs=1e-6)
     assert robot.truth().x == pytest.approx(8.0) and robot.truth().y == pytest.approx(2.0)
