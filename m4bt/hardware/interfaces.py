@@ -48,6 +48,15 @@ class RequestRefusedError(RuntimeError):
         self.reason = reason
 
 
+class RequestCanceledError(RuntimeError):
+    """A flight ended short because it was cancelled (``reason`` CANCELED): the robot landed
+    where it was. The message says where."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.reason = ReasonCode.CANCELED
+
+
 class Robot(Protocol):
     """A ground-aerial robot as the mission tree sees it."""
 
@@ -81,5 +90,7 @@ class Robot(Protocol):
         """Fly in aerial mode to (x, y) in the map frame and land there.
 
         A request the robot refuses at once (not in aerial mode, busy, a landing spot outside the
-        world or not free) fails with :class:`RequestRefusedError`."""
+        world or not free) fails with :class:`RequestRefusedError`. Cancelling the future (a
+        halted leaf) lands the robot where it is, at once: the simulator's and the ROS robot's do;
+        a robot that cannot finishes the flight. A transform that has started always finishes."""
         ...

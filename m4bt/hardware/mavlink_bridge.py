@@ -18,7 +18,8 @@ Failsafes fail the future with a :class:`FlightError` whose ``reason`` is the co
 cause (``m4bt.types.ReasonCode``: FLIGHT_NO_HEARTBEAT, FLIGHT_ARMING_REFUSED,
 FLIGHT_MODE_REFUSED, FLIGHT_LINK_LOST, FLIGHT_GEOFENCE, FLIGHT_LOW_BATTERY, FLIGHT_REFUSED,
 CANCELED, FLIGHT_FAILED). m4bt never leaves the robot in the air: any failure in the air
-(a timeout, a low battery, :meth:`FlightBridge.cancel`) lands and disarms first. Only a lost
+(a timeout, a low battery, :meth:`FlightBridge.cancel`) lands and disarms first; a cancel
+before arming ends the flight on the ground. Only a lost
 link cannot be landed from here: the autopilot's own failsafe lands (the bridge's heartbeat
 stops with it), and the flight fails with FLIGHT_LINK_LOST at once; should the link come back
 within ``landing_timeout_s``, the bridge lands and disarms then.
@@ -254,8 +255,10 @@ class FlightBridge:
         with self._lock:
             self._setpoint = (north, east, ground_down)
         self._send_setpoint()
+        self._not_canceled("the mode change")
         self._set_mode(config.guided_mode, "position (guided/offboard)")
         self._guided_since_s = self._clock.now()
+        self._not_canceled("arming")
         self._arm()
         try:
             cruise_down = ground_down - config.clearance_m
@@ -286,6 +289,11 @@ class FlightBridge:
                 self._land_and_disarm()
             raise
         self._land_and_disarm()
+
+    def _not_canceled(self, what: str) -> None:
+        """On the ground: a flight cancelled before ``what`` ends there (CANCELED), never armed."""
+        if self._cancel.is_set():
+            raise FlightError(ReasonCode.CANCELED, f"flight canceled before {what}: it did not take off")
 
     def _wait_airborne(self, done: Callable[[Telemetry], bool], timeout_s: float, what: str) -> None:
         """Wait for ``done`` in the air, watching the link, the battery and a cancel."""

@@ -111,6 +111,9 @@ class JointsOnBus:
         future.set_exception(TransformError(ReasonCode.FLIGHT_FAILED, "the drive node does not fly"))
         return future
 
+    def cancel_flight(self) -> bool:
+        return False  # the drive node does not fly (its server serves no flights)
+
 
 class DriveNode:
     """The ROS side of a started :class:`GroundDrive`: ``/cmd_vel`` in; ``/odom``, ``/tf``, health out.

@@ -54,6 +54,12 @@ class BridgeTarget:
     def fly_to(self, x: float, y: float) -> Future[bool]:
         return self._bridge.fly_to(x, y)
 
+    def cancel_flight(self) -> bool:
+        """Land at once (the bridge lands and disarms; the flight fails with CANCELED)."""
+        flying = self._bridge.busy
+        self._bridge.cancel()
+        return flying
+
 
 class FlightNode:
     """The ROS side of a started :class:`FlightBridge`: flight requests in, status out."""

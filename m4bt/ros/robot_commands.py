@@ -29,7 +29,13 @@ autopilot's own failsafe lands).
 listens (not started, or not yet discovered: the executive and the robot nodes start
 together) waits up to ``ros.robot_discovery_timeout_s`` for one, then fails (the future
 resolves False, so the leaf reports TRANSFORM_TIMEOUT or FLIGHT_FAILED at its next tick).
-A cancelled future is not passed on: the robot side finishes what it started.
+A cancelled flight future (a halted leaf) is passed on as ``{"id": 8, "client": ..., "action":
+"cancel"}``, the flight's id: the server lands the robot where it is
+(``CommandTarget.cancel_flight``) and answers the flight's id with its feedback (reason
+CANCELED) once landed; the client sends the cancel again until that feedback comes and stays
+:meth:`RobotCommandClient.busy` till then. A cancel for a request the server has not started is
+answered CANCELED at once, and the request is then never carried out. A transform that has
+started always finishes: a cancelled transform future is not passed on.
 """
 
 from __future__ import annotations
@@ -55,6 +61,7 @@ from m4bt.types import Mode, ReasonCode
 log = logging.getLogger(__name__)
 
 ACTIONS = ("transform", "fly_to")
+"""The requests; a ``"cancel"`` of a flight's id goes to the servers of ``fly_to``."""
 ANSWERS_KEPT = 256
 """Feedback of this many finished requests is kept by a server, to answer their repeats."""
 COMMAND_PERIOD_S = 0.02
@@ -81,6 +88,11 @@ class CommandTarget(Protocol):
     def transform(self, to_mode: Mode) -> Future[bool]: ...
 
     def fly_to(self, x: float, y: float) -> Future[bool]: ...
+
+    def cancel_flight(self) -> bool:
+        """Land the flight in progress where the robot is; its future then fails with CANCELED.
+        Returns whether a flight was cut short."""
+        ...
 
 
 def failure_reason(future: Future[bool]) -> ReasonCode | None:
@@ -116,6 +128,8 @@ class RobotCommandClient:
         self._undelivered: dict[int, int] = {}
         """Requests made while no robot listened, not yet published: id -> clock time made (ns)."""
         self._flights: set[int] = set()
+        self._canceling: set[int] = set()
+        """Cancelled flights whose feedback (landed) has not come yet."""
         self._flight_status_ns: int | None = None
         self._next_id = 1
         self._mode = initial_mode
@@ -128,15 +142,34 @@ class RobotCommandClient:
         return self._mode
 
     def busy(self) -> bool:
-        """True while a request sent has had no feedback yet (a transform or flight in progress)."""
+        """True while a request sent has had no feedback yet (a transform or flight in progress,
+        or a cancelled flight still landing)."""
         with self._lock:
-            return any(not future.done() for future in self._pending.values())
+            return bool(self._canceling) or any(not future.done() for future in self._pending.values())
 
     def transform(self, to_mode: Mode) -> Future[bool]:
         return self._request({"action": "transform", "mode": to_mode.value})
 
     def fly_to(self, x: float, y: float) -> Future[bool]:
+        """A flight request; cancelling its future lands the robot where it is (the module docstring)."""
         return self._request({"action": "fly_to", "x": float(x), "y": float(y)})
+
+    def _cancel_flight(self, request_id: int) -> None:
+        """Pass a cancelled flight future on: the cancel is sent (again every retry) until the
+        flight's feedback comes. A flight never sent is just dropped."""
+        with self._lock:
+            if request_id not in self._pending:
+                return  # its feedback came first
+            if request_id in self._undelivered:
+                del self._undelivered[request_id]
+                self._pending.pop(request_id)
+                self._requests.pop(request_id, None)
+                self._flights.discard(request_id)
+                return
+            text = json.dumps({"id": request_id, "client": self._token, "action": "cancel"})
+            self._requests[request_id] = text
+            self._canceling.add(request_id)
+        self._publisher.publish(String(data=text))
 
     def measured_flight_energy_j(self) -> float | None:
         """The flight node's measured energy of its flights so far (BATTERY_STATUS), J; None: no node."""
@@ -165,6 +198,7 @@ class RobotCommandClient:
             for request_id in self._flights:
                 self._requests.pop(request_id, None)
                 self._undelivered.pop(request_id, None)
+                self._canceling.discard(request_id)
             self._flights.clear()
         for future in lost:
             if not future.done():
@@ -178,14 +212,19 @@ class RobotCommandClient:
 
     def _request(self, body: dict[str, Any]) -> Future[bool]:
         future: Future[bool] = Future()
-        future.set_running_or_notify_cancel()
+        flight = body["action"] == "fly_to"
+        if not flight:
+            future.set_running_or_notify_cancel()  # a transform cannot be cancelled
         listened = self._publisher.get_subscription_count() > 0
         with self._lock:
             request_id = self._next_id
             self._next_id += 1
             self._pending[request_id] = future
-            if body["action"] == "fly_to":
+            if flight:
                 self._flights.add(request_id)
+                future.add_done_callback(
+                    lambda done: self._cancel_flight(request_id) if done.cancelled() else None
+                )
             text = json.dumps({"id": request_id, "client": self._token, **body})
             self._requests[request_id] = text
             if not listened:
@@ -236,7 +275,7 @@ class RobotCommandClient:
             waiting = [
                 self._requests[i]
                 for i, future in self._pending.items()
-                if not future.done() and i not in self._undelivered
+                if (not future.done() or i in self._canceling) and i not in self._undelivered
             ]
         for text in waiting:
             self._publisher.publish(String(data=text))
@@ -260,6 +299,7 @@ class RobotCommandClient:
             future = self._pending.pop(request_id, None)
             self._requests.pop(request_id, None)
             self._flights.discard(request_id)
+            self._canceling.discard(request_id)
         if future is None or future.done():
             return
         if not ok:
@@ -291,12 +331,18 @@ class RobotCommandServer:
         self.malformed_commands = 0
         self.repeats = 0
         """Requests received again (the client had no feedback yet): answered once, carried out once."""
+        self.cancels = 0
+        """Cancels of flights received (each copy of one counts)."""
 
     def _on_command(self, msg: String) -> None:
         try:
             command = json.loads(msg.data)
             request_id, action = int(command["id"]), command["action"]
             key = (str(command.get("client", "")), request_id)
+            if action == "cancel":
+                if "fly_to" in self._actions:
+                    self._cancel(key)
+                return
             if action in ACTIONS and action not in self._actions:
                 return
             if key in self._answers or any(key == running for running, _ in self._running):
@@ -320,6 +366,18 @@ class RobotCommandServer:
                 self._reply((str(command.get("client", "")), command["id"]), False, str(error))
             return
         self._running.append((key, future))
+
+    def _cancel(self, key: tuple[str, int]) -> None:
+        """A cancelled flight: land the one running (its feedback follows once landed); answer
+        the cancel of one finished with its feedback again, and of one not started with CANCELED
+        (so that a late copy of its request is answered, not carried out)."""
+        self.cancels += 1
+        if any(key == running for running, _ in self._running):
+            self._robot.cancel_flight()
+        elif key in self._answers:
+            self._publisher.publish(String(data=json.dumps(self._answers[key])))
+        else:
+            self._reply(key, False, "flight canceled before it started", ReasonCode.CANCELED)
 
     def poll(self) -> None:
         """Publish the feedback of every request that has finished since the last call."""

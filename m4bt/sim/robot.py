@@ -44,7 +44,7 @@ import numpy.typing as npt
 from m4bt.clock import ManualClock
 from m4bt.config import EnergyConfig, M4Config, RobotConfig
 from m4bt.hardware.estimation import StateEstimate, StateEstimator
-from m4bt.hardware.interfaces import PointCloudFrame, RequestRefusedError
+from m4bt.hardware.interfaces import PointCloudFrame, RequestCanceledError, RequestRefusedError
 from m4bt.hardware.kinematics import DriveLogic, OdometryEstimate, WheelOdometry, wrap_angle
 from m4bt.planning.energy import drive_energy_per_m
 from m4bt.sim.lidar import BodyAttitude, Mid360, level_frame
@@ -296,6 +296,8 @@ class _Activity:
     end_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     flight: FlightProfile | None = None
     """The flight's climb, cruise and descent (flights only)."""
+    canceled: bool = False
+    """A flight cut short by :meth:`SimRobot.cancel_flight`: it lands below where it was."""
 
 
 def flight_profile(
@@ -511,8 +513,8 @@ class SimRobot:
         start_xyz, end_xyz = (self._x, self._y, self._z), (x, y, land_z)
         profile = flight_profile(self.world, start_xyz, end_xyz, self.config)
         now = self._clock.now()
-        future: Future[bool] = Future()
-        future.set_running_or_notify_cancel()
+        future: Future[bool] = Future()  # pending: cancelling it lands here (see cancel_flight)
+        future.add_done_callback(lambda done: self.cancel_flight() if done.cancelled() else None)
         self._activity = _Activity(
             "flight",
             now,
@@ -523,6 +525,34 @@ class SimRobot:
             flight=profile,
         )
         return future
+
+    def cancel_flight(self) -> bool:
+        """Land at once below the robot, from where it is in its flight: it descends at
+        ``flight.vertical_speed_mps`` and the flight's future fails with
+        :class:`RequestCanceledError` on touch-down (unless it was cancelled itself). Where the
+        ground below is not free for the footprint, the robot flies on and lands at its target.
+        Returns whether a flight was cut short (False: no flight, or already descending to land).
+        """
+        activity = self._activity
+        if activity is None or activity.kind != "flight" or activity.canceled:
+            return False
+        if not self.world.is_free(self._x, self._y):
+            self._refused["flight_cancel_not_over_free_ground"] += 1
+            return False
+        land_heights, _ = self._contact.wheel_heights(self._x, self._y, self._yaw)
+        land_z = float(land_heights.mean())
+        descend_s = max(0.0, self._z - land_z) / self.config.flight.vertical_speed_mps
+        now = self._time_s
+        self._activity = replace(
+            activity,
+            start_s=now,
+            end_s=now + descend_s,
+            start_xyz=(self._x, self._y, self._z),
+            end_xyz=(self._x, self._y, land_z),
+            flight=FlightProfile(cruise_z_m=self._z, climb_s=0.0, cruise_s=0.0, descend_s=descend_s),
+            canceled=True,
+        )
+        return True
 
     # ------------------------------------------------------------------ simulation
 
@@ -738,7 +768,14 @@ class SimRobot:
             self._update_ground_under_wheels()
             self._in_contact = False
             self._flights += 1
-        activity.future.set_result(True)
+        if activity.future.done():  # a flight whose future was cancelled: landed all the same
+            return
+        if activity.canceled:
+            x, y, _ = activity.end_xyz
+            landed = RequestCanceledError(f"flight canceled: landed at ({x:.2f}, {y:.2f})")
+            activity.future.set_exception(landed)
+        else:
+            activity.future.set_result(True)
 
     def _sample_sensors(self) -> None:
         """Wheel odometry every substep; LIO, scans and trajectory samples when they fall due."""

@@ -82,6 +82,38 @@ def test_a_flight_request_flies_lands_and_reports_measured_energy_and_a_second_i
         assert client.flight_status["request_to_first_setpoint_ms"] is not None
 
 
+def test_a_cancelled_flight_lands_where_it_is_and_the_executive_waits_for_the_landing(
+    start_m4bt: StartM4bt, wait_for: WaitFor, autopilot: tuple[MavlinkAutopilotEmulator, M4Config]
+) -> None:
+    emulator, config = autopilot
+    flight = _flight_node(start_m4bt, config)
+    with RosRuntime("test_flight_cancel") as ros:
+        client = RobotCommandClient(ros.node, config.ros)
+        wait_for(
+            lambda: client.flight_status.get("telemetry", {}).get("heartbeat_s") is not None,
+            START_TIMEOUT_S,
+            lambda: f"the flight node's status with a heartbeat\n{flight.output()}",
+        )
+        future = client.fly_to(0.0, 20.0)  # 20 m north
+        wait_for(lambda: emulator.state().north_m > 2.0, START_TIMEOUT_S, "the cruise")
+        assert future.cancel()  # what a halted FlyTo leaf does
+        assert client.busy()  # landing: the executive must not fold the robot back yet
+        wait_for(lambda: not client.busy(), FLIGHT_TIMEOUT_S, lambda: f"the landing\n{flight.output()}")
+        state = emulator.state()
+        assert not state.in_air and not state.armed
+        assert 2.0 < state.north_m < 8.0  # landed about where the cancel came, far short of 20 m
+        wait_for(
+            lambda: client.flight_status.get("flights", {}).get(ReasonCode.CANCELED.value) == 1,
+            5.0,
+            "the status counting the canceled flight",
+        )
+        # A cancel of a flight that never started is answered CANCELED, and the flight never runs.
+        late = client.fly_to(0.0, 5.0)
+        late.cancel()
+        wait_for(lambda: not client.busy(), START_TIMEOUT_S, "the answer to the cancel")
+        assert not emulator.state().armed and client.flight_status["flights"].get("landed", 0) == 0
+
+
 def test_the_bridge_killed_in_flight_leaves_the_landing_to_the_autopilot_and_the_executive_reports_it(
     start_m4bt: StartM4bt, wait_for: WaitFor, autopilot: tuple[MavlinkAutopilotEmulator, M4Config]
 ) -> None:

@@ -10,7 +10,7 @@ import pytest
 
 from m4bt.clock import ManualClock
 from m4bt.config import M4Config, apply_overrides
-from m4bt.hardware.interfaces import RequestRefusedError, Robot
+from m4bt.hardware.interfaces import RequestCanceledError, RequestRefusedError, Robot
 from m4bt.perception.elevation_map import ElevationMap
 from m4bt.sim.robot import SimRobot
 from m4bt.sim.terrain import Box, Cloth, Ramp, Rubble
@@ -307,6 +307,57 @@ def test_flight_goes_straight_at_1_5_mps_and_600_w_then_lands() -> None:
     assert robot.pose().distance_to(8.0, 2.0) < 0.1
     drive(robot, Twist2D(0.2, 0.0), 2.0)
     assert robot.truth().x > 8.2
+
+
+def flying_robot(world: World, config: M4Config) -> tuple[SimRobot, ManualClock]:
+    clock = ManualClock()
+    robot = SimRobot(world, clock, config)
+    robot.transform(Mode.AERIAL)
+    robot.step(config.sim.transform_duration_s)
+    return robot, clock
+
+
+def test_a_cancelled_flight_lands_at_once_below_the_robot() -> None:
+    config = M4Config()
+    robot, clock = flying_robot(lane(size=(10.0, 4.0)), config)
+    landed = robot.fly_to(8.0, 2.0)
+    climb_s = config.flight.clearance_m / config.flight.vertical_speed_mps
+    robot.step(climb_s + 2.0)  # 2 s into the cruise: 3 m along
+    assert robot.truth().x == pytest.approx(4.0, abs=0.05)
+    assert landed.cancel() and landed.cancelled()  # the leaf's halt
+    assert robot.status().flights == 0  # still in the air: it descends where it is
+    robot.step(climb_s + 0.1)
+    assert robot.truth().x == pytest.approx(4.0, abs=0.05) and robot.truth_z_m() == pytest.approx(
+        0.0, abs=0.01
+    )
+    assert robot.status().flights == 1 and robot.status().flight_distance_m == pytest.approx(3.0, abs=0.05)
+    flown_s = clock.now() - config.sim.transform_duration_s
+    assert robot.energy_by_mode_j()["aerial"] == pytest.approx(
+        config.energy.flight_power_w * flown_s, rel=0.05
+    )
+    assert not robot.transform(Mode.GROUND).done()  # not busy any more: not refused at once
+
+
+def test_a_flight_cancelled_through_the_robot_fails_with_canceled_on_touch_down() -> None:
+    config = M4Config()
+    robot, _ = flying_robot(lane(Wall(4.0, 0.2, 4.0, 3.8, height_m=0.6), size=(10.0, 4.0)), config)
+    landed = robot.fly_to(8.0, 2.0)
+    robot.step(0.5)  # climbing at the start point
+    assert robot.cancel_flight() and not robot.cancel_flight()  # a second cancel changes nothing
+    while not landed.done():
+        robot.step(0.1)
+    with pytest.raises(RequestCanceledError, match="landed at"):
+        landed.result()
+    assert robot.truth().x == pytest.approx(1.0) and robot.truth_z_m() == pytest.approx(0.0, abs=0.01)
+    # Over the wall the ground below is not free: the robot flies on and lands at its target.
+    again = robot.fly_to(8.0, 2.0)
+    while robot.truth().x < 4.0:
+        robot.step(0.05)
+    assert not robot.cancel_flight()
+    assert robot.status().refused["flight_cancel_not_over_free_ground"] == 1
+    while not again.done():
+        robot.step(0.1)
+    assert again.result() is True and robot.truth().x == pytest.approx(8.0)
 
 
 def test_point_cloud_is_the_newest_scan_in_the_body_frame_with_the_lio_pose() -> None:
