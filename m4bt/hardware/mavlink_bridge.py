@@ -1,4 +1,8 @@
-"""The flight bridge: M4's flights through a MAVLink autopilot (ArduPilot GUIDED or PX4 offboard style).
+"""The flight bridge: M4's flights through a MAVLink autopilot (ArduCopter's GUIDED and LAND modes).
+
+PX4 is not supported as it is: PX4 reads DO_SET_MODE's main and sub mode from param2 and param3
+(the bridge sends ArduPilot's custom mode number in param2), and NAV_TAKEOFF switches PX4 to its
+own TAKEOFF mode, out of OFFBOARD, where an offboard take-off raises the setpoint instead.
 
 :meth:`FlightBridge.fly_to` returns a future at once; a worker thread flies:
 

@@ -52,7 +52,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if here in Path(str(item.fspath)).resolve().parents:
             item.add_marker(pytest.mark.ros)
-            item.add_marker(pytest.mark.timeout(ROS_TEST_TIMEOUT_S))
+            if item.get_closest_marker("timeout") is None:  # a test that builds may give its own
+                item.add_marker(pytest.mark.timeout(ROS_TEST_TIMEOUT_S))
 
 
 def pytest_sessionfinish() -> None:

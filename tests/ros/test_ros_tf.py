@@ -3,13 +3,17 @@
 The transform composition is tested everywhere. Publishing needs tf2_msgs, which the PyPI
 wheels lack: ``scripts/build_tf2_msgs.sh PREFIX`` generates it (docs/ros.md); with it on the
 path (``PYTHONPATH=PREFIX/lib/python3.11/site-packages LD_LIBRARY_PATH=PREFIX/lib``) the
-publishing test runs, across processes for the drive node.
+publishing test runs, across processes for the drive node. Where tf2_msgs is not importable,
+one slow test builds it with the script into a temporary prefix and runs the publishing test in
+a pytest of its own with that prefix on its paths (a process's library path is fixed at start).
 """
 
 from __future__ import annotations
 
 import math
+import os
 import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -116,3 +120,36 @@ def test_the_drive_publishes_odom_to_base_link_and_the_mount_and_the_executive_m
             )
     finally:
         backend.close()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.skipif(HAS_TF2_MSGS, reason="tf2_msgs is importable: the publishing test runs itself")
+def test_tf2_msgs_builds_here_and_the_nodes_publish_tf_with_it(tmp_path: Path) -> None:
+    root = Path(__file__).resolve().parents[2]
+    prefix = tmp_path / "tf2_msgs"
+    built = subprocess.run(
+        ["bash", str(root / "scripts" / "build_tf2_msgs.sh"), str(prefix)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+        env={**os.environ, "PYTHON": sys.executable},
+    )
+    assert built.returncode == 0, built.stdout[-3000:] + built.stderr[-3000:]
+    (site,) = prefix.glob("lib/python3*/site-packages")
+    paths = {
+        variable: os.pathsep.join(filter(None, [str(first), os.environ.get(variable)]))
+        for variable, first in (("PYTHONPATH", site), ("LD_LIBRARY_PATH", prefix / "lib"))
+    }
+    name = "test_the_drive_publishes_odom_to_base_link_and_the_mount_and_the_executive_map_to_odom"
+    inner = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"{__file__}::{name}"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+        cwd=root,
+        env={**os.environ, **paths},
+    )
+    assert inner.returncode == 0 and "1 passed" in inner.stdout, inner.stdout[-4000:] + inner.stderr[-2000:]
