@@ -28,7 +28,9 @@ Figures (one JSON object with ``--json``), over the generated worlds unless name
   ``--no-logging`` skips the second runs.
 - ``terrain_cost_reduction_pct`` / ``distance_increase_pct``: ours against the baseline,
   summed over the worlds where both succeeded (terrain cost of the driven ground path on the
-  world's reference costmap; distance driven plus flown).
+  world's reference costmap; distance driven plus flown). The ``ground_`` figures are the same
+  over the worlds where both succeeded with no flight, the thesis's comparison of two ground
+  paths (``ground_compared_worlds``): where the baseline flies, its distance is a straight hop.
 - ``energy_j``: total by mode over our runs (all worlds), and ``baseline_energy_j``.
 - ``runs``: one entry per run (world, planner, outcome, reason, time, distance, energy by mode,
   terrain cost, lethal contacts, mode switches, wall time, real-time factor).
@@ -311,20 +313,30 @@ def comparison(ours: list[dict[str, Any]], base: list[dict[str, Any]]) -> dict[s
         and run["outcome"] == "SUCCEEDED"
         and by_world[run["world"]]["outcome"] == "SUCCEEDED"
     ]
+    driven = [(a, b) for a, b in pairs if a["flights"] == 0 and b["flights"] == 0]
+    return {
+        "compared_worlds": len(pairs),
+        **_pair_figures(pairs, ""),
+        "ground_compared_worlds": len(driven),
+        **_pair_figures(driven, "ground_"),
+    }
+
+
+def _pair_figures(pairs: list[tuple[dict[str, Any], dict[str, Any]]], prefix: str) -> dict[str, Any]:
+    """Terrain cost and distance (m) summed over ``pairs`` (ours, baseline), and their ratios in %."""
     ours_cost = sum(a["terrain_cost"] for a, _ in pairs)
     base_cost = sum(b["terrain_cost"] for _, b in pairs)
     ours_distance = sum(a["distance_m"] for a, _ in pairs)
     base_distance = sum(b["distance_m"] for _, b in pairs)
+    reduction = round(100.0 * (1.0 - ours_cost / base_cost), 2) if base_cost else 0.0
+    increase = round(100.0 * (ours_distance / base_distance - 1.0), 2) if base_distance else 0.0
     return {
-        "compared_worlds": len(pairs),
-        "terrain_cost": round(ours_cost, 3),
-        "baseline_terrain_cost": round(base_cost, 3),
-        "terrain_cost_reduction_pct": round(100.0 * (1.0 - ours_cost / base_cost), 2) if base_cost else 0.0,
-        "distance_m": round(ours_distance, 3),
-        "baseline_distance_m": round(base_distance, 3),
-        "distance_increase_pct": (
-            round(100.0 * (ours_distance / base_distance - 1.0), 2) if base_distance else 0.0
-        ),
+        f"{prefix}terrain_cost": round(ours_cost, 3),
+        f"{prefix}baseline_terrain_cost": round(base_cost, 3),
+        f"{prefix}terrain_cost_reduction_pct": reduction,
+        f"{prefix}distance_m": round(ours_distance, 3),
+        f"{prefix}baseline_distance_m": round(base_distance, 3),
+        f"{prefix}distance_increase_pct": increase,
     }
 
 

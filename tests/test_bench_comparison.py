@@ -1,0 +1,40 @@
+"""The missions bench's comparison with the baseline: all completed worlds, and those driven by both."""
+
+from __future__ import annotations
+
+import pytest
+
+from benchmarks.missions import comparison
+
+
+def run(
+    world: str, distance_m: float, terrain_cost: float, flights: int = 0, outcome: str = "SUCCEEDED"
+) -> dict:
+    return {
+        "world": world,
+        "outcome": outcome,
+        "distance_m": distance_m,
+        "terrain_cost": terrain_cost,
+        "flights": flights,
+    }
+
+
+def test_the_ground_figures_leave_out_the_worlds_where_either_flew() -> None:
+    ours = [
+        run("a", 11.0, 1.0),
+        run("b", 14.0, 0.0),
+        run("c", 9.0, 2.0),
+        run("d", 5.0, 0.0, outcome="FAILED"),
+    ]
+    base = [
+        run("a", 10.0, 20.0),
+        run("b", 7.0, 0.0, flights=1),
+        run("c", 9.0, 18.0, flights=0),
+        run("d", 5.0, 1.0),
+    ]
+    figures = comparison(ours, base)
+    assert figures["compared_worlds"] == 3  # d failed for us
+    assert figures["distance_increase_pct"] == pytest.approx(100.0 * (34.0 / 26.0 - 1.0), abs=0.01)
+    assert figures["ground_compared_worlds"] == 2  # b: the baseline flew a straight hop
+    assert figures["ground_distance_increase_pct"] == pytest.approx(100.0 * (20.0 / 19.0 - 1.0), abs=0.01)
+    assert figures["ground_terrain_cost_reduction_pct"] == pytest.approx(100.0 * (1.0 - 3.0 / 38.0), abs=0.01)
