@@ -45,18 +45,26 @@ def _flight_node(start_m4bt: StartM4bt, config: M4Config) -> NodeProcess:
     )
 
 
+def _client_once_heard(
+    ros: RosRuntime, config: M4Config, flight: NodeProcess, wait_for: WaitFor
+) -> RobotCommandClient:
+    """The executive's side, once the flight node's status carries the autopilot's heartbeat."""
+    client = RobotCommandClient(ros.node, config.ros)
+    wait_for(
+        lambda: client.flight_status.get("telemetry", {}).get("heartbeat_s") is not None,
+        START_TIMEOUT_S,
+        lambda: f"the flight node's status with a heartbeat\n{flight.output()}",
+    )
+    return client
+
+
 def test_a_flight_request_flies_lands_and_reports_measured_energy_and_a_second_is_refused(
     start_m4bt: StartM4bt, wait_for: WaitFor, autopilot: tuple[MavlinkAutopilotEmulator, M4Config]
 ) -> None:
     emulator, config = autopilot
     flight = _flight_node(start_m4bt, config)
     with RosRuntime("test_flight_executive") as ros:
-        client = RobotCommandClient(ros.node, config.ros)
-        wait_for(
-            lambda: client.flight_status.get("telemetry", {}).get("heartbeat_s") is not None,
-            START_TIMEOUT_S,
-            lambda: f"the flight node's status with a heartbeat\n{flight.output()}",
-        )
+        client = _client_once_heard(ros, config, flight, wait_for)
         future = client.fly_to(3.0, 1.0)
         wait_for(lambda: emulator.state().in_air, START_TIMEOUT_S, "the take-off")
         second = client.fly_to(1.0, 1.0)
@@ -88,12 +96,7 @@ def test_a_cancelled_flight_lands_where_it_is_and_the_executive_waits_for_the_la
     emulator, config = autopilot
     flight = _flight_node(start_m4bt, config)
     with RosRuntime("test_flight_cancel") as ros:
-        client = RobotCommandClient(ros.node, config.ros)
-        wait_for(
-            lambda: client.flight_status.get("telemetry", {}).get("heartbeat_s") is not None,
-            START_TIMEOUT_S,
-            lambda: f"the flight node's status with a heartbeat\n{flight.output()}",
-        )
+        client = _client_once_heard(ros, config, flight, wait_for)
         future = client.fly_to(0.0, 20.0)  # 20 m north
         wait_for(lambda: emulator.state().north_m > 2.0, START_TIMEOUT_S, "the cruise")
         assert future.cancel()  # what a halted FlyTo leaf does
@@ -107,11 +110,17 @@ def test_a_cancelled_flight_lands_where_it_is_and_the_executive_waits_for_the_la
             5.0,
             "the status counting the canceled flight",
         )
-        # A cancel of a flight that never started is answered CANCELED, and the flight never runs.
+        # A flight cancelled at once ends CANCELED on the ground (the bridge stops before arming).
         late = client.fly_to(0.0, 5.0)
         late.cancel()
         wait_for(lambda: not client.busy(), START_TIMEOUT_S, "the answer to the cancel")
-        assert not emulator.state().armed and client.flight_status["flights"].get("landed", 0) == 0
+        wait_for(
+            lambda: client.flight_status.get("flights", {}).get(ReasonCode.CANCELED.value) == 2,
+            5.0,
+            "the status counting the second canceled flight",
+        )
+        assert not emulator.state().in_air and not emulator.state().armed
+        assert client.flight_status["flights"].get("landed", 0) == 0
 
 
 def test_the_bridge_killed_in_flight_leaves_the_landing_to_the_autopilot_and_the_executive_reports_it(
@@ -120,12 +129,7 @@ def test_the_bridge_killed_in_flight_leaves_the_landing_to_the_autopilot_and_the
     emulator, config = autopilot
     flight = _flight_node(start_m4bt, config)
     with RosRuntime("test_flight_killed") as ros:
-        client = RobotCommandClient(ros.node, config.ros)
-        wait_for(
-            lambda: client.flight_status.get("telemetry", {}).get("heartbeat_s") is not None,
-            START_TIMEOUT_S,
-            lambda: f"the flight node's status with a heartbeat\n{flight.output()}",
-        )
+        client = _client_once_heard(ros, config, flight, wait_for)
         future = client.fly_to(0.0, 20.0)
         wait_for(
             lambda: emulator.state().landed_state == mavlink.MAV_LANDED_STATE_IN_AIR,
