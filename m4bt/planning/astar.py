@@ -119,11 +119,6 @@ def _search_chunk(
     offsets = np.array([-cols - 1, -cols, -cols + 1, -1, 1, cols - 1, cols, cols + 1])
     row_steps = np.array([-1, -1, -1, 0, 0, 1, 1, 1])
     col_steps = np.array([-1, 0, 1, -1, 1, -1, 0, 1])
-    # The two straight neighbours beside each diagonal one (k of the same cell side by side), -1
-    # for the straight ones: a diagonal step needs both passable (no corner cutting).
-    side_row = np.array([1, -1, 1, -1, -1, 6, -1, 6])
-    side_col = np.array([3, -1, 4, -1, -1, 3, -1, 4])
-    neighbour_cost = np.empty(8)
     current = counters[CURRENT_BUCKET]
     live = counters[LIVE_ENTRIES]
     free = counters[FREE_ENTRY]
@@ -159,16 +154,14 @@ def _search_chunk(
             continue  # cannot lead to a cheaper way to the goal
         done += 1
         cost_here = table[codes[node]]
-        for k in range(8):  # each neighbour's cost looked up once, for its step and its corners
-            neighbour_cost[k] = table[codes[node + offsets[k]]]
         for k in range(8):
-            cost_there = neighbour_cost[k]
+            neighbour = node + offsets[k]
+            cost_there = table[codes[neighbour]]
             if cost_there < 0.0:
                 continue
-            neighbour = node + offsets[k]
             step = step_base_j + step_terrain_j * 0.5 * (cost_here + cost_there)
-            if side_row[k] >= 0:
-                if neighbour_cost[side_col[k]] < 0.0 or neighbour_cost[side_row[k]] < 0.0:
+            if row_steps[k] != 0 and col_steps[k] != 0:
+                if table[codes[node + col_steps[k]]] < 0.0 or table[codes[node + row_steps[k] * cols]] < 0.0:
                     continue
                 step *= sqrt2
             g_new = g_here + step
