@@ -670,10 +670,12 @@ class PerceptionConfig(_Checked):
     """Least time (scan stamps) between two traversability + costmap refreshes; 0 refreshes
     on every accepted scan (the thesis runs the CNN at the map rate). Every scan is fused."""
     torch_threads: int = number(0, "count", ge=0, le=1024)
-    """Intra-op threads of the traversability network (torch's, set for the whole process when
-    the pipeline starts, and ONNX Runtime's); 0 picks half the CPUs this process may run on, at
-    least 1 (1 on two cores): perception runs beside other processes, and on a busy core a
-    thread that is descheduled makes every other thread of the operation wait for it."""
+    """torch's intra-op threads for perception (set for the whole process when the pipeline
+    starts, and again at each update if other code changed them); 0 picks half the CPUs this
+    process may run on, at least 1 (1 on two cores): perception runs beside other processes, and
+    on a busy core a thread that is descheduled makes every other thread of the operation wait
+    for it. With ONNX Runtime the network runs in ``traversability.onnx_bands`` single-threaded
+    sessions instead, which do not wait for each other."""
     incremental_traversability: bool = True
     """Run the traversability model only where the map changed since its last run (the cells
     whose inputs reach a changed cell) and keep its earlier values elsewhere: the same result
