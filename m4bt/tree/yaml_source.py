@@ -90,7 +90,7 @@ class LineLoader(yaml.SafeLoader):
     def mark_location(self, mark: yaml.Mark) -> Location:
         return Location(self.display_name, mark.line + 1, mark.column + 1)
 
-    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node | None:
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
         """Compose as PyYAML does, refusing nesting deeper than :data:`MAX_NESTING_DEPTH`."""
         event = self.peek_event()
         if isinstance(event, yaml.AliasEvent) and self.first_alias is None:
@@ -103,7 +103,10 @@ class LineLoader(yaml.SafeLoader):
                     f"nested deeper than {MAX_NESTING_DEPTH} levels",
                     expected=f"at most {MAX_NESTING_DEPTH} levels of nested mappings and lists",
                 )
-            return super().compose_node(parent, index)
+            node: yaml.Node | None = super().compose_node(parent, index)  # older stubs: may be None
+            if node is None:  # PyYAML composes a node for every event it is asked for here
+                raise yaml.composer.ComposerError(None, None, "no node composed", event.start_mark)
+            return node
         finally:
             self.depth -= 1
 
