@@ -95,6 +95,12 @@ class CommandTarget(Protocol):
         ...
 
 
+def _awaits_feedback(future: Future[bool]) -> bool:
+    """A request still in a client's pending set waits for its feedback: one in progress, or a
+    cancelled flight still landing (its entry leaves the set when the feedback comes)."""
+    return not future.done() or future.cancelled()
+
+
 def failure_reason(future: Future[bool]) -> ReasonCode | None:
     """The reason code of a finished future's exception (None: no exception, or none carried)."""
     try:
@@ -128,8 +134,6 @@ class RobotCommandClient:
         self._undelivered: dict[int, int] = {}
         """Requests made while no robot listened, not yet published: id -> clock time made (ns)."""
         self._flights: set[int] = set()
-        self._canceling: set[int] = set()
-        """Cancelled flights whose feedback (landed) has not come yet."""
         self._flight_status_ns: int | None = None
         self._next_id = 1
         self._mode = initial_mode
@@ -145,7 +149,7 @@ class RobotCommandClient:
         """True while a request sent has had no feedback yet (a transform or flight in progress,
         or a cancelled flight still landing)."""
         with self._lock:
-            return bool(self._canceling) or any(not future.done() for future in self._pending.values())
+            return any(_awaits_feedback(future) for future in self._pending.values())
 
     def transform(self, to_mode: Mode) -> Future[bool]:
         return self._request({"action": "transform", "mode": to_mode.value})
@@ -168,7 +172,6 @@ class RobotCommandClient:
                 return
             text = json.dumps({"id": request_id, "client": self._token, "action": "cancel"})
             self._requests[request_id] = text
-            self._canceling.add(request_id)
         self._publisher.publish(String(data=text))
 
     def measured_flight_energy_j(self) -> float | None:
@@ -198,7 +201,6 @@ class RobotCommandClient:
             for request_id in self._flights:
                 self._requests.pop(request_id, None)
                 self._undelivered.pop(request_id, None)
-                self._canceling.discard(request_id)
             self._flights.clear()
         for future in lost:
             if not future.done():
@@ -275,7 +277,7 @@ class RobotCommandClient:
             waiting = [
                 self._requests[i]
                 for i, future in self._pending.items()
-                if (not future.done() or i in self._canceling) and i not in self._undelivered
+                if _awaits_feedback(future) and i not in self._undelivered
             ]
         for text in waiting:
             self._publisher.publish(String(data=text))
@@ -299,7 +301,6 @@ class RobotCommandClient:
             future = self._pending.pop(request_id, None)
             self._requests.pop(request_id, None)
             self._flights.discard(request_id)
-            self._canceling.discard(request_id)
         if future is None or future.done():
             return
         if not ok:
