@@ -31,6 +31,9 @@ Figures (one JSON object with ``--json``), over the generated worlds unless name
   world's reference costmap; distance driven plus flown). The ``ground_`` figures are the same
   over the worlds where both succeeded with no flight, the thesis's comparison of two ground
   paths (``ground_compared_worlds``): where the baseline flies, its distance is a straight hop.
+- ``oracle_compared_worlds``, ``oracle_distance_m``, ``oracle_distance_increase_pct``,
+  ``distance_vs_oracle_pct``: over the worlds both drove where the oracle has a ground route, its
+  shortest route against the baseline's distance, and ours against it.
 - ``energy_j``: total by mode over our runs (all worlds), and ``baseline_energy_j``.
 - ``runs``: one entry per run (world, planner, outcome, reason, time, distance, energy by mode,
   terrain cost, lethal contacts, mode switches, wall time, real-time factor).
@@ -249,6 +252,9 @@ def run_one(
             "ground_cheaper": all(leg.ground_cheaper for leg in legs),
             "energy_j": round(sum(leg.best_j for leg in legs), 1),
             "ground_j": [round(leg.ground_j, 1) if leg.ground_route else None for leg in legs],
+            "ground_m": (
+                round(sum(leg.ground_m for leg in legs), 3) if all(leg.ground_route for leg in legs) else None
+            ),
             "aerial_j": [round(leg.aerial_j, 1) for leg in legs],
         },
         "wall_s": summary["wall_s"],
@@ -319,6 +325,23 @@ def comparison(ours: list[dict[str, Any]], base: list[dict[str, Any]]) -> dict[s
         **_pair_figures(pairs, ""),
         "ground_compared_worlds": len(driven),
         **_pair_figures(driven, "ground_"),
+        **_oracle_distance_figures(driven),
+    }
+
+
+def _oracle_distance_figures(driven: list[tuple[dict[str, Any], dict[str, Any]]]) -> dict[str, Any]:
+    """Over the worlds both drove where the oracle has a ground route: the oracle's shortest route
+    against the baseline's driven distance (what any planner that keeps off impassable ground must
+    add at least), and our distance against the oracle's (what exploring an unseen world adds)."""
+    known = [(a, b) for a, b in driven if a.get("oracle", {}).get("ground_m") is not None]
+    oracle_m = sum(a["oracle"]["ground_m"] for a, _ in known)
+    ours_m = sum(a["distance_m"] for a, _ in known)
+    base_m = sum(b["distance_m"] for _, b in known)
+    return {
+        "oracle_compared_worlds": len(known),
+        "oracle_distance_m": round(oracle_m, 3),
+        "oracle_distance_increase_pct": round(100.0 * (oracle_m / base_m - 1.0), 2) if base_m else 0.0,
+        "distance_vs_oracle_pct": round(100.0 * (ours_m / oracle_m - 1.0), 2) if oracle_m else 0.0,
     }
 
 

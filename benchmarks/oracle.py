@@ -35,12 +35,14 @@ from m4bt.types import CostGrid
 
 @dataclass(frozen=True)
 class OracleLeg:
-    """One leg of a mission on the true world; energies in joules (ground: inf when no route)."""
+    """One leg of a mission on the true world; energies in joules, the ground route's length in
+    metres (both inf when no route)."""
 
     start_xy: tuple[float, float]
     goal_xy: tuple[float, float]
     ground_j: float
     aerial_j: float
+    ground_m: float
 
     @property
     def ground_route(self) -> bool:
@@ -82,8 +84,9 @@ def oracle_legs(
     for goal_xy in goals:
         plan = planner.plan(grid, start_xy, goal_xy)
         ground_j = plan.energy_j if plan.found else math.inf
+        ground_m = plan.length_m if plan.found else math.inf
         aerial_j = true_flight_energy_j(world, config, start_xy, goal_xy)
-        legs.append(OracleLeg(start_xy, goal_xy, ground_j, aerial_j))
+        legs.append(OracleLeg(start_xy, goal_xy, ground_j, aerial_j, ground_m))
         start_xy = goal_xy
     return legs
 
