@@ -347,6 +347,14 @@ class PlannerConfig(_Checked):
     centre lies outside is lethal to the search, so that no path leaves it (beyond the mapped
     ground the costmap stays unknown, and an optimistic planner would route round walls through
     it). Empty: no fence of the mission's own; the simulator always fences at its world's edge."""
+    geofence_polygon_m: tuple[tuple[float, float], ...] = number((), "m")
+    """A mission area of any shape: a simple polygon's vertices ``[[x, y], ...]`` in metres (map
+    frame), in order round it; cells whose centre lies outside are lethal to the search, as for
+    ``geofence_m`` (both may be given: plans stay inside each). Empty: no polygon."""
+    keepout_zones_m: tuple[tuple[tuple[float, float], ...], ...] = number((), "m")
+    """Areas that plans stay out of (as Nav2's keep-out filter): a list of simple polygons, each
+    ``[[x, y], ...]`` in metres (map frame); cells whose centre lies inside one are lethal to the
+    search. Empty: none."""
 
 
 @dataclass(frozen=True)

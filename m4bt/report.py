@@ -31,6 +31,7 @@ from m4bt.config import M4Config, ReportConfig
 from m4bt.types import Mode, Pose2D, ReasonCode
 
 if TYPE_CHECKING:
+    from matplotlib.artist import Artist
     from matplotlib.axes import Axes
     from py_trees.behaviour import Behaviour
 
@@ -186,6 +187,10 @@ class RunRecord:
     """How long the wheels took to come to rest after the end (s)."""
     wall_s: float
     """Wall-clock seconds of the run (loop only, not the set-up)."""
+    geofence_polygon_m: tuple[Point2D, ...] = ()
+    """The mission's polygonal fence (``planner.geofence_polygon_m``; empty: none), drawn dashed."""
+    keepout_zones_m: tuple[tuple[Point2D, ...], ...] = ()
+    """The mission's keep-out zones (``planner.keepout_zones_m``), drawn hatched."""
 
 
 @runtime_checkable
@@ -437,6 +442,7 @@ def render_report(
     from matplotlib import pyplot as plt
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     marks = marked_events(events)
     goals = goal_changes(events)
@@ -530,6 +536,8 @@ def render_report(
     for plan in first_paths.values():
         ax_cost.plot(plan.waypoints[:, 0], plan.waypoints[:, 1], color="#08519c", lw=1.6, ls=":")
 
+    for ax in (ax_world, ax_cost):
+        _draw_fences(ax, record)
     timeline = record.timeline
     phase = timeline.phase
     for ax in (ax_world, ax_cost):
@@ -571,7 +579,7 @@ def render_report(
     abort_xy = np.array([abort["xy"] for abort in summary.get("controller_aborts", []) if "xy" in abort])
     if len(abort_xy):
         ax_cost.plot(abort_xy[:, 0], abort_xy[:, 1], "s", color="#984ea3", ms=9, mec="black", ls="")
-    legend = [
+    legend: list[Artist] = [
         Line2D([], [], color="black", lw=2, label="driven (ground)"),
         Line2D([], [], color="#2171b5", lw=2, ls="--", label="flown"),
         Line2D([], [], color="#3182bd", alpha=0.4, label="replanned paths"),
@@ -583,6 +591,10 @@ def render_report(
         Line2D([], [], marker="P", ls="", color="#ff7f00", mec="black", ms=9, label="lethal contact"),
         Line2D([], [], marker="s", ls="", color="#984ea3", mec="black", ms=8, label="controller aborted"),
     ]
+    if record.geofence_polygon_m:
+        legend.append(Line2D([], [], color=FENCE_COLOUR, lw=1.4, ls="-.", label="geofence"))
+    if record.keepout_zones_m:
+        legend.append(Patch(fc="none", ec=FENCE_COLOUR, hatch="//", label="keep-out zone"))
     ax_cost.legend(handles=legend, loc="upper left", fontsize=8, framealpha=0.85, ncols=2)
 
     ax_text.axis("off")
@@ -651,6 +663,21 @@ def region_of_interest(record: RunRecord, margin_m: float) -> tuple[float, float
         max(y0, min(ys) - margin_m),
         min(y1, max(ys) + margin_m),
     )
+
+
+FENCE_COLOUR = "#54278f"
+"""The mission's geofence polygon and keep-out zones in the report."""
+
+
+def _draw_fences(ax: Axes, record: RunRecord) -> None:
+    """The mission's polygonal geofence (dash-dotted) and keep-out zones (hatched) on ``ax``."""
+    from matplotlib.patches import Polygon as PolygonPatch
+
+    if record.geofence_polygon_m:
+        fence = record.geofence_polygon_m
+        ax.add_patch(PolygonPatch(fence, closed=True, fill=False, ec=FENCE_COLOUR, lw=1.4, ls="-."))
+    for zone in record.keepout_zones_m:
+        ax.add_patch(PolygonPatch(zone, closed=True, fill=False, ec=FENCE_COLOUR, lw=1.2, hatch="//"))
 
 
 def _draw_trajectory(ax: Axes, timeline: Timeline) -> None:

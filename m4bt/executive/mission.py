@@ -18,9 +18,9 @@ from typing import Any
 
 from m4bt.behaviours.services import LeafContext
 from m4bt.behaviours.signals import Point2D
-from m4bt.config import ConfigError, ConfigProblem, M4Config, apply_overrides, override_problems
+from m4bt.config import ConfigProblem, M4Config, apply_overrides, override_problems
 from m4bt.executive.backends import DEFAULT_BACKEND, backend_errors, backend_keys, backend_names
-from m4bt.planning.geofence import mission_area
+from m4bt.planning.geofence import fence_problems, mission_area
 from m4bt.tree import (
     LeafOverride,
     LoadedTree,
@@ -119,14 +119,30 @@ def _config_section(data: YamlMap, name: str) -> Mapping[str, Any]:
 
 
 def _geofence_errors(data: YamlMap, config: M4Config) -> list[TreeError]:
-    """A ``planner.geofence_m`` that is not 4 ordered bounds, at its line."""
-    try:
-        mission_area(config)
-    except ConfigError as error:
-        planner = _config_section(data, "planner")
-        where = planner.value_loc("geofence_m") if isinstance(planner, YamlMap) else data.loc
-        return [_error(where, f"config: {error}")]
-    return []
+    """Fence settings that cannot fence plans (:func:`fence_problems`), each at its line."""
+    planner = _config_section(data, "planner")
+    errors = []
+    for problem in fence_problems(config):
+        where = planner.value_loc(problem.field) if isinstance(planner, YamlMap) else data.loc
+        zones = planner.get(problem.field) if isinstance(planner, YamlMap) else None
+        if problem.zone is not None and isinstance(zones, YamlList):
+            where = zones.item_loc(problem.zone)
+        errors.append(_error(where, f"config: {problem.message}"))
+    return errors
+
+
+def _fenced_goal_errors(data: YamlMap, config: M4Config, goals: tuple[Point2D, ...]) -> list[TreeError]:
+    """Goals that the mission's own fence settings keep plans from, each at its line."""
+    area = mission_area(config)
+    if area is None:
+        return []
+    goal_list = data.get("goals")
+    errors = []
+    for index, (x_m, y_m) in enumerate(goals):
+        if reason := area.why_fenced(x_m, y_m):
+            where = goal_list.item_loc(index) if isinstance(goal_list, YamlList) else data.loc
+            errors.append(_error(where, f"goal {index + 1} cannot be planned to: {reason}"))
+    return errors
 
 
 def _goal_errors(data: YamlMap) -> tuple[tuple[Point2D, ...], list[TreeError]]:
@@ -218,9 +234,10 @@ def load_mission(path: str | Path, *, trees_root: Path | None = None) -> Mission
         )
         parameters = {}
     config, config_errors = _config_errors(data)
-    errors += config_errors or _geofence_errors(data, config)
+    fence_errors = config_errors or _geofence_errors(data, config)
+    errors += fence_errors
     goals, goal_errors = _goal_errors(data)
-    errors += goal_errors
+    errors += goal_errors or (_fenced_goal_errors(data, config, goals) if not fence_errors else [])
     plugins = data.get("plugins", YamlList(data.loc))
     if not isinstance(plugins, YamlList):
         errors.append(_error(data.value_loc("plugins"), "'plugins' must be a list", expected="[module, ...]"))

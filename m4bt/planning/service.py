@@ -4,8 +4,9 @@
 gives the leaves on every backend. Each request:
 
 1. fences the grid: every cell whose centre lies outside the mission area is made lethal
-   (:func:`~m4bt.planning.geofence.fenced`). The area is ``planner.geofence_m`` (a mission
-   gives it), narrowed to what the backend knows of the world (the simulator's world extent).
+   (:mod:`~m4bt.planning.geofence`). The area is what the mission gives (``planner.geofence_m``,
+   a box, narrowed to what the backend knows of the world, the simulator's world extent;
+   ``planner.geofence_polygon_m``; ``planner.keepout_zones_m``, the areas to stay out of).
    Beyond the mapped ground the costmap stays unknown, and an optimistic planner would route
    round walls through the void;
 2. with ``planner.footprint_search``, makes the grid the footprint search's
@@ -29,6 +30,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+import numpy.typing as npt
 
 from m4bt.clock import Clock
 from m4bt.config import M4Config
@@ -68,12 +70,14 @@ class PlanningService:
 
     ``timer`` measures the search's time budget (default: the wall clock); ``area_m`` is the
     backend's knowledge of the world's extent (the simulator's), combined with the mission's
-    ``planner.geofence_m`` by :func:`mission_area`. ``plan`` runs in the leaves' worker.
+    fence settings (``planner.geofence_m``, ``geofence_polygon_m``, ``keepout_zones_m``) by
+    :func:`mission_area` into ``area``. ``plan`` runs in the leaves' worker.
     """
 
     def __init__(self, config: M4Config, timer: Clock | None = None, area_m: Bounds | None = None) -> None:
-        self.area_m = mission_area(config, area_m)
+        self.area = mission_area(config, area_m)
         self._fence_cost = config.planner.lethal_cost
+        self._fence_mask: tuple[tuple[int, int, float, float, float], npt.NDArray[np.bool_]] | None = None
         self._planner = GroundPlanner(config.planner, config.energy, clock=timer)
         self._keeper = PathKeeper(config.planner, config.energy)
         self._footprint_search = (
@@ -83,13 +87,22 @@ class PlanningService:
         self._current: PlanResult | None = None
         self._current_goal: tuple[float, float] | None = None
 
+    def _fenced(self, grid: CostGrid) -> CostGrid:
+        """``grid`` (a copy) with the cells outside the mission area lethal; the mask is kept while
+        the grid's shape, resolution and origin stay the same (a polygon costs a pass per edge)."""
+        assert self.area is not None
+        key = (*grid.shape, grid.resolution_m, grid.origin_x_m, grid.origin_y_m)
+        if self._fence_mask is None or self._fence_mask[0] != key:
+            self._fence_mask = (key, self.area.fenced_cells(grid))
+        return fenced(grid, self._fence_mask[1], self._fence_cost)
+
     def add_listener(self, listener: Callable[[PlanAttempt], None]) -> None:
         """Call ``listener`` with each request's :class:`PlanAttempt` (in the planning thread)."""
         self._listeners.append(listener)
 
     def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
-        if self.area_m is not None:
-            grid = fenced(grid, self.area_m, self._fence_cost)
+        if self.area is not None:
+            grid = self._fenced(grid)
         if self._footprint_search is not None:
             grid = self._footprint_search.apply(grid, start_xy)
         fresh = self._planner.plan(grid, start_xy, goal_xy)

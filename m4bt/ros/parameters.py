@@ -5,13 +5,17 @@ parameter named ``section.field`` (``controller.max_speed_mps``, ``drive.port``)
 with the value that the mission file (or the default) gives. Values passed to the node
 (``--ros-args -p controller.max_speed_mps:=0.3`` or ``--params-file FILE``) override them
 and are checked like a mission's ``config:`` overrides, so a wrong name or type is a clear
-:class:`~m4bt.config.ConfigError`. Tuples are ROS arrays. Parameters are read once at
-start-up: changing one later has no effect.
+:class:`~m4bt.config.ConfigError`. Tuples are ROS arrays. A tuple of tuples (a polygon, such as
+``planner.geofence_polygon_m``), which no ROS parameter type holds, is a string in the list form
+that Nav2 uses for its footprint: ``-p "planner.geofence_polygon_m:='[[0, 0], [4, 0], [4, 3]]'"``.
+Parameters are read once at start-up: changing one later has no effect.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import typing
 from collections.abc import Iterable
 from typing import Any
 
@@ -49,8 +53,13 @@ def declare_config_parameters(node: Node, config: M4Config, sections: Iterable[s
     overrides: dict[str, Any] = {}
     for name in config_parameter_names(config, sections):
         default = _value_at(config, name)
-        value = node.declare_parameter(name, default, _READ_AT_START).value
-        value = list(value) if isinstance(value, list | tuple) or hasattr(value, "tolist") else value
+        if _holds_tuples(config, name):
+            text = node.declare_parameter(name, json.dumps(_as_lists(default)), _READ_AT_START).value
+            value = _parsed_list(name, text)
+            default = _as_lists(default)
+        else:
+            value = node.declare_parameter(name, default, _READ_AT_START).value
+            value = list(value) if isinstance(value, list | tuple) or hasattr(value, "tolist") else value
         if value != (list(default) if isinstance(default, tuple) else default):
             *groups, field_name = name.split(".")
             target = overrides
@@ -77,4 +86,32 @@ def _value_at(config: M4Config, dotted: str) -> Any:
     value: Any = config
     for part in dotted.split("."):
         value = getattr(value, part)
+    return value
+
+
+def _holds_tuples(config: M4Config, dotted: str) -> bool:
+    """Whether field ``dotted`` is a tuple of tuples (a polygon, a list of polygons)."""
+    *groups, field_name = dotted.split(".")
+    section: Any = config
+    for group in groups:
+        section = getattr(section, group)
+    hint = typing.get_type_hints(type(section))[field_name]
+    items = typing.get_args(hint)
+    return typing.get_origin(hint) is tuple and bool(items) and typing.get_origin(items[0]) is tuple
+
+
+def _as_lists(value: Any) -> Any:
+    """Nested tuples as nested lists (JSON's form)."""
+    return [_as_lists(item) for item in value] if isinstance(value, tuple | list) else value
+
+
+def _parsed_list(name: str, text: Any) -> Any:
+    """The nested list that the string parameter ``name`` holds (JSON: numbers and lists only)."""
+    expected = f"'{name}': expected a string holding a list such as '[[x, y], ...]', found {text!r}"
+    try:
+        value = json.loads(text) if isinstance(text, str) else None
+    except json.JSONDecodeError as error:
+        raise ConfigError(f"{expected} ({error.msg})") from None
+    if not isinstance(value, list):
+        raise ConfigError(expected)
     return value

@@ -354,6 +354,8 @@ class SimBackend:
         tick_hz = config.executive.tick_rate_hz
         return RunRecord(
             world_name=self.world.name,
+            geofence_polygon_m=config.planner.geofence_polygon_m,
+            keepout_zones_m=config.planner.keepout_zones_m,
             start=self.world.start,
             goals=self.mission.goals,
             obstacle_height_m=config.robot.ground_clearance_m,

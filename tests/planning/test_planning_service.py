@@ -10,7 +10,7 @@ import pytest
 
 from m4bt.config import ConfigError, M4Config, apply_overrides
 from m4bt.executive.mission import validate_mission
-from m4bt.planning.geofence import fenced, mission_area
+from m4bt.planning.geofence import MissionArea, fenced, inside_polygon, mission_area, polygon_problem
 from m4bt.planning.service import PlanAttempt, PlanningService
 from m4bt.types import CostGrid
 
@@ -42,7 +42,7 @@ def test_paths_end_at_the_goal_and_a_valid_path_is_kept() -> None:
 
 def test_the_world_fences_plans_in() -> None:
     grid = walled_grid()
-    fenced_grid = fenced(grid, (0.0, 4.0, 0.0, 2.0), 100)
+    fenced_grid = fenced(grid, MissionArea((0.0, 4.0, 0.0, 2.0)).fenced_cells(grid), 100)
     assert fenced_grid.data[0, 0] == 100 and fenced_grid.data[45, 25] == 100
     assert fenced_grid.data[25, 35] == -1
     inside = PlanningService(M4Config(), area_m=(0.0, 4.0, 0.0, 2.0)).plan(grid, (0.2, 1.0), (3.0, 1.0))
@@ -53,10 +53,12 @@ def test_the_world_fences_plans_in() -> None:
 def test_a_missions_geofence_fences_plans_on_any_backend() -> None:
     config = apply_overrides(M4Config(), {"planner": {"geofence_m": [0.0, 4.0, 0.0, 2.0]}})
     planner = PlanningService(config)
-    assert planner.area_m == (0.0, 4.0, 0.0, 2.0)
+    assert planner.area is not None and planner.area.box_m == (0.0, 4.0, 0.0, 2.0)
     assert not planner.plan(walled_grid(), (0.2, 1.0), (3.0, 1.0)).found
-    assert mission_area(config, (-1.0, 3.0, 0.5, 9.0)) == (0.0, 3.0, 0.5, 2.0)  # narrowed to the world
-    assert mission_area(M4Config(), (-1.0, 3.0, 0.5, 9.0)) == (-1.0, 3.0, 0.5, 9.0)
+    narrowed = mission_area(config, (-1.0, 3.0, 0.5, 9.0))
+    assert narrowed is not None and narrowed.box_m == (0.0, 3.0, 0.5, 2.0)  # narrowed to the world
+    world = mission_area(M4Config(), (-1.0, 3.0, 0.5, 9.0))
+    assert world is not None and world.box_m == (-1.0, 3.0, 0.5, 9.0)
     assert mission_area(M4Config()) is None
 
 

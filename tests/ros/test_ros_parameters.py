@@ -6,7 +6,8 @@ import os
 
 import pytest
 
-from m4bt.config import ConfigError, M4Config
+from m4bt.config import ConfigError, M4Config, apply_overrides
+from m4bt.planning.geofence import mission_area
 from m4bt.ros.commands import NODE_COMMANDS, cli_main
 from m4bt.ros.node_main import prepare_dds, split_ros_arguments
 from m4bt.ros.parameters import config_parameter_names, declare_config_parameters
@@ -39,6 +40,42 @@ def test_a_parameter_of_the_wrong_type_is_a_config_error_naming_it() -> None:
         pytest.raises(ConfigError, match=r"'drive.motor_ids': expected 4 values, found 2"),
     ):
         declare_config_parameters(ros.node, M4Config(), ["drive"])
+
+
+def test_polygons_are_string_parameters_in_nav2s_list_form() -> None:
+    """No ROS parameter type holds a list of lists: a polygon is a string, as Nav2's footprint."""
+    mission = apply_overrides(M4Config(), {"planner": {"keepout_zones_m": [[[0, 0], [1, 0], [1, 1]]]}})
+    arguments = ["--ros-args", "-p", "planner.geofence_polygon_m:='[[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]'"]
+    with RosRuntime("test_polygon_parameters", arguments=arguments) as ros:
+        config = declare_config_parameters(ros.node, mission, ["planner"])
+        assert (
+            ros.node.get_parameter("planner.keepout_zones_m").value
+            == "[[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]]"
+        )
+    assert config.planner.geofence_polygon_m == ((0.0, 0.0), (2.0, 0.0), (2.0, 2.0))
+    assert config.planner.keepout_zones_m == mission.planner.keepout_zones_m  # the mission's, kept
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ("'[[0.0, 0.0], [2.0'", "expected a string holding a list"),  # not JSON
+        ("'{\"a\": 1}'", "expected a string holding a list"),  # not a list
+        ("'[[0.0, 0.0], [2.0, 0.0]]'", None),  # a list, but not a polygon: the fence's check says so
+    ],
+)
+def test_a_malformed_polygon_parameter_is_a_config_error_naming_it(value: str, message: str | None) -> None:
+    arguments = ["--ros-args", "-p", f"planner.geofence_polygon_m:={value}"]
+    with RosRuntime("test_bad_polygon", arguments=arguments) as ros:
+        if message is not None:
+            with pytest.raises(ConfigError, match=rf"'planner.geofence_polygon_m': {message}"):
+                declare_config_parameters(ros.node, M4Config(), ["planner"])
+            return
+        config = declare_config_parameters(ros.node, M4Config(), ["planner"])
+    with pytest.raises(
+        ConfigError, match=r"'planner.geofence_polygon_m': a polygon needs at least 3 vertices"
+    ):
+        mission_area(config)
 
 
 def test_every_field_of_a_section_is_a_parameter_and_unknown_sections_are_refused() -> None:
