@@ -10,7 +10,7 @@ import pytest
 
 from m4bt.config import ConfigError, M4Config, apply_overrides
 from m4bt.executive.mission import validate_mission
-from m4bt.planning.geofence import MissionArea, fenced, inside_polygon, mission_area, polygon_problem
+from m4bt.planning.geofence import MissionArea, fenced, mission_area
 from m4bt.planning.service import PlanAttempt, PlanningService
 from m4bt.types import CostGrid
 
