@@ -627,7 +627,9 @@ class _FusionScratch:
         self.weight_sum = np.zeros(cells, dtype=np.float64)
         self.weighted_height_sum = np.zeros(cells, dtype=np.float64)
         self.outlier_count = np.zeros(cells, dtype=np.int64)
-        self.touched = np.zeros(cells, dtype=np.int64)
+        self.touched = np.zeros(cells + 1, dtype=np.int64)
+        """The cells touched by the scan; one slot more, which the kernel writes (and does not
+        count) once every cell is touched."""
 
 
 @numba.njit(cache=True, nogil=True)
@@ -658,45 +660,63 @@ def _fuse_scan_kernel(
     touched: npt.NDArray[np.int64],
     changed: npt.NDArray[np.bool_],
 ) -> npt.NDArray[np.int64]:
-    """One pass over the points (filter, gate against the prior, accumulate), then one over touched cells.
+    """Three passes: the points through the filters, the kept ones gated against the prior and
+    accumulated, then the touched cells updated.
+
+    The first pass writes each kept point's cell, measurement variance and height to the next
+    free slot and advances only when the point passes (no branch): the points of a scan come in
+    any order, and a branch per filter taken at random cost more than all the arithmetic. The
+    second pass visits the kept points in their order, so every cell sees its points in the order
+    of the sequential update.
 
     ``changed`` is set where a cell's elevation was written.
 
     Returns counts: non-finite, too close, out of map, height band, outliers, fused, cells updated.
     """
-    nonfinite = too_close = out_of_map = height_band = outliers = fused = 0
-    touched_count = 0
+    count = points.shape[0]
     min_distance_sq = min_distance * min_distance
     inverse_resolution = 1.0 / resolution  # a product instead of two divisions per point
     gate_sq = gate * gate
-    for i in range(points.shape[0]):
+    last_index = np.float64(cells - 1)
+    kept_cell = np.empty(count, dtype=np.int64)
+    kept_variance = np.empty(count, dtype=np.float64)
+    kept_height = np.empty(count, dtype=np.float64)
+    nonfinite = too_close = out_of_map = height_band = kept = 0
+    for i in range(count):
         px = np.float64(points[i, 0])
         py = np.float64(points[i, 1])
         pz = np.float64(points[i, 2])
-        if not math.isfinite(px + py + pz):  # NaN or inf in any (float32 values cannot overflow it)
-            nonfinite += 1
-            continue
+        total = px + py + pz
+        finite = total - total == 0.0  # False for NaN or inf in any (float32 values cannot overflow it)
         dx = px - sensor_x
         dy = py - sensor_y
         dz = pz - sensor_z
         distance_sq = dx * dx + dy * dy + dz * dz
-        if distance_sq < min_distance_sq:
-            too_close += 1
-            continue
+        far_enough = distance_sq >= min_distance_sq
         # Fractional cell coordinates; compared as floats so that far points cannot overflow.
         col = (offset_x + cos_yaw * px - sin_yaw * py) * inverse_resolution
         row = (offset_y + sin_yaw * px + cos_yaw * py) * inverse_resolution
-        if not (0.0 <= col < cells and 0.0 <= row < cells):
-            out_of_map += 1
-            continue
-        if pz < min_height or pz > max_height:
-            height_band += 1
-            continue
-        cell = int(row) * cells + int(col)
-        measurement_var = noise_factor * distance_sq
-        if weight_sum[cell] == 0.0 and outlier_count[cell] == 0:
-            touched[touched_count] = cell
-            touched_count += 1
+        in_map = (col >= 0.0) & (col < cells) & (row >= 0.0) & (row < cells)
+        in_band = (pz >= min_height) & (pz <= max_height)
+        nonfinite += not finite
+        too_close += finite & (not far_enough)
+        out_of_map += finite & far_enough & (not in_map)
+        height_band += finite & far_enough & in_map & (not in_band)
+        # Written for every point, kept only when it passes: the slot is overwritten otherwise
+        # (and a NaN coordinate's cell, whatever it converts to, is never read).
+        kept_cell[kept] = int(min(max(row, 0.0), last_index)) * cells + int(min(max(col, 0.0), last_index))
+        kept_variance[kept] = noise_factor * distance_sq
+        kept_height[kept] = pz
+        kept += finite & far_enough & in_map & in_band
+    outliers = fused = 0
+    touched_count = 0
+    for k in range(kept):
+        cell = kept_cell[k]
+        pz = kept_height[k]
+        measurement_var = kept_variance[k]
+        # The cell joins the touched list on its first point of the scan (no branch, as above).
+        touched[touched_count] = cell
+        touched_count += (weight_sum[cell] == 0.0) & (outlier_count[cell] == 0)
         prior_h = np.float64(elevation[cell])
         residual = pz - prior_h  # |residual| > gate * sigma, squared: no square root
         if not math.isnan(prior_h) and residual * residual > gate_sq * (

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -382,6 +386,41 @@ def test_default_has_no_voxel_filter_since_the_thesis_voxel_would_empty_the_map(
     filled = default.update(cloud, SENSOR, Pose2D(0, 0, 0), 0.0).cells_updated
     thesis_voxel = make_map(voxel_size_m=0.5).update(cloud, SENSOR, Pose2D(0, 0, 0), 0.0).cells_updated
     assert filled > 0.5 * 125 * 125 and thesis_voxel < 0.02 * 125 * 125
+
+
+EVERY_CELL_SCAN = """
+import numpy as np
+from m4bt.config import ElevationMapConfig
+from m4bt.perception.elevation_map import ElevationMap
+from m4bt.types import Pose2D
+
+elevation_map = ElevationMap(ElevationMapConfig(length_m=0.8, resolution_m=0.04), device="cpu")
+(x0, y0), n = elevation_map.grid_origin, elevation_map.cells
+centres = (np.arange(n) + 0.5) * 0.04
+xs, ys = np.meshgrid(x0 + centres, y0 + centres)
+cells = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+bad = np.array([[np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0], [1e30, -1e30, 0.0], [0.1, 0.0, 0.3]])
+cloud = np.vstack([cells, cells, bad, cells + [0.0, 0.0, 0.5]]).astype(np.float32)
+stats = elevation_map.update(cloud, (0.1, 0.0, 0.3), Pose2D(0.0, 0.0, 0.0), 1.0)
+assert stats.cells_updated == n * n, stats
+assert bool(elevation_map.valid.all()), "every cell known"
+print(stats.fused, stats.outliers, stats.dropped_nonfinite, stats.dropped_out_of_map, stats.dropped_too_close)
+"""
+
+
+def test_the_fusion_kernel_stays_in_bounds_when_a_scan_touches_every_cell(tmp_path: Path) -> None:
+    """Compiled with numba's bounds checks (in a process of its own, with its own cache), a scan
+    with three points in every cell of a small map and bad points
+    reads and writes only inside its arrays: the kernel writes a touched cell's slot before it
+    knows whether the cell is new, so the list has one slot more than the map has cells."""
+    env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(tmp_path)}
+    done = subprocess.run(
+        [sys.executable, "-c", EVERY_CELL_SCAN], capture_output=True, text=True, timeout=300, env=env
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    fused, outliers, nonfinite, out_of_map, too_close = map(int, done.stdout.split())
+    # no outliers: every point is gated against the prior, and every cell was unknown
+    assert (fused, outliers, nonfinite, out_of_map, too_close) == (1200, 0, 2, 1, 1)
 
 
 # ---------------------------------------------------------------------------------- bad input
