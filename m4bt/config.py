@@ -460,7 +460,7 @@ class ElevationMapConfig(_Checked):
     """Side of the square map; ``round(length_m / resolution_m)`` cells (125)."""
     resolution_m: float = number(0.04, "m", gt=0)
     """Cell side."""
-    sensor_noise_factor: float = number(0.002, "1", ge=0)
+    sensor_noise_factor: float = number(0.002, "1", gt=0)
     """alpha_d in sigma_p^2 = alpha_d * d^2 (dimensionless; d in metres)."""
     mahalanobis_threshold: float = number(2.5, "1", gt=0)
     """A point with |z - h| / sqrt(sigma_h^2 + sigma_p^2) above this is an outlier."""
@@ -477,9 +477,9 @@ class ElevationMapConfig(_Checked):
     """Points lower than this (m, relative to the ground under the robot) are dropped."""
     max_height_m: float = number(1.0, "m")
     """Points higher than this are dropped (ceilings and overhangs above the 2.5D map's reach)."""
-    min_point_distance_m: float = number(0.1, "m", ge=0)
+    min_point_distance_m: float = number(0.1, "m", gt=0)
     """Points closer than this to the sensor are dropped (the robot's own body; also keeps
-    sigma_p^2 above zero)."""
+    sigma_p^2 above zero, so that no point has an infinite weight)."""
     robot_ground_radius_m: float = number(0.0, "m", ge=0)
     """When > 0, each scan marks the cells within this distance of the robot's centre as ground
     at the robot's own height (the frame's ``ground_z_m``, with ``robot_ground_variance_m2``): the

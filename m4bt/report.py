@@ -21,7 +21,7 @@ import textwrap
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import IO, TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -527,8 +527,7 @@ def render_report(
         ax_cost.set_title("Costmap, planned paths and the driven trajectory (the dashed box of the world)")
 
     found = [plan for plan in record.plans if plan.found and len(plan.waypoints) > 1]
-    shown_plans = found[:: max(1, len(found) // config.max_plans_drawn)]
-    for plan in shown_plans:
+    for plan in evenly_spaced(found, config.max_plans_drawn):
         ax_cost.plot(plan.waypoints[:, 0], plan.waypoints[:, 1], color="#3182bd", alpha=0.25, lw=0.8)
     first_paths: dict[Point2D, PlanRecord] = {}
     for plan in found:
@@ -638,6 +637,19 @@ def render_report(
         ax_dist.set_xlim(float(t[0]), float(t[-1]))
     fig.savefig(path, dpi=config.dpi)
     plt.close(fig)
+
+
+T = TypeVar("T")
+
+
+def evenly_spaced(items: Sequence[T], count: int) -> list[T]:
+    """At most ``count`` of ``items``, evenly spaced from the first to the last (none for 0)."""
+    if count <= 0 or not items:
+        return []
+    if len(items) <= count:
+        return list(items)
+    picks = np.unique(np.linspace(0, len(items) - 1, count).round().astype(np.int64))
+    return [items[int(k)] for k in picks]
 
 
 def region_of_interest(record: RunRecord, margin_m: float) -> tuple[float, float, float, float]:

@@ -82,6 +82,15 @@ def test_every_field_but_a_flag_declares_its_unit_and_bounds_and_its_default_obe
         ({"sim": {"cloth_slip_fraction": 1.5}}, "'sim.cloth_slip_fraction'"),
         ({"robot": {"track_width_m": 0.0}}, "'robot.track_width_m'"),
         ({"elevation_map": {"fusion_backend": "cupy"}}, "'elevation_map.fusion_backend': expected one of"),
+        # A zero measurement variance is an infinite Kalman weight (fusion divided by zero).
+        (
+            {"elevation_map": {"sensor_noise_factor": 0.0}},
+            "'elevation_map.sensor_noise_factor': expected a number > 0",
+        ),
+        (
+            {"elevation_map": {"min_point_distance_m": 0.0}},
+            "'elevation_map.min_point_distance_m': expected a number > 0",
+        ),
         ({"drive": {"motor_directions": [1, 1, 0, 1]}}, "'drive.motor_directions': expected one of -1, 1"),
         ({"morphology": {"ground_angles_deg": [0, 0, 0, 400]}}, "'morphology.ground_angles_deg'"),
         ({"morphology": {"position_tolerance_deg": 0.0}}, "'morphology.position_tolerance_deg'"),

@@ -23,6 +23,7 @@ from m4bt.report import (
     Timeline,
     TimelinePhase,
     build_summary,
+    evenly_spaced,
     goal_distance,
     marked_events,
     new_run_folder,
@@ -196,6 +197,22 @@ def test_run_folder_files(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "run" / "summary.json").read_text()) == summary
     png = (tmp_path / "run" / "report.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 20_000
+
+
+def test_at_most_the_configured_plans_are_drawn_evenly_spaced_and_none_for_zero() -> None:
+    items = list(range(100))
+    assert evenly_spaced(items, 5) == [0, 25, 50, 74, 99]
+    assert len(evenly_spaced(items, 60)) == 60 and evenly_spaced(items, 60)[-1] == 99
+    assert evenly_spaced(items[:3], 60) == [0, 1, 2]
+    assert evenly_spaced(items, 0) == [] and evenly_spaced([], 4) == []
+
+
+def test_a_report_drawing_no_plans_is_written(tmp_path: Path) -> None:
+    """``report.max_plans_drawn: 0`` once divided by zero while the report was drawn."""
+    write_run_folder(
+        tmp_path / "run", Path("m.yaml"), RESULT, EVENTS, record(), ReportConfig(dpi=40, max_plans_drawn=0)
+    )
+    assert (tmp_path / "run" / "report.png").read_bytes().startswith(b"\x89PNG")
 
 
 def test_new_run_folders_are_numbered(tmp_path: Path) -> None:
