@@ -426,9 +426,8 @@ class ElevationMap:
                 # numpy on CPU: torch would split this copy over threads, and on a busy machine a
                 # descheduled thread costs a whole time slice (milliseconds instead of microseconds).
                 view = layers.numpy()
-                rolled_np = np.roll(view, (-shift_rows, -shift_cols), axis=(-2, -1))
-                _after_shift(rolled_np, shift_rows, shift_cols)
-                view[...] = rolled_np
+                _shift_in_place(view, shift_rows, shift_cols)
+                _after_shift(view, shift_rows, shift_cols)
             else:
                 rolled = torch.roll(layers, shifts=(-shift_rows, -shift_cols), dims=(-2, -1))
                 _after_shift(rolled, shift_rows, shift_cols)
@@ -565,6 +564,23 @@ class ElevationMap:
             ]
         )
         return tuple(int(c) for c in counts.tolist())
+
+
+def _shift_in_place(layers: npt.NDArray[np.generic], shift_rows: int, shift_cols: int) -> None:
+    """Move the cells of ``layers`` (..., rows, cols) by (-shift_rows, -shift_cols) in place, as
+    a roll would, except that the cells coming into view keep stale values (which
+    :func:`_after_shift` then sets): one copy of what stays, instead of a roll's new array and a
+    copy back (numpy copies overlapping slices correctly)."""
+    rows, cols = layers.shape[-2:]
+    source = layers[
+        ..., max(shift_rows, 0) : rows + min(shift_rows, 0), max(shift_cols, 0) : cols + min(shift_cols, 0)
+    ]
+    target = layers[
+        ...,
+        max(-shift_rows, 0) : rows + min(-shift_rows, 0),
+        max(-shift_cols, 0) : cols + min(-shift_cols, 0),
+    ]
+    target[...] = source
 
 
 def _clear_entering_cells(

@@ -16,7 +16,7 @@ import torch
 
 from benchmarks.perception_reference import SequentialKalmanReference, synthetic_scan
 from m4bt.config import ElevationMapConfig, M4Config
-from m4bt.perception.elevation_map import ElevationMap, ScanStats
+from m4bt.perception.elevation_map import ElevationMap, ScanStats, _after_shift, _shift_in_place
 from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.sim.lidar import Mid360
 from m4bt.sim.terrain import FloorNoise, Terrain
@@ -212,6 +212,22 @@ def test_recentring_shifts_by_whole_cells_and_new_cells_are_unknown() -> None:
     torch.testing.assert_close(after[2:, :-3], before[:-2, 3:], equal_nan=True)  # no blur
     assert torch.isnan(after[:, -3:]).all() and torch.isnan(after[:2, :]).all()
     assert torch.isnan(elevation_map.last_update_s[:, -3:]).all()
+
+
+@pytest.mark.parametrize("shift", [(1, 0), (0, -1), (3, -2), (-4, 5), (0, 0), (9, 9)])
+def test_the_map_moves_in_place_as_a_roll_would(shift: tuple[int, int]) -> None:
+    """The recentring's copy in place gives the layers (and the change record) of a roll and
+    its fix-up, for moves along either axis, both signs and both at once."""
+    rng = np.random.default_rng(1)
+    layers = rng.random((2, 10, 10)).astype(np.float32)
+    changed = rng.random((10, 10)) > 0.5
+    for original in (layers, changed):
+        rolled = np.roll(original, (-shift[0], -shift[1]), axis=(-2, -1))
+        _after_shift(rolled, *shift)
+        moved = original.copy()
+        _shift_in_place(moved, *shift)
+        _after_shift(moved, *shift)
+        np.testing.assert_array_equal(moved, rolled)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
