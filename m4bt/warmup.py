@@ -55,6 +55,9 @@ def warm_up_kernels(config: M4Config, clock: Clock | None = None) -> float:
     planner = GroundPlanner(unlimited, config.energy)
     plan = planner.plan(grid, start_xy, goal_xy)
     planner.plan(grid, start_xy, goal_xy)  # again: a planner asked for the same goal keeps its search
+    changed = grid.data.copy()
+    changed[10, 5] = 40
+    planner.plan(CostGrid(changed, resolution_m, 0.0, 0.0), start_xy, goal_xy)  # and repairs it
     inflated = dataclasses.replace(unlimited, inflation_radius_m=_WARMUP_INFLATION_M)
     GroundPlanner(inflated, config.energy).plan(grid, start_xy, goal_xy)
     if len(plan.waypoints) >= 2:
