@@ -201,6 +201,36 @@ def _update_vertex(
 
 
 @numba.njit(cache=True, nogil=True)
+def _changed_cells(old: npt.NDArray[np.uint8], new: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
+    """Indices where ``new`` differs from ``old`` (same shape, flat), in ascending order.
+
+    A replan's map differs from the last in a few thousand of a million cells. The maps are read
+    once, eight cells (one 64-bit word) at a time; only the words that differ are then compared
+    cell by cell. numpy's compare and search read them twice, with a temporary of the map's size.
+    """
+    count = old.shape[0]
+    words = count // 8
+    old_words = old[: words * 8].view(np.uint64)
+    new_words = new[: words * 8].view(np.uint64)
+    differing_words = np.empty(words, dtype=np.int64)  # pages that are never written stay unmapped
+    differing = 0
+    for w in range(words):
+        differing_words[differing] = w
+        differing += old_words[w] != new_words[w]
+    changed = np.empty(8 * differing + count - 8 * words, dtype=np.int64)
+    found = 0
+    for d in range(differing):
+        start = 8 * differing_words[d]
+        for k in range(start, start + 8):
+            changed[found] = k
+            found += old[k] != new[k]
+    for k in range(words * 8, count):
+        changed[found] = k
+        found += old[k] != new[k]
+    return changed[:found].copy()
+
+
+@numba.njit(cache=True, nogil=True)
 def apply_changes(
     codes: npt.NDArray[np.uint8],
     new_codes: npt.NDArray[np.uint8],
@@ -417,7 +447,7 @@ class DStarLiteState:
 
     def update_codes(self, new_codes: npt.NDArray[np.uint8]) -> int:
         """Take the codes of the new grid (same shape); returns how many cells changed."""
-        changed = np.flatnonzero(new_codes != self.codes).astype(np.int64)
+        changed = _changed_cells(self.codes, new_codes)
         if changed.shape[0]:
             self.updates += 1
             apply_changes(

@@ -27,11 +27,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
 from m4bt.config import EnergyConfig, PlannerConfig
 from m4bt.planning import raster
+from m4bt.planning.raster import UNKNOWN_CODE
 from m4bt.types import CostGrid
 
 COST_MAX = 100
@@ -104,14 +106,24 @@ def value_codes(data: npt.NDArray[np.generic]) -> tuple[npt.NDArray[np.uint8], i
     """
     if data.dtype == np.int8:
         codes = np.ascontiguousarray(data).view(np.uint8)
-        invalid = int(np.count_nonzero((codes > COST_MAX) & (codes != raster.UNKNOWN_CODE)))
-        return codes, invalid
+        return codes, int(_invalid_count(codes.reshape(-1)))
     if not np.issubdtype(data.dtype, np.number):
         raise ValueError(f"costmap data must be numeric, found dtype {data.dtype}")
     values = data.astype(np.float64)
     valid = np.isfinite(values) & (values >= -1) & (values <= COST_MAX) & (values == np.round(values))
     codes = np.where(valid, np.nan_to_num(values), INVALID_CODE).astype(np.int8).view(np.uint8)
     return np.ascontiguousarray(codes), int(np.count_nonzero(~valid))
+
+
+@numba.njit(cache=True, nogil=True)
+def _invalid_count(codes: npt.NDArray[np.uint8]) -> int:
+    """Codes that are neither a cost (0..100) nor unknown (255, the int8 -1), in one pass over the
+    map (numpy's two comparisons and count take four, with a temporary of the map's size each)."""
+    count = 0
+    for k in range(codes.shape[0]):
+        code = codes[k]
+        count += (code > COST_MAX) & (code != UNKNOWN_CODE)
+    return count
 
 
 @dataclass(frozen=True)

@@ -6,11 +6,13 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 
 from benchmarks.planning import dijkstra_reference
 from m4bt.clock import ManualClock
 from m4bt.config import EnergyConfig, PlannerConfig
 from m4bt.planning.astar import GroundPlanner
+from m4bt.planning.dstar_lite import _changed_cells
 from m4bt.types import CostGrid, ReasonCode
 
 RES = 0.1
@@ -163,3 +165,18 @@ def test_a_kept_search_left_inconsistent_is_dropped_and_the_astar_answers() -> N
     assert planner._incremental is None  # dropped: the next replan starts afresh
     fresh = planner.plan(grid, *ends)
     assert fresh.found and planner._incremental is not None and planner._incremental is not kept
+
+
+@pytest.mark.parametrize("cells", [0, 1, 7, 8, 9, 17, 4_096, 1_004_004])
+def test_the_changed_cells_of_two_maps_are_those_numpy_finds(cells: int) -> None:
+    """The word-at-a-time comparison finds every changed cell, in order, at any length (the tail
+    past the last whole word included), for a few changes, none, and a map that changed all over."""
+    rng = np.random.default_rng(cells)
+    old = rng.integers(0, 256, cells).astype(np.uint8)
+    for changes in (0, min(cells, 3), min(cells, 3_000), cells):
+        new = old.copy()
+        where = rng.choice(cells, changes, replace=False) if changes else np.zeros(0, dtype=np.int64)
+        new[where] += np.uint8(1)
+        if cells and changes:
+            new[-1] = old[-1] + np.uint8(1)  # the last cell: in the tail unless the length divides by 8
+        np.testing.assert_array_equal(_changed_cells(old, new), np.flatnonzero(old != new))
