@@ -184,6 +184,14 @@ class ElevationMap:
         """Sums of every :class:`ScanStats` returned so far."""
         if backend == "numba":
             self._fusion_scratch = _FusionScratch(n * n)
+            # Flat numpy views of the layers the kernel writes, made once (the tensors are never
+            # replaced, only written in place): making them costs microseconds per scan.
+            self._fusion_layers = (
+                self._layers[0].view(-1).numpy(),
+                self._layers[1].view(-1).numpy(),
+                self._last_update.view(-1).numpy(),
+                self._changed.view(-1).numpy(),
+            )
 
     # ----------------------------------------------------------------- layers and geometry
     @property
@@ -462,6 +470,7 @@ class ElevationMap:
         cos_yaw, sin_yaw, offset_x, offset_y = self._map_frame(pose)
         config = self.config
         scratch = self._fusion_scratch
+        elevation, variance, last_update, changed = self._fusion_layers
         counts = _fuse_scan_kernel(
             points,
             origin[0],
@@ -480,14 +489,14 @@ class ElevationMap:
             config.mahalanobis_threshold,
             config.outlier_variance_m2,
             stamp_s,
-            self._layers[0].view(-1).numpy(),
-            self._layers[1].view(-1).numpy(),
-            self._last_update.view(-1).numpy(),
+            elevation,
+            variance,
+            last_update,
             scratch.weight_sum,
             scratch.weighted_height_sum,
             scratch.outlier_count,
             scratch.touched,
-            self._changed.view(-1).numpy(),
+            changed,
         )
         return tuple(int(c) for c in counts)
 
