@@ -76,8 +76,8 @@ CALLED_FROM_PYTHON = {
     "m4bt.planning.pruning.prune_indices",
     "m4bt.planning.raster.polyline_integral",
 }
-"""The kernels that the planner, the kept search, the controller and map fusion call from Python (the others are
-called by these, and compile or load with them)."""
+"""The kernels that the planner, the kept search, the controller and map fusion call from Python
+(the others are called by these, and compile or load with them)."""
 
 
 def test_the_warm_up_compiles_every_kernel_that_a_mission_calls() -> None:
