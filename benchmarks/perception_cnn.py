@@ -17,6 +17,14 @@ tensors and ONNX Runtime, each with 1 and 2 threads, and ONNX Runtime in 2 and 3
 process held to the first CPU. The estimator runs the ones chosen in ``m4bt/config.py``
 (``traversability.runtime`` and ``onnx_bands``, ``perception.torch_threads``), reported as
 ``cnn_runtime``, ``cnn_bands`` (0: torch) and ``cnn_threads``.
+
+The reduced-precision variant (``traversability.precision: bfloat16``) beside the exact one:
+``cnn_bf16_dense_ms`` (the same whole ``infer`` calls, alternating with exact ones, so both see the
+same machine), ``cnn_bf16_max_abs_err`` (its largest difference from the exact T on the bench
+map), and the held-out ROC-AUC of both against the capability labels on the training's held-out
+terrains (``--cnn-held-out-maps``, as ``m4bt train traversability`` evaluates):
+``cnn_roc_auc_held_out``, ``cnn_bf16_roc_auc_held_out`` and ``cnn_bf16_roc_auc_delta`` (the
+variant's minus the exact one's; the issue allows 0.005 either way).
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ import torch
 
 from benchmarks.common import busy_process, interleaved_medians, median_ms
 from m4bt.config import M4Config
-from m4bt.learning.training import simulate_map
+from m4bt.learning.training import evaluate, simulate_map, terrain_seeds
 from m4bt.perception.device import resolve_device
 from m4bt.perception.pipeline import perception_threads
 from m4bt.perception.traversability import (
@@ -44,7 +52,7 @@ from m4bt.perception.traversability import (
     multiply_adds_per_patch,
     resolve_runtime,
 )
-from m4bt.sim.terrain import TerrainRecipe
+from m4bt.sim.terrain import HELD_OUT_RECIPE, TerrainRecipe
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,6 +67,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cnn-terrain-seed", type=int, default=7, help="seed of the benchmark terrain")
     parser.add_argument(
         "--cnn-variant-repeats", type=int, default=8, help="timed calls of each way to run the network"
+    )
+    parser.add_argument(
+        "--cnn-held-out-maps",
+        type=int,
+        default=40,
+        help="held-out terrains for the ROC-AUC of the exact and the bfloat16 network",
     )
 
 
@@ -127,6 +141,39 @@ def cnn_figures(args: argparse.Namespace) -> dict[str, Any]:
         "cnn_patch_extrapolated": extrapolated,
         "cnn_speedup": round(patch_ms / dense_ms, 1),
         "cnn_dense_vs_patch_max_abs_err": error,
+        **_bfloat16_figures(config, estimator, elevation, valid, traversability, args),
+    }
+
+
+def _bfloat16_figures(
+    config: M4Config,
+    exact: TraversabilityEstimator,
+    elevation: torch.Tensor,
+    valid: torch.Tensor,
+    exact_result: torch.Tensor,
+    args: argparse.Namespace,
+) -> dict[str, Any]:
+    """The bfloat16 variant beside the exact network: its time, its largest difference on the
+    bench map, and the held-out ROC-AUC of both (see the module docstring)."""
+    reduced_config = dataclasses.replace(config.traversability, precision="bfloat16")
+    reduced = TraversabilityEstimator(reduced_config, device=exact.device, weights=exact.weights_path)
+    times = interleaved_medians(
+        {"exact": lambda: exact.infer(elevation, valid), "bfloat16": lambda: reduced.infer(elevation, valid)},
+        args.cnn_variant_repeats,
+    )
+    difference = (reduced.infer(elevation, valid) - exact_result).abs()
+    seeds = terrain_seeds(config.traversability.training, held_out=True, count=args.cnn_held_out_maps)
+    held_out = [simulate_map(seed, HELD_OUT_RECIPE, config) for seed in seeds]
+    exact_auc = evaluate(exact, held_out)["cnn_roc_auc"]
+    reduced_auc = evaluate(reduced, held_out)["cnn_roc_auc"]
+    return {
+        "cnn_bf16_dense_ms": round(times["bfloat16"], 2),
+        "cnn_bf16_exact_alternating_ms": round(times["exact"], 2),
+        "cnn_bf16_max_abs_err": round(float(torch.nan_to_num(difference).max()), 5),
+        "cnn_held_out_maps": len(held_out),
+        "cnn_roc_auc_held_out": round(exact_auc, 5),
+        "cnn_bf16_roc_auc_held_out": round(reduced_auc, 5),
+        "cnn_bf16_roc_auc_delta": round(reduced_auc - exact_auc, 5),
     }
 
 

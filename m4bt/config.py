@@ -613,6 +613,13 @@ class TraversabilityConfig(_Checked):
     faster than torch on one thread here), or
     'auto' (onnxruntime on CPU when perception runs one intra-op thread, else torch). Both give
     the same result to float rounding."""
+    precision: str = choice("float32", among=("float32", "bfloat16"))
+    """The network's arithmetic: 'float32', the exact network; or 'bfloat16', a reduced-precision
+    variant beside it, run by torch under bfloat16 autocast (whatever ``runtime`` says: ONNX
+    Runtime runs float32 only). On a CPU with AVX512-BF16 or AMX it is about 2.5 times faster (this
+    machine's EPYC: 11 ms against 27.6 ms for the bench map on one thread); without them it is
+    slower. T differs by up to about 0.05; ``m4bt bench perception`` gives the held-out ROC-AUC
+    of both (``cnn_bf16_roc_auc_delta``; docs/perception.md)."""
     onnx_bands: int = number(0, "count", ge=0, le=64)
     """With ONNX Runtime: the rows to compute are cut into this many bands (each with the rows
     its cells read above and below), run side by side, one single-threaded session and thread
@@ -1429,6 +1436,12 @@ def _network_problems(traversability: TraversabilityConfig) -> Iterator[ConfigPr
             f"'traversability.patch_cells': {traversability.patch_cells} cells vanish in the network's "
             f"{len(traversability.conv_channels)} 3 x 3 convolutions and "
             f"{traversability.pool_cells}-cell poolings",
+        )
+    if traversability.precision == "bfloat16" and traversability.runtime == "onnxruntime":
+        yield ConfigProblem(
+            ("traversability.precision", "traversability.runtime"),
+            "'traversability.precision': 'bfloat16' runs in torch; traversability.runtime "
+            "'onnxruntime' runs float32 only (use 'auto' or 'torch')",
         )
     training = traversability.training
     for name in ("scans_per_map", "robot_travel_m"):

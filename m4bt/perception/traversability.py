@@ -459,8 +459,12 @@ class TraversabilityEstimator:
             self.net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.geometry = self.net.geometry
         requested = config.runtime if runtime is None else runtime
+        if config.precision == "bfloat16" and requested == "auto":
+            requested = "torch"  # ONNX Runtime runs the float32 network only
         self.runtime = resolve_runtime(requested, self.device)
         """What runs the dense network: 'torch' or 'onnxruntime' (see :meth:`_dense`)."""
+        if config.precision == "bfloat16" and self.runtime == "onnxruntime":
+            raise ValueError("traversability.precision 'bfloat16' runs in torch, not in onnxruntime")
         self._auto_runtime = requested == "auto"
         self._onnx: list[OnnxDense] = []
         """One session per band (:meth:`_onnx_bands`), built at the first inference."""
@@ -560,6 +564,10 @@ class TraversabilityEstimator:
         self.last_bands = 0
         if self.device.type == "cpu":
             canvas = canvas.contiguous(memory_format=torch.channels_last)
+        if self.config.precision == "bfloat16":
+            with torch.autocast(self.device.type, dtype=torch.bfloat16):
+                logits = self.net.dense(canvas)[0]
+            return torch.sigmoid(logits.float())
         return torch.sigmoid(self.net.dense(canvas)[0])
 
     def _onnx_bands(self, canvas: torch.Tensor) -> torch.Tensor:

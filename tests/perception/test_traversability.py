@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from m4bt.config import M4Config
+from m4bt.config import M4Config, override_problems
 from m4bt.perception.elevation_map import ElevationMap
 from m4bt.perception.traversability import (
     PatchGeometry,
@@ -203,6 +203,38 @@ def test_onnx_runtime_in_bands_gives_the_map_of_one_band(obstacle_map: Elevation
     for bands in (2, 3):
         assert torch.equal(judged, ~torch.isnan(results[bands]))
         assert float((results[bands] - results[1])[judged].abs().max()) <= 1e-6
+
+
+def test_the_bfloat16_variant_stays_near_the_exact_map_and_ranks_held_out_cells_alike(
+    obstacle_map: ElevationMap,
+) -> None:
+    """The reduced-precision variant runs in torch whatever 'auto' would pick, gives T within
+    0.06 of the exact network on the obstacle map, and its held-out ROC-AUC (six of the
+    training's held-out terrains, against the capability labels) is within the 0.005 allowed."""
+    from m4bt.learning.training import evaluate, simulate_map, terrain_seeds
+    from m4bt.sim.terrain import HELD_OUT_RECIPE
+
+    reduced_config = dataclasses.replace(CONFIG.traversability, precision="bfloat16")
+    reduced = TraversabilityEstimator(reduced_config, device="cpu")
+    exact = TraversabilityEstimator(CONFIG.traversability, device="cpu")
+    assert reduced.runtime == "torch"
+    elevation, valid = obstacle_map.elevation, obstacle_map.valid
+    fast, slow = reduced.infer(elevation, valid), exact.infer(elevation, valid)
+    judged = ~torch.isnan(slow)
+    assert torch.equal(judged, ~torch.isnan(fast)) and int(judged.sum()) > 5000
+    assert 0.0 < float((fast - slow)[judged].abs().max()) <= 0.06  # reduced, not exact
+    seeds = terrain_seeds(CONFIG.traversability.training, held_out=True, count=6)
+    held_out = [simulate_map(seed, HELD_OUT_RECIPE, CONFIG) for seed in seeds]
+    delta = evaluate(reduced, held_out)["cnn_roc_auc"] - evaluate(exact, held_out)["cnn_roc_auc"]
+    assert abs(delta) <= 0.005
+
+
+def test_the_bfloat16_variant_is_refused_on_onnx_runtime() -> None:
+    reduced = dataclasses.replace(CONFIG.traversability, precision="bfloat16")
+    with pytest.raises(ValueError, match="bfloat16' runs in torch"):
+        TraversabilityEstimator(reduced, device="cpu", runtime="onnxruntime")
+    problems = override_problems({"traversability": {"precision": "bfloat16", "runtime": "onnxruntime"}})[1]
+    assert [p.paths for p in problems] == [("traversability.precision", "traversability.runtime")]
 
 
 def test_auto_runtime_is_onnx_runtime_with_one_thread_and_torch_with_more(obstacle_map: ElevationMap) -> None:
