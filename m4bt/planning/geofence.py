@@ -29,8 +29,10 @@ from m4bt.types import CostGrid
 
 Bounds = tuple[float, float, float, float]
 """An axis-aligned area: (x_min, x_max, y_min, y_max) in metres, map frame."""
-Polygon = tuple[tuple[float, float], ...]
-"""A simple polygon's vertices (x, y) in metres, map frame, in order; the last joins the first."""
+Point = tuple[float, float]
+"""(x, y) in metres, map frame."""
+Polygon = tuple[Point, ...]
+"""A simple polygon's vertices in order; the last joins the first."""
 
 MAX_POLYGON_VERTICES = 256
 """Vertices a fence or a keep-out zone may have: each costs the fence's mask a pass over the grid."""
@@ -149,9 +151,6 @@ def polygon_problem(polygon: Polygon) -> str | None:
     if twice_area_m2 == 0.0:
         return "the polygon has no area"
     return None
-
-
-Point = tuple[float, float]
 
 
 def _segments_meet(a0: Point, a1: Point, b0: Point, b1: Point) -> bool:
