@@ -12,8 +12,9 @@ reference evaluated.
 ``cnn_dense_loaded_ms`` repeats ``cnn_dense_ms`` while a busy process of the bench's own
 spins on the last CPU. ``cnn_network_ms`` (and ``cnn_network_loaded_ms``) time the network
 alone on the map's canvas in every way tried, called in turn: torch with NCHW or channels-last
-tensors and ONNX Runtime, each with 1 and 2 threads, and ONNX Runtime in 2 and 3 bands of rows
-(one single-threaded session each, ``traversability.onnx_bands``); ``..._pinned`` runs with this
+tensors and ONNX Runtime, each with 1 and 2 threads, ONNX Runtime in 2 and 3 bands of rows
+(one single-threaded session each, ``traversability.onnx_bands``), and torch channels-last on one
+thread under bfloat16 autocast (``..._bfloat16``, not exact); ``..._pinned`` runs with this
 process held to the first CPU. The estimator runs the ones chosen in ``m4bt/config.py``
 (``traversability.runtime`` and ``onnx_bands``, ``perception.torch_threads``), reported as
 ``cnn_runtime``, ``cnn_bands`` (0: torch) and ``cnn_threads``.
@@ -177,6 +178,12 @@ def _bfloat16_figures(
     }
 
 
+def _bfloat16(net: TraversabilityNet, canvas: torch.Tensor) -> torch.Tensor:
+    """The network on ``canvas`` under bfloat16 autocast (``traversability.precision: bfloat16``)."""
+    with torch.autocast(canvas.device.type, dtype=torch.bfloat16):
+        return net.dense(canvas)
+
+
 def _network_variants(
     estimator: TraversabilityEstimator, elevation: torch.Tensor, valid: torch.Tensor, args: argparse.Namespace
 ) -> tuple[dict[str, float], dict[str, float]]:
@@ -226,6 +233,7 @@ def _network_variants(
                 )
                 run_banded = functools.partial(banded._dense, nchw)
                 variants[f"onnxruntime_{bands}bands"] = with_threads(1, run_banded)
+        variants["torch_channels_last_1t_bfloat16"] = with_threads(1, lambda: _bfloat16(net, channels_last))
         variants["torch_channels_last_1t_pinned"] = pinned(variants["torch_channels_last_1t"])
         if onnx_available:
             variants["onnxruntime_1t_pinned"] = pinned(variants["onnxruntime_1t"])
