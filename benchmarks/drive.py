@@ -12,6 +12,10 @@ thread of this process. Figures:
 * ``faults_survived`` of ``faults_injected``: fault kinds during which the loop kept cycling
   (at least ``--alive-fraction`` of its rate) and every servo ended up not driving, while a
   controller kept sending commands; ``faults_recovered``: back to OK after the fault ended.
+  The kinds are the wheels' (:data:`WHEEL_FAULTS`): every one but ``stall``, which blocks a
+  servo in position mode (a transform joint; ``tests/ros/test_ros_transform.py`` checks it) and
+  does nothing to a wheel in velocity mode, where a blocked wheel shows as the servo's own
+  overload error (``hardware_error``).
 """
 
 from __future__ import annotations
@@ -171,13 +175,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return figures
 
 
+WHEEL_FAULTS = tuple(kind for kind in FaultKind if kind is not FaultKind.STALL)
+"""The emulator's faults that a wheel in velocity mode can meet (see the module docstring)."""
+
+
 def _faults(
     drive: GroundDrive, emulator: DynamixelEmulator, ids: list[int], args: argparse.Namespace, rate_hz: float
 ) -> dict[str, Any]:
     details: dict[str, Any] = {}
     survived = recovered = 0
     with _Controller(drive, Twist2D(0.2, 0.0)):
-        for kind in FaultKind:
+        for kind in WHEEL_FAULTS:
             _wait(lambda: all(emulator.servo(i).commanded_velocity_units() != 0 for i in ids), 2.0)
             cycles_before = drive.health().cycles
             started = time.monotonic()
@@ -200,7 +208,7 @@ def _faults(
                 "recovered": back,
             }
     return {
-        "faults_injected": len(FaultKind),
+        "faults_injected": len(WHEEL_FAULTS),
         "faults_survived": int(survived),
         "faults_recovered": int(recovered),
         "faults": details,

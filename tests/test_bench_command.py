@@ -27,3 +27,17 @@ def test_unknown_or_missing_suite_is_a_usage_error(args: tuple[str, ...]) -> Non
     result = run_bench(*args)
     assert result.returncode == 2
     assert "tree" in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.mark.slow
+def test_the_drive_suite_survives_every_wheel_fault_against_the_emulator() -> None:
+    """The drive bench injects each fault a wheel can meet into the Protocol 2.0 emulator while a
+    controller drives: the loop keeps cycling, the wheels stop, and the drive recovers. (A joint
+    stall, which a wheel in velocity mode never sees, once counted as a fault not survived.)"""
+    result = run_bench("drive", "--json", "--duration-s", "1")
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout)
+    wheel_faults = {"no_reply", "corrupt_crc", "delayed_reply", "hardware_error", "disconnect"}
+    assert set(figures["faults"]) == wheel_faults
+    assert figures["faults_survived"] == figures["faults_injected"] == 5
+    assert figures["faults_recovered"] == 5
