@@ -616,11 +616,12 @@ class TraversabilityConfig(_Checked):
     precision: str = choice("float32", among=("float32", "bfloat16"))
     """The network's arithmetic: 'float32', the exact network; or 'bfloat16', a reduced-precision
     variant beside it, run by torch under bfloat16 autocast (whatever ``runtime`` says: ONNX
-    Runtime runs float32 only). On a CPU with AVX512-BF16 or AMX the network alone is about 2.5
-    times faster than torch's float32 on one thread (this machine's EPYC: 11 ms against 27.6 ms
-    for the bench map), so one thread does what the exact estimator does on two cores with ONNX
-    Runtime; without them it is slower. T differs by up to about 0.05; ``m4bt bench perception``
-    gives the held-out ROC-AUC of both (``cnn_bf16_roc_auc_delta``; docs/perception.md)."""
+    Runtime runs float32 only). On a CPU with AVX512-BF16 or AMX the network alone is 1.6 to 2.5
+    times faster than torch's float32 on one thread (this machine's EPYC, bench map: 24 ms against
+    40 ms among the bench's variants, 11 against 28 ms alone), so one thread does about what the
+    exact estimator does on two cores with ONNX Runtime; without them it is slower. T differs by
+    up to about 0.05; ``m4bt bench perception`` gives the held-out ROC-AUC of both
+    (``cnn_bf16_roc_auc_delta``; docs/perception.md)."""
     onnx_bands: int = number(0, "count", ge=0, le=64)
     """With ONNX Runtime: the rows to compute are cut into this many bands (each with the rows
     its cells read above and below), run side by side, one single-threaded session and thread
