@@ -55,10 +55,8 @@ class MissionArea:
     def why_fenced(self, x_m: float, y_m: float) -> str | None:
         """Why plans may not reach the point (x, y) in metres, or None when they may."""
         xs, ys = np.array([[x_m]]), np.array([[y_m]])
-        if self.box_m is not None:
-            x_min, x_max, y_min, y_max = self.box_m
-            if not (x_min <= x_m <= x_max and y_min <= y_m <= y_max):
-                return f"it lies outside the box {list(self.box_m)} (x_min, x_max, y_min, y_max)"
+        if self.box_m is not None and self._outside_box(self.box_m, xs, ys)[0, 0]:
+            return f"it lies outside the box {list(self.box_m)} (x_min, x_max, y_min, y_max)"
         if self.polygon_m is not None and not self._inside_fence(self.polygon_m, xs, ys)[0, 0]:
             return f"it lies outside planner.geofence_polygon_m, or within {self.margin_m:g} m of its edge"
         for index, zone in enumerate(self.keepouts_m):
@@ -78,14 +76,20 @@ class MissionArea:
         shape = (ys.shape[0], xs.shape[1])
         outside = np.zeros(shape, dtype=bool)
         if self.box_m is not None:
-            x_min, x_max, y_min, y_max = self.box_m
-            outside |= (ys < y_min) | (ys > y_max)
-            outside |= (xs < x_min) | (xs > x_max)
+            outside |= self._outside_box(self.box_m, xs, ys)
         if self.polygon_m is not None:
             outside |= ~self._inside_fence(self.polygon_m, xs, ys)
         for zone in self.keepouts_m:
             outside |= self._in_zone(zone, xs, ys)
         return outside
+
+    @staticmethod
+    def _outside_box(
+        box_m: Bounds, xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.bool_]:
+        """Points of the grid that ``xs`` (1, cols) and ``ys`` (rows, 1) span outside ``box_m``."""
+        x_min, x_max, y_min, y_max = box_m
+        return ((ys < y_min) | (ys > y_max)) | ((xs < x_min) | (xs > x_max))
 
     def _inside_fence(
         self, polygon: Polygon, xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64]
