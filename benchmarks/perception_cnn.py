@@ -178,12 +178,6 @@ def _bfloat16_figures(
     }
 
 
-def _bfloat16(net: TraversabilityNet, canvas: torch.Tensor) -> torch.Tensor:
-    """The network on ``canvas`` under bfloat16 autocast (``traversability.precision: bfloat16``)."""
-    with torch.autocast(canvas.device.type, dtype=torch.bfloat16):
-        return net.dense(canvas)
-
-
 def _network_variants(
     estimator: TraversabilityEstimator, elevation: torch.Tensor, valid: torch.Tensor, args: argparse.Namespace
 ) -> tuple[dict[str, float], dict[str, float]]:
@@ -233,7 +227,12 @@ def _network_variants(
                 )
                 run_banded = functools.partial(banded._dense, nchw)
                 variants[f"onnxruntime_{bands}bands"] = with_threads(1, run_banded)
-        variants["torch_channels_last_1t_bfloat16"] = with_threads(1, lambda: _bfloat16(net, channels_last))
+        reduced = TraversabilityEstimator(
+            dataclasses.replace(estimator.config, precision="bfloat16"),
+            device="cpu",
+            weights=estimator.weights_path,
+        )
+        variants["torch_channels_last_1t_bfloat16"] = with_threads(1, functools.partial(reduced._dense, nchw))
         variants["torch_channels_last_1t_pinned"] = pinned(variants["torch_channels_last_1t"])
         if onnx_available:
             variants["onnxruntime_1t_pinned"] = pinned(variants["onnxruntime_1t"])
