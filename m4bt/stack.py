@@ -11,8 +11,9 @@ the rules come from here and apply whatever the backend:
   (:class:`~m4bt.perception.costmap.FootprintClearing`, radius: half the track width);
 * the planner fences plans inside the mission area, keeps the current path unless a new one is
   clearly better, and ends every path at the goal (:class:`~m4bt.planning.service.PlanningService`);
-* the controller is :class:`~m4bt.planning.controller.LocalController`, the mode selector
-  :class:`~m4bt.planning.modes.ModeSelector`.
+* the controller is :class:`~m4bt.planning.controller.LocalController`, which keeps the robot's
+  body out of the same mission area; the mode selector is :class:`~m4bt.planning.modes.ModeSelector`.
+  (A backend's own path follower, such as Nav2's, keeps to its own costmap's zones.)
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ def build_services(
         perception = pipeline
     view = RobotPerception(perception, robot, FootprintClearing(config.robot.track_width_m / 2.0))
     planner = PlanningService(config, timer=timer, area_m=world_m)
-    follower = controller if controller is not None else LocalController.from_config(config)
+    follower = controller if controller is not None else LocalController.from_config(config, planner.area)
     services = Services(
         robot=robot,
         perception=view,

@@ -25,7 +25,9 @@ Each step (at ``ControllerConfig.rate_hz``):
    holds some (the map changed under it) may only take arcs on which it never holds more than at
    the pose before and fewer at the end, so that it backs or drives out. A slow arc is checked
    over at least ``min_check_distance_m`` of travel of the rectangle's corners, so that creeping
-   is no way to wait. The valid
+   is no way to wait. The mission area (the planner's geofence and keep-out zones,
+   :mod:`m4bt.planning.geofence`) is part of the window: its fenced cells are lethal, so the
+   estimate holds a keep-out zone's own cells and no motion takes the rectangle into it. The valid
    ones are scored J = w_p * path distance + w_g * goal distance + w_a * alignment + w_o *
    obstacle, where the path distance is from the arc's end to the closest point of the global
    path ahead (the next ``lookahead_m``; on the polyline, not only at its points), less
@@ -72,6 +74,7 @@ from m4bt.planning.footprint import (
     footprint_hits,
     obstacle_mask,
 )
+from m4bt.planning.geofence import MissionArea
 from m4bt.planning.raster import UNKNOWN_CODE
 from m4bt.planning.shape import Footprint, label_radius_m
 from m4bt.types import ZERO_TWIST, ControlOutput, ControlStatus, CostGrid, Pose2D, ReasonCode, Twist2D
@@ -111,7 +114,8 @@ class LocalController:
     defaults when None); pass the mission's planner section so both read the map alike.
     ``footprint`` is the robot's rectangle and ``label_radius`` the traversability labels' disc
     radius (m), ``robot`` the track and wheels; all default to those of the default configuration
-    (:meth:`from_config` takes a mission's).
+    (:meth:`from_config` takes a mission's). ``area``, the planner's mission area, fences the
+    controller's window too: its fenced cells are lethal there (see the module docstring).
     """
 
     def __init__(
@@ -122,9 +126,11 @@ class LocalController:
         footprint: Footprint | None = None,
         label_radius: float | None = None,
         robot: RobotConfig | None = None,
+        area: MissionArea | None = None,
     ) -> None:
         defaults = M4Config()
         self._config = controller
+        self._area = area
         self.footprint = footprint or Footprint.from_config(defaults)
         """The padded rectangle the trajectories are checked with."""
         self.label_radius_m = label_radius_m(defaults) if label_radius is None else label_radius
@@ -145,8 +151,9 @@ class LocalController:
         self.reset()
 
     @classmethod
-    def from_config(cls, config: M4Config) -> LocalController:
-        """The controller of a mission's configuration (its footprint and label radius included)."""
+    def from_config(cls, config: M4Config, area: MissionArea | None = None) -> LocalController:
+        """The controller of a mission's configuration (its footprint and label radius included),
+        fenced by ``area`` (the planning service's mission area) when given."""
         return cls(
             config.controller,
             config.drive,
@@ -154,6 +161,7 @@ class LocalController:
             footprint=Footprint.from_config(config),
             label_radius=label_radius_m(config),
             robot=config.robot,
+            area=area,
         )
 
     def reset(self) -> None:
@@ -206,6 +214,7 @@ class LocalController:
             self._table,
             self.label_radius_m,
             self._config.obstacle_band_cost,
+            self._area,
         )
         if not window.observed:
             # Held at rest: waiting for the first map is no failure to progress, so the progress
@@ -309,7 +318,7 @@ class LocalController:
             return False
         reach_m = abs(forward_m) + self.footprint.circumscribed_radius_m + 0.2
         window = _LocalWindow(
-            grid, pose, reach_m, self._table, self.label_radius_m, self._config.obstacle_band_cost
+            grid, pose, reach_m, self._table, self.label_radius_m, self._config.obstacle_band_cost, self._area
         )
         unseen = window.unseen_xy()
         unseen_beyond = unseen[~self.footprint.holds(pose.x, pose.y, pose.yaw, unseen)]
@@ -556,7 +565,8 @@ class _LocalWindow:
     """The costmap around the robot as the controller reads it: the cost of each cell (0..100,
     negative where impassable) and the obstacle estimate's cell centres, both from the grid's finer
     ``detail`` where it has one (the obstacle critic and the footprint check then see where a band
-    really ends, not where the max-pooled 0.1 m cell does), else from the grid itself."""
+    really ends, not where the max-pooled 0.1 m cell does), else from the grid itself. The cells
+    that ``area`` fences are lethal."""
 
     def __init__(
         self,
@@ -566,6 +576,7 @@ class _LocalWindow:
         table: npt.NDArray[np.float64],
         label_radius: float,
         band_cost: int,
+        area: MissionArea | None = None,
     ) -> None:
         coarse, row0, col0 = _window(grid, pose, half_m)
         self.observed = not bool((coarse == UNKNOWN_CODE).all())
@@ -573,12 +584,14 @@ class _LocalWindow:
         self._grid = grid if grid.detail is None else grid.detail
         if grid.detail is None:
             window, self.row0, self.col0 = coarse, row0, col0
+            _fence(window, grid, self.row0, self.col0, area)
             self.cost = table[window]
             self._unseen = window == UNKNOWN_CODE
             estimate = obstacle_mask(self.cost < 0, grid.resolution_m, label_radius, self._unseen)
         else:
             # The labels' radius more, so that the erosion near the window's edge sees beyond it.
             window, self.row0, self.col0 = _window(grid.detail, pose, half_m + label_radius)
+            _fence(window, grid.detail, self.row0, self.col0, area)
             self.cost = table[window]
             band = (window >= band_cost) & (window <= COST_MAX)
             self._unseen = window == UNKNOWN_CODE
@@ -636,6 +649,15 @@ def _window(grid: CostGrid, pose: Pose2D, half_m: float) -> tuple[npt.NDArray[np
         codes, _ = value_codes(np.asarray(grid.data[r_lo:r_hi, c_lo:c_hi]))
         window[r_lo - row0 : r_hi - row0, c_lo - col0 : c_hi - col0] = codes
     return window, row0, col0
+
+
+def _fence(
+    window: npt.NDArray[np.uint8], grid: CostGrid, row0: int, col0: int, area: MissionArea | None
+) -> None:
+    """Make the cells of ``window`` (value codes; its cell (0, 0) is ``grid``'s (row0, col0)) that
+    ``area`` fences lethal, in place."""
+    if area is not None:
+        window[area.fenced_block(grid, row0, col0, (window.shape[0], window.shape[1]))] = COST_MAX
 
 
 def _aborted(reason: ReasonCode, detail: str) -> ControlOutput:

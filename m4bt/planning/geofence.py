@@ -9,9 +9,11 @@ A mission fences its plans with any of three ``planner`` settings, on every back
 A costmap cell is fenced (lethal to the search) when its centre lies outside the box, outside
 the polygon or inside a keep-out zone, or closer to the polygon's or a zone's edge than half the
 robot's width (``robot.width_m / 2``, 0.265 m): the body stays out of a zone, and inside the
-polygon, as the robot drives along an edge. (A turn on the spot beside an edge may sweep the
-corners of the body up to 0.1 m over it; the controller does not see the fence.) All
-coordinates are metres in the map frame.
+polygon, as the robot drives along an edge. The local controller sees the same fenced cells in
+its window (:class:`~m4bt.planning.controller.LocalController`), as lethal cells that its
+obstacle estimate erodes back to the zone's edge, so that no arc, turn on the spot or recovery
+move takes the body's rectangle into a zone (as Nav2's keep-out filter acts on both costmaps).
+All coordinates are metres in the map frame.
 
 Kept apart from :mod:`m4bt.planning.service`, which needs the search and its compiled kernels,
 so that a mission's validation checks the fence without loading them.
@@ -66,9 +68,17 @@ class MissionArea:
 
     def fenced_cells(self, grid: CostGrid) -> npt.NDArray[np.bool_]:
         """(rows, cols) bool: the cells of ``grid`` whose centre lies where plans may not go."""
-        rows, cols = grid.shape
-        centre_x = grid.origin_x_m + (np.arange(cols) + 0.5) * grid.resolution_m
-        centre_y = grid.origin_y_m + (np.arange(rows) + 0.5) * grid.resolution_m
+        return self.fenced_block(grid, 0, 0, grid.shape)
+
+    def fenced_block(
+        self, grid: CostGrid, row0: int, col0: int, shape: tuple[int, int]
+    ) -> npt.NDArray[np.bool_]:
+        """``shape`` bool: the fenced cells of the block of ``grid``'s lattice whose cell (0, 0) is
+        the grid's (``row0``, ``col0``); the block may reach beyond the grid (the controller's
+        window round a robot near its edge)."""
+        rows, cols = shape
+        centre_x = grid.origin_x_m + (col0 + np.arange(cols) + 0.5) * grid.resolution_m
+        centre_y = grid.origin_y_m + (row0 + np.arange(rows) + 0.5) * grid.resolution_m
         return self._fenced(centre_x[None, :], centre_y[:, None])
 
     def _fenced(self, xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:

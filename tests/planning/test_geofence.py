@@ -5,6 +5,7 @@ The mission end to end (``missions/keepout_zone.yaml``) is in ``tests/sim/test_m
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,7 @@ import pytest
 
 from m4bt.config import M4Config, apply_overrides
 from m4bt.executive.mission import validate_mission
+from m4bt.planning.controller import LocalController
 from m4bt.planning.geofence import (
     MAX_POLYGON_VERTICES,
     MissionArea,
@@ -23,7 +25,9 @@ from m4bt.planning.geofence import (
     polygon_problem,
 )
 from m4bt.planning.service import PlanningService
-from m4bt.types import CostGrid
+from m4bt.planning.shape import Footprint
+from m4bt.types import ControlStatus, CostGrid, Pose2D, ReasonCode
+from tests.planning.test_controller import drive, open_floor
 
 ROOT = Path(__file__).parents[2]
 L_SHAPE = ((0.0, 0.0), (4.0, 0.0), (4.0, 1.0), (1.0, 1.0), (1.0, 4.0), (0.0, 4.0))
@@ -113,6 +117,69 @@ def test_a_goal_in_a_keepout_zone_finds_no_path() -> None:
     assert not PlanningService(config).plan(open_grid(), (0.0, 0.0), (2.0, 2.0)).found
     area = mission_area(config)
     assert area is not None and area.why_fenced(2.0, 2.0) is not None and area.why_fenced(0.0, 0.0) is None
+
+
+SQUARE_ZONE = ((1.0, -0.6), (2.0, -0.6), (2.0, 0.6), (1.0, 0.6))
+"""A 1 m x 1.2 m keep-out zone across the x axis, on the controller tests' open floor."""
+
+
+def body_outline(trajectory: np.ndarray, footprint: Footprint) -> np.ndarray:
+    """(M, 2) points every ~2.5 cm on the outline of the robot's (unpadded) rectangle at each pose
+    (N, 3) of x, y, yaw."""
+    u = np.linspace(-1.0, 1.0, 21)
+    half_length, half_width = footprint.length_m / 2.0, footprint.width_m / 2.0
+    local = np.concatenate(
+        [
+            np.stack([u * half_length, np.full_like(u, half_width)], axis=1),
+            np.stack([u * half_length, np.full_like(u, -half_width)], axis=1),
+            np.stack([np.full_like(u, half_length), u * half_width], axis=1),
+            np.stack([np.full_like(u, -half_length), u * half_width], axis=1),
+        ]
+    )
+    x, y, yaw = (trajectory[:, k][:, None] for k in range(3))
+    along, across = local[:, 0][None, :], local[:, 1][None, :]
+    world_x = x + np.cos(yaw) * along - np.sin(yaw) * across
+    world_y = y + np.sin(yaw) * along + np.cos(yaw) * across
+    return np.stack([world_x.ravel(), world_y.ravel()], axis=1)
+
+
+def depth_in_zone_m(zone: tuple[tuple[float, float], ...], points_xy: np.ndarray) -> float:
+    """How far (m) the deepest of the points lies inside ``zone``; 0 when none does."""
+    xs, ys = points_xy[:, 0][None, :], points_xy[:, 1][None, :]
+    inside = inside_polygon(zone, xs, ys)[0]
+    return float(edge_distance_m(zone, xs, ys)[0][inside].max()) if inside.any() else 0.0
+
+
+def test_the_controller_keeps_the_body_out_of_a_keepout_zone() -> None:
+    """A path straight through a zone (a planner that did not know it): the controller with the
+    mission area stops the body short of the zone; without it, it drives through."""
+    config = M4Config()
+    area = MissionArea(keepouts_m=(SQUARE_ZONE,), margin_m=HALF_WIDTH_M)
+    path = np.stack([np.linspace(0.0, 3.0, 31), np.zeros(31)], axis=1)
+    footprint = Footprint.from_config(config)
+    fenced = LocalController.from_config(config, area)
+    output, _, trajectory = drive(fenced, open_floor(), path, Pose2D(0.0, 0.0, 0.0))
+    assert output.status is ControlStatus.ABORTED and output.reason is ReasonCode.CONTROLLER_ABORTED
+    assert trajectory[:, 0].max() > 0.3  # it drove up to the zone
+    assert depth_in_zone_m(SQUARE_ZONE, body_outline(trajectory, footprint)) == 0.0
+    free = LocalController.from_config(config)
+    output, _, trajectory = drive(free, open_floor(), path, Pose2D(0.0, 0.0, 0.0))
+    assert output.status is ControlStatus.SUCCEEDED
+    assert depth_in_zone_m(SQUARE_ZONE, body_outline(trajectory, footprint)) > 0.4  # through its middle
+
+
+def test_a_turn_on_the_spot_beside_a_keepout_zone_is_not_safe() -> None:
+    """0.33 m from the zone's edge the body's side is clear (0.265 m, padded 0.285 m) but its
+    corners (0.371 m from the centre) would sweep into the zone: the recovery moves' check refuses
+    the turn with the mission area, and still allows driving along the edge."""
+    config = M4Config()
+    area = MissionArea(keepouts_m=(SQUARE_ZONE,), margin_m=HALF_WIDTH_M)
+    beside = Pose2D(1.5, 0.6 + 0.33, 0.0)
+    fenced, free = LocalController.from_config(config, area), LocalController.from_config(config)
+    grid = CostGrid(np.zeros((250, 250), dtype=np.int8), 0.04, -5.0, -5.0)  # the sim's detail cells
+    assert free.motion_is_safe(beside, grid, 0.0, math.pi)
+    assert not fenced.motion_is_safe(beside, grid, 0.0, math.pi)
+    assert fenced.motion_is_safe(beside, grid, 0.4, 0.0)
 
 
 def test_the_fence_mask_follows_the_grid() -> None:

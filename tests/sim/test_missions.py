@@ -175,18 +175,17 @@ def test_box_beside_the_route_is_passed_on_the_ground() -> None:
 
 def test_a_keepout_zone_is_driven_round_with_the_body_outside() -> None:
     """Nothing in the world marks the zone: only the mission's planner.keepout_zones_m keeps the
-    robot out, as it would on the robot."""
-    from m4bt.planning.geofence import edge_distance_m, inside_polygon
+    robot out, as it would on the robot: the planner's paths and the controller's motions."""
+    from m4bt.planning.shape import Footprint
+    from tests.planning.test_geofence import body_outline, depth_in_zone_m
 
     run = mission_run("keepout_zone")
     assert_clean_ground_run(run)
-    (zone,) = run.backend.mission.config.planner.keepout_zones_m
+    config = run.backend.mission.config
+    (zone,) = config.planner.keepout_zones_m
     line = run.record.timeline
-    inside = np.diagonal(inside_polygon(zone, line.x_m[None, :], line.y_m[:, None]))
-    clear_m = np.diagonal(edge_distance_m(zone, line.x_m[None, :], line.y_m[:, None]))
-    half_width_m = run.backend.mission.config.robot.width_m / 2.0
-    assert not inside.any()
-    assert clear_m.min() > half_width_m - 0.05  # the body's side stays out, to the controller's tracking
+    poses = np.stack([line.x_m, line.y_m, line.yaw_rad], axis=1)
+    assert depth_in_zone_m(zone, body_outline(poses, Footprint.from_config(config))) == 0.0
     assert ((line.x_m > 3.5) & (line.x_m < 4.5)).any()  # it passed the zone, not round the room
     assert run.record.keepout_zones_m == (zone,)  # drawn in the report
 
