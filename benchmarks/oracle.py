@@ -12,9 +12,13 @@ selector's model (d * P_f / v_f + 2 * C_t plus the climb and the descent, 2,400 
 clearance at 0.5 m/s); over taller obstacles under the line the flight climbs higher and costs
 more.
 
-The capability labels are pooled onto the costmap's grid (``costmap.resolution_m``): a coarse
-cell is traversable only when every fine cell in it is, so a route the oracle finds is one the
-robot's perception could in principle find too.
+The capability labels are searched on the terrain's own grid (0.02 m), as they are: the oracle
+answers whether the robot fits, not whether its perception can tell. [!] Pooled onto the 0.1 m
+costmap grid (a coarse cell traversable only when every fine cell in it is), the oracle found
+no ground route in generated worlds 13, 24 and 26, whose ways round the cloth are only a little
+wider than the footprint needs; we drove 26, and our flights in 13 and 24 went uncounted as
+unneeded. Pooled onto the elevation map's 0.04 m grid, a 0.65 m gap (0.12 m wider than the
+robot, the issue's figure) was open or closed by where it lay on the grid.
 """
 
 from __future__ import annotations
@@ -58,17 +62,14 @@ class OracleLeg:
 
 
 def true_costmap(world: World, config: M4Config) -> CostGrid:
-    """The capability labels of the true world on the costmap's grid: 0 traversable, 100 not."""
+    """The capability labels of the true world on the terrain's grid: 0 traversable, 100 not."""
     limits = CapabilityLimits.of(
         config.traversability.capability, config.robot.track_width_m, config.robot.ground_clearance_m
     )
     traversable = capability_labels(world.terrain, limits).traversable
     terrain = world.terrain
-    factor = max(1, round(config.costmap.resolution_m / terrain.resolution_m))
-    rows, cols = (traversable.shape[0] // factor, traversable.shape[1] // factor)
-    blocks = traversable[: rows * factor, : cols * factor].reshape(rows, factor, cols, factor)
-    data = np.where(blocks.all(axis=(1, 3)), 0, 100).astype(np.int8)
-    return CostGrid(data, terrain.resolution_m * factor, terrain.origin_x_m, terrain.origin_y_m)
+    data = np.where(traversable, 0, 100).astype(np.int8)
+    return CostGrid(data, terrain.resolution_m, terrain.origin_x_m, terrain.origin_y_m)
 
 
 def oracle_legs(

@@ -77,3 +77,19 @@ def test_a_gap_narrower_than_the_footprint_is_no_route_and_a_leg_past_it_drives(
     legs = oracle_legs(world, CONFIG, (1.0, 2.0), ((7.0, 2.0), (7.0, 3.0)))
     assert not legs[0].ground_route
     assert legs[1].ground_route and legs[1].ground_cheaper  # the second leg starts past the wall
+
+
+@pytest.mark.parametrize("centre_y", [2.0, 2.01, 2.02, 2.03])
+def test_a_gap_a_little_wider_than_the_robot_is_a_ground_route(tmp_path: Path, centre_y: float) -> None:
+    """A 0.65 m gap (0.12 m wider than the robot): the footprint disc's free band through it is two
+    or three of the terrain's 0.02 m cells wide, wherever the gap lies on the grid (pooled onto the
+    0.1 m costmap grid, or the 0.04 m one, the oracle closed it)."""
+    half = 0.325
+    walls = [  # wall boxes are 0.1 m thick and reach 0.05 m past their ends
+        {"type": "wall", "x0": 4.0, "y0": 0.0, "x1": 4.0, "y1": centre_y - half - 0.05},
+        {"type": "wall", "x0": 4.0, "y0": centre_y + half + 0.05, "x1": 4.0, "y1": 4.0},
+    ]
+    world = load_world(world_file(tmp_path, walls), CONFIG)
+    (leg,) = oracle_legs(world, CONFIG, (1.0, 2.0), ((7.0, 2.0),))
+    assert leg.ground_route and leg.ground_cheaper
+    assert leg.ground_m == pytest.approx(6.0, abs=0.15)  # straight through the gap
