@@ -35,6 +35,8 @@ Point = tuple[float, float]
 """(x, y) in metres, map frame."""
 Polygon = tuple[Point, ...]
 """A simple polygon's vertices in order; the last joins the first."""
+Segment = tuple[Point, Point]
+"""A polygon's edge: its two vertices."""
 
 MAX_POLYGON_VERTICES = 256
 """Vertices a fence or a keep-out zone may have: each costs the fence's mask a pass over the grid."""
@@ -105,15 +107,25 @@ class MissionArea:
         self, polygon: Polygon, xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64]
     ) -> npt.NDArray[np.bool_]:
         """Points inside ``polygon`` and at least ``margin_m`` from its edges."""
-        inside = inside_polygon(polygon, xs, ys)
-        return inside & (edge_distance_m(polygon, xs, ys) >= self.margin_m) if self.margin_m > 0 else inside
+        near = _edges_near(polygon, xs, ys, self.margin_m)
+        return inside_polygon(polygon, xs, ys) & ~self._within_margin(near, xs, ys)
 
     def _in_zone(
         self, polygon: Polygon, xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64]
     ) -> npt.NDArray[np.bool_]:
         """Points inside ``polygon`` or within ``margin_m`` of its edges."""
-        inside = inside_polygon(polygon, xs, ys)
-        return inside | (edge_distance_m(polygon, xs, ys) < self.margin_m) if self.margin_m > 0 else inside
+        near = _edges_near(polygon, xs, ys, self.margin_m)
+        return inside_polygon(polygon, xs, ys) | self._within_margin(near, xs, ys)
+
+    def _within_margin(
+        self, segments: list[Segment], xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.bool_]:
+        """Points closer than ``margin_m`` to one of ``segments``: the edges that
+        :func:`_edges_near` found can be that close (the controller asks for a small window every
+        step, and most edges lie far from it)."""
+        if self.margin_m <= 0 or not segments:
+            return np.zeros((ys.shape[0], xs.shape[1]), dtype=bool)
+        return _segment_distance_m(segments, xs, ys) < self.margin_m
 
 
 def inside_polygon(
@@ -137,9 +149,38 @@ def edge_distance_m(
 ) -> npt.NDArray[np.float64]:
     """Distance (m) from each point of the grid that ``xs`` (1, cols) and ``ys`` (rows, 1) span to
     the nearest edge of ``polygon``."""
+    return _segment_distance_m(_edges(polygon), xs, ys)
+
+
+def _edges(polygon: Polygon) -> list[Segment]:
+    """The polygon's edges, the last joining the last vertex to the first."""
+    return list(zip(polygon, (*polygon[1:], polygon[0]), strict=True))
+
+
+def _edges_near(
+    polygon: Polygon, xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64], reach_m: float
+) -> list[Segment]:
+    """The edges whose bounding box, grown by ``reach_m``, meets the bounding box of the points of
+    the grid that ``xs`` (1, cols) and ``ys`` (rows, 1) span; every other edge is farther than
+    ``reach_m`` from all of the points."""
+    x_low, x_high = float(xs.min()) - reach_m, float(xs.max()) + reach_m
+    y_low, y_high = float(ys.min()) - reach_m, float(ys.max()) + reach_m
+    return [
+        (a, b)
+        for a, b in _edges(polygon)
+        if min(a[0], b[0]) <= x_high
+        and max(a[0], b[0]) >= x_low
+        and min(a[1], b[1]) <= y_high
+        and max(a[1], b[1]) >= y_low
+    ]
+
+
+def _segment_distance_m(
+    segments: list[Segment], xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """Distance (m) from each point of the grid that ``xs`` and ``ys`` span to the nearest segment."""
     nearest = np.full((ys.shape[0], xs.shape[1]), np.inf)
-    vertices = np.asarray(polygon, dtype=np.float64)
-    for (x0, y0), (x1, y1) in zip(vertices, np.roll(vertices, -1, axis=0), strict=True):
+    for (x0, y0), (x1, y1) in segments:
         dx, dy = x1 - x0, y1 - y0
         along = np.clip(((xs - x0) * dx + (ys - y0) * dy) / (dx * dx + dy * dy), 0.0, 1.0)
         np.minimum(nearest, np.hypot(xs - (x0 + along * dx), ys - (y0 + along * dy)), out=nearest)

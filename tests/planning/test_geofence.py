@@ -119,6 +119,33 @@ def test_a_goal_in_a_keepout_zone_finds_no_path() -> None:
     assert area is not None and area.why_fenced(2.0, 2.0) is not None and area.why_fenced(0.0, 0.0) is None
 
 
+FENCED_AREAS = (
+    MissionArea(
+        polygon_m=L_SHAPE,
+        keepouts_m=(((0.2, 0.2), (0.8, 0.2), (0.8, 0.6)), ((2.5, 2.5), (6.0, 2.5), (6.0, 6.0), (2.5, 6.0))),
+        margin_m=HALF_WIDTH_M,
+    ),
+    MissionArea(keepouts_m=(((0.0, 0.0), (5.5, 0.0), (5.5, 5.5), (0.0, 5.5)),), margin_m=HALF_WIDTH_M),
+)
+"""An L fence with two zones, and one large zone that holds blocks far from all of its edges."""
+
+
+@pytest.mark.parametrize("area", FENCED_AREAS)
+@pytest.mark.parametrize("corner", [(0, 0), (5, 5), (12, 3), (25, 25), (30, 30), (33, 2), (50, 44)])
+def test_a_block_of_the_lattice_is_fenced_as_the_whole_grid_is(
+    area: MissionArea, corner: tuple[int, int]
+) -> None:
+    """The controller's window (``fenced_block``) against the planner's whole mask: the same cells,
+    beside an edge, far from every edge, inside a large zone and reaching beyond the grid (only the
+    edges near a block are measured)."""
+    grid = CostGrid(np.zeros((60, 60), dtype=np.int8), 0.1, -0.5, -0.5)
+    whole = area.fenced_cells(grid)
+    row0, col0 = corner
+    block = area.fenced_block(grid, row0, col0, (12, 14))
+    inside = whole[row0 : row0 + 12, col0 : col0 + 14]
+    assert np.array_equal(block[: inside.shape[0], : inside.shape[1]], inside)
+
+
 SQUARE_ZONE = ((1.0, -0.6), (2.0, -0.6), (2.0, 0.6), (1.0, 0.6))
 """A 1 m x 1.2 m keep-out zone across the x axis, on the controller tests' open floor."""
 
