@@ -3,11 +3,14 @@
 For each leg of a mission (start to the first goal, then goal to goal) the oracle asks whether a
 ground route exists on the simulator's true heights and materials, judged by the capability
 model (:mod:`m4bt.learning.capability`: the robot's footprint disc, steps, slopes, roughness,
-cloth), and what the cheapest way costs: the shortest such route at the drive energy
-(``energy.drive_power_w / drive_speed_mps``, 150 J/m on any traversable cell), or flying the hop
-as the simulator flies it and charges it (:func:`m4bt.sim.robot.flight_profile`: the climb to the
-flight clearance above the highest true ground under the line, the cruise and the descent, all at
-the flight power, plus both transforms), whichever is less. Over flat ground that is the mode
+cloth) and by the simulator's grip (a footprint over a material on which the simulator lets a
+wheel slip fully, ``sim.rubble_slip_fraction`` 1.0 in the shipped ``stuck_on_rubble`` mission,
+is no route: the wheels turn and the body stays), and what the cheapest way costs: the shortest
+such route at the drive energy (``energy.drive_power_w / drive_speed_mps``, 150 J/m on any
+traversable cell), or flying the hop as the simulator flies it and charges it
+(:func:`m4bt.sim.robot.flight_profile`: the climb to the flight clearance above the highest true
+ground under the line, the cruise and the descent, all at the flight power, plus both
+transforms), whichever is less. Over flat ground that is the mode
 selector's model (d * P_f / v_f + 2 * C_t plus the climb and the descent, 2,400 J for 1 m of
 clearance at 0.5 m/s); over taller obstacles under the line the flight climbs higher and costs
 more.
@@ -30,9 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from m4bt.config import M4Config, PlannerConfig
-from m4bt.learning.capability import CapabilityLimits, capability_labels
+from m4bt.learning.capability import CapabilityLimits, capability_labels, within
 from m4bt.planning.astar import GroundPlanner
-from m4bt.sim.robot import flight_profile
+from m4bt.sim.robot import flight_profile, slip_fractions
 from m4bt.sim.world import World
 from m4bt.types import CostGrid
 
@@ -62,12 +65,16 @@ class OracleLeg:
 
 
 def true_costmap(world: World, config: M4Config) -> CostGrid:
-    """The capability labels of the true world on the terrain's grid: 0 traversable, 100 not."""
+    """The capability labels of the true world on the terrain's grid, less the cells whose footprint
+    disc reaches a material without grip: 0 traversable, 100 not."""
     limits = CapabilityLimits.of(
         config.traversability.capability, config.robot.track_width_m, config.robot.ground_clearance_m
     )
-    traversable = capability_labels(world.terrain, limits).traversable
     terrain = world.terrain
+    no_grip = slip_fractions(config.sim)[terrain.material] >= 1.0
+    traversable = capability_labels(terrain, limits).traversable & ~within(
+        no_grip, limits.footprint_radius_m, terrain.resolution_m
+    )
     data = np.where(traversable, 0, 100).astype(np.int8)
     return CostGrid(data, terrain.resolution_m, terrain.origin_x_m, terrain.origin_y_m)
 

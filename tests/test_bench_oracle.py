@@ -1,9 +1,11 @@
 """The missions bench's oracle on small true worlds: a ground route where one exists, at 150 J/m,
 none through a wall or over cloth, flying at what the simulator charges for it, and the cheaper of
-the ground route and flying per leg."""
+the ground route and flying per leg; no route over ground on which the simulator's wheels have
+no grip."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -93,3 +95,29 @@ def test_a_gap_a_little_wider_than_the_robot_is_a_ground_route(tmp_path: Path, c
     (leg,) = oracle_legs(world, CONFIG, (1.0, 2.0), ((7.0, 2.0),))
     assert leg.ground_route and leg.ground_cheaper
     assert leg.ground_m == pytest.approx(6.0, abs=0.15)  # straight through the gap
+
+
+@pytest.mark.parametrize(("slip_fraction", "drivable"), [(1.0, False), (0.4, True)])
+def test_rubble_the_wheels_cannot_grip_is_no_ground_route(
+    tmp_path: Path, slip_fraction: float, drivable: bool
+) -> None:
+    """Rubble of 3 cm stones across the world passes the capability rules; with the simulator's slip at 1.0
+    (the shipped stuck_on_rubble mission's setting) a wheel on it moves nothing, so only flying is
+    left; at the default slip (0.4) it is driven."""
+    rubble = {
+        "type": "rubble",
+        "x": 4.0,
+        "y": 2.0,
+        "radius_m": 2.5,
+        "stone_size_m": 0.03,
+        "count": 8000,
+        "seed": 1,
+    }
+    world = load_world(world_file(tmp_path, [rubble]), CONFIG)
+    config = dataclasses.replace(
+        CONFIG, sim=dataclasses.replace(CONFIG.sim, rubble_slip_fraction=slip_fraction)
+    )
+    (leg,) = oracle_legs(world, config, (1.0, 2.0), ((7.0, 2.0),))
+    assert leg.ground_route is drivable
+    if drivable:
+        assert leg.ground_m == pytest.approx(6.0, abs=0.15)

@@ -103,8 +103,8 @@ def capability_labels(terrain: Terrain, limits: CapabilityLimits) -> CapabilityL
 
     run_cells = max(2, round(limits.step_run_m / res) + 1)
     edge = ndimage.maximum_filter(height, size=run_cells) - ndimage.minimum_filter(height, size=run_cells)
-    step = _within(edge > limits.step_limit_m, limits.footprint_radius_m, res)
-    loose_cover = _within(terrain.material == Material.CLOTH, limits.footprint_radius_m, res)
+    step = within(edge > limits.step_limit_m, limits.footprint_radius_m, res)
+    loose_cover = within(terrain.material == Material.CLOTH, limits.footprint_radius_m, res)
 
     # Plane fit over the full disc: its odd moments vanish, so the fit separates per axis.
     offsets = (np.arange(footprint.shape[0]) - half) * res
@@ -131,7 +131,7 @@ def capability_labels(terrain: Terrain, limits: CapabilityLimits) -> CapabilityL
     )
 
 
-def _within(mask: npt.NDArray[np.bool_], radius_m: float, resolution_m: float) -> npt.NDArray[np.bool_]:
+def within(mask: npt.NDArray[np.bool_], radius_m: float, resolution_m: float) -> npt.NDArray[np.bool_]:
     """Cells whose centre lies within ``radius_m`` of a cell of ``mask``."""
     if not mask.any():
         return np.zeros_like(mask)

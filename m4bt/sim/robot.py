@@ -42,7 +42,7 @@ import numpy as np
 import numpy.typing as npt
 
 from m4bt.clock import ManualClock
-from m4bt.config import EnergyConfig, M4Config, RobotConfig
+from m4bt.config import EnergyConfig, M4Config, RobotConfig, SimConfig
 from m4bt.hardware.estimation import StateEstimate, StateEstimator
 from m4bt.hardware.interfaces import PointCloudFrame, RequestCanceledError, RequestRefusedError
 from m4bt.hardware.kinematics import DriveLogic, OdometryEstimate, WheelOdometry, wrap_angle
@@ -300,6 +300,15 @@ class _Activity:
     """A flight cut short by :meth:`SimRobot.cancel_flight`: it lands below where it was."""
 
 
+def slip_fractions(sim: SimConfig) -> npt.NDArray[np.float64]:
+    """The mean slip fraction of a wheel on each material, indexed by its ``Material`` code
+    (0: full grip; 1: the wheel turns without moving the body)."""
+    slip = np.zeros(256)
+    slip[Material.CLOTH] = sim.cloth_slip_fraction
+    slip[Material.RUBBLE] = sim.rubble_slip_fraction
+    return slip
+
+
 def flight_profile(
     world: World,
     start_xyz: tuple[float, float, float],
@@ -378,9 +387,7 @@ class SimRobot:
         self._mode = Mode.GROUND
         self._activity: _Activity | None = None
         self._energy_j = {"ground": 0.0, "transform": 0.0, "aerial": 0.0}
-        self._slip_mean = np.zeros(256)
-        self._slip_mean[Material.CLOTH] = sim.cloth_slip_fraction
-        self._slip_mean[Material.RUBBLE] = sim.rubble_slip_fraction
+        self._slip_mean = slip_fractions(sim)
         self._yaw_noise = np.zeros(256)
         self._yaw_noise[Material.CLOTH] = sim.cloth_yaw_noise_rad_s
         self._yaw_noise[Material.RUBBLE] = sim.rubble_yaw_noise_rad_s
