@@ -53,11 +53,17 @@ def obstacle_mask(
     The core: the cells whose disc of radius ``label_radius - resolution_m / 2`` lies inside
     ``lethal``, or inside ``lethal`` and ``unknown`` together: a band whose far side is unseen
     (a wall seen from the room, with nothing mapped behind it) is eroded from its seen edge
-    only, instead of being kept whole. The estimate holds lethal cells only. A lethal cell
-    farther than ``label_radius`` from every core cell is not the band round an obstacle but an
-    obstacle of its own (a thin line, a speck, a costmap that is not the labels' kind, such as a
-    geofence): it stays in the estimate, so that nothing lethal is ever dropped unexplained.
-    ``lethal`` itself when the core's radius is under a cell.
+    only, instead of being kept whole. A lethal cell farther than ``label_radius`` from every
+    core cell is not the band round an obstacle but an obstacle of its own (a thin line, a speck,
+    a costmap that is not the labels' kind, such as a geofence): it stays in the estimate, so that
+    nothing lethal is ever dropped unexplained. The estimate holds lethal cells, and unseen ones
+    only where the band implies the obstacle there: the unseen core cells within ``label_radius``
+    of lethal cells that no seen core cell explains (a band thinner than the labels' radius, the
+    obstacle's own cells unseen). [!] Without them the band was explained by unseen cells and the
+    estimate held nothing: the controller, which counts unseen cells as free, saw no wall where
+    the map's band stopped 0.24 m short of it, with the wall's cells unseen (generated world 14
+    of the missions bench, 0.03-0.10 m of the north wall and of box sides left outside the
+    estimate). ``lethal`` itself when the core's radius is under a cell.
 
     ``band`` (a superset of ``lethal``), when given, is what the core is eroded from instead of
     ``lethal``: the cells beyond the labels' edge, which lies wider than the lethal cells (the
@@ -78,8 +84,15 @@ def obstacle_mask(
         solid, structure=_disc(core_radius_cells), border_value=1
     )
     tolerance_cells = 0.0 if band is None else 1.0
-    explained = ndimage.binary_dilation(core, structure=_disc(label_radius / resolution_m + tolerance_cells))
-    result: npt.NDArray[np.bool_] = (core & lethal) | (lethal & ~explained)
+    reach = _disc(label_radius / resolution_m + tolerance_cells)
+    explained = ndimage.binary_dilation(core, structure=reach)
+    seen_core = core & lethal
+    result: npt.NDArray[np.bool_] = seen_core | (lethal & ~explained)
+    if unknown is not None:
+        # Lethal cells that only unseen core cells explain: the obstacle lies in the unseen cells.
+        orphans = lethal & explained & ~ndimage.binary_dilation(seen_core, structure=reach)
+        if orphans.any():
+            result |= core & unknown & ndimage.binary_dilation(orphans, structure=reach)
     return result
 
 

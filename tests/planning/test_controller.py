@@ -481,3 +481,35 @@ def test_a_robot_settling_from_a_turn_looks_beyond_its_window_before_it_aborts()
     output, _pose, trajectory = drive(controller, grid, path, start)
     assert output.status is ControlStatus.SUCCEEDED
     assert hits_along(grid, trajectory, CONTROLLER.footprint_padding_m).max() <= 1
+
+
+def test_a_wall_whose_own_cells_are_unseen_is_not_swept_by_a_turn_on_the_spot() -> None:
+    """A wall along the robot (its face at y = 2.0 m) that the map knows only by the band in front
+    of it (at 0.04 m: cost 100 within 0.22 m of the face, 50 up to the labels' 0.285 m edge), while
+    the wall, the 0.06 m of floor before it and all behind it are unseen (generated world 14 of the
+    missions bench, its north wall). The seen band is thinner than the labels' radius, so no seen
+    cell is the wall: the estimate puts it in the unseen cells the band implies. The robot stands
+    0.36 m from the face, less than its corners' 0.368 m, and its path leads back the way it came:
+    it must not turn on the spot there (it did, its corners sweeping over the wall, with no
+    obstacle in the estimate)."""
+    fine_res, cells = 0.04, 100
+    centres = (np.arange(cells) + 0.5) * fine_res
+    distance = np.broadcast_to(2.0 - centres[:, None], (cells, cells))
+    fine = np.where(distance <= 0.06, -1, np.where(distance <= 0.22, 100, np.where(distance <= 0.285, 50, 0)))
+    fine = fine.astype(np.int8)
+    coarse = np.zeros((40, 40), dtype=np.int8)
+    for row in range(40):
+        r0, r1 = math.floor(row * 2.5), math.ceil((row + 1) * 2.5)
+        block = fine[r0:r1, :]
+        coarse[row, :] = -1 if (block == -1).all() else block[block >= 0].max()
+    grid = CostGrid(coarse, 0.1, 0.0, 0.0, detail=CostGrid(fine, fine_res, 0.0, 0.0))
+    controller = LocalController(CONTROLLER, DRIVE, dataclasses.replace(M4Config().planner, lethal_cost=81))
+    path = np.array([[2.0, 1.64], [0.5, 1.64]])
+    _output, _pose, trajectory = drive(controller, grid, path, Pose2D(2.0, 1.64, 0.0), max_steps=600)
+    bare = Footprint.from_config(M4Config())
+    corners = np.array(
+        [[sx * bare.length_m / 2.0, sy * bare.width_m / 2.0] for sx in (-1, 1) for sy in (-1, 1)]
+    )
+    yaw = trajectory[:, 2][:, None]
+    corner_y = trajectory[:, 1][:, None] + np.sin(yaw) * corners[:, 0] + np.cos(yaw) * corners[:, 1]
+    assert len(trajectory) > 0 and corner_y.max() < 2.0  # no corner ever reached the wall
