@@ -63,7 +63,9 @@ def obstacle_mask(
     estimate held nothing: the controller, which counts unseen cells as free, saw no wall where
     the map's band stopped 0.24 m short of it, with the wall's cells unseen (generated world 14
     of the missions bench, 0.03-0.10 m of the north wall and of box sides left outside the
-    estimate). ``lethal`` itself when the core's radius is under a cell.
+    estimate). A lethal cell beside an unseen one is in the estimate too: the obstacle may begin
+    right there, where the map is blind (the unseen core cells lie deeper, 0.1 m behind a band
+    0.16 m thick). ``lethal`` itself when the core's radius is under a cell.
 
     ``band`` (a superset of ``lethal``), when given, is what the core is eroded from instead of
     ``lethal``: the cells beyond the labels' edge, which lies wider than the lethal cells (the
@@ -89,6 +91,8 @@ def obstacle_mask(
     seen_core = core & lethal
     result: npt.NDArray[np.bool_] = seen_core | (lethal & ~explained)
     if unknown is not None:
+        # A lethal cell beside unseen ones: the obstacle may begin right past it.
+        result |= lethal & ndimage.binary_dilation(unknown, structure=np.ones((3, 3), dtype=bool))
         # Lethal cells that only unseen core cells explain: the obstacle lies in the unseen cells.
         orphans = lethal & explained & ~ndimage.binary_dilation(seen_core, structure=reach)
         if orphans.any():

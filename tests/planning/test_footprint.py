@@ -162,3 +162,21 @@ def test_a_band_cell_a_quantised_edge_beyond_the_labels_radius_is_explained_and_
     estimate = obstacle_mask(lethal, fine, radius, band=band | lethal)
     assert not estimate[40 : tip_row + 1, 25].any()  # the tongue and its tip: explained
     assert estimate[tip_row + 3, 25]  # the speck: an obstacle of its own
+
+
+def test_a_thin_band_before_unseen_cells_keeps_its_far_edge_as_the_obstacle() -> None:
+    """On the 0.04 m detail: a lethal band only 0.16 m thick (less than the labels' radius) with
+    unseen cells right behind it, as the map holds a wall whose foot it cannot see. No seen cell
+    has a core, and the unseen ones just behind the band do not either (their disc reaches the
+    free floor): the band's far edge, beside the unseen cells, is where the obstacle may begin, so
+    it is in the estimate; the free floor never is. [!] Without it the estimate began 0.1 m behind
+    the band, and a robot turning on the spot beside the wall in generated world 14 (in a trial of
+    narrower passages) swept a corner into it."""
+    fine = 0.04
+    lethal = np.zeros((40, 40), dtype=bool)
+    unknown = np.zeros((40, 40), dtype=bool)
+    lethal[21:25, :] = True
+    unknown[25:, :] = True
+    estimate = obstacle_mask(lethal, fine, label_radius_m(CONFIG), unknown, band=lethal.copy())
+    assert estimate[24, :].all()  # the band's far edge
+    assert not estimate[:21, :].any()  # the free floor in front of it
