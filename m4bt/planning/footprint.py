@@ -94,9 +94,11 @@ def obstacle_mask(
         # A lethal cell beside unseen ones: the obstacle may begin right past it.
         result |= lethal & ndimage.binary_dilation(unknown, structure=np.ones((3, 3), dtype=bool))
         # Lethal cells that only unseen core cells explain: the obstacle lies in the unseen cells.
-        orphans = lethal & explained & ~ndimage.binary_dilation(seen_core, structure=reach)
-        if orphans.any():
-            result |= core & unknown & ndimage.binary_dilation(orphans, structure=reach)
+        unseen_core = core & unknown
+        if unseen_core.any():
+            orphans = lethal & explained & ~ndimage.binary_dilation(seen_core, structure=reach)
+            if orphans.any():
+                result |= unseen_core & ndimage.binary_dilation(orphans, structure=reach)
     return result
 
 

@@ -300,13 +300,18 @@ class _Activity:
     """A flight cut short by :meth:`SimRobot.cancel_flight`: it lands below where it was."""
 
 
+def _loose_material_table(cloth: float, rubble: float) -> npt.NDArray[np.float64]:
+    """A value per ``Material`` code: ``cloth`` and ``rubble`` for the loose materials, 0 for the rest."""
+    table = np.zeros(256)
+    table[Material.CLOTH] = cloth
+    table[Material.RUBBLE] = rubble
+    return table
+
+
 def slip_fractions(sim: SimConfig) -> npt.NDArray[np.float64]:
     """The mean slip fraction of a wheel on each material, indexed by its ``Material`` code
     (0: full grip; 1: the wheel turns without moving the body)."""
-    slip = np.zeros(256)
-    slip[Material.CLOTH] = sim.cloth_slip_fraction
-    slip[Material.RUBBLE] = sim.rubble_slip_fraction
-    return slip
+    return _loose_material_table(sim.cloth_slip_fraction, sim.rubble_slip_fraction)
 
 
 def flight_profile(
@@ -388,9 +393,7 @@ class SimRobot:
         self._activity: _Activity | None = None
         self._energy_j = {"ground": 0.0, "transform": 0.0, "aerial": 0.0}
         self._slip_mean = slip_fractions(sim)
-        self._yaw_noise = np.zeros(256)
-        self._yaw_noise[Material.CLOTH] = sim.cloth_yaw_noise_rad_s
-        self._yaw_noise[Material.RUBBLE] = sim.rubble_yaw_noise_rad_s
+        self._yaw_noise = _loose_material_table(sim.cloth_yaw_noise_rad_s, sim.rubble_yaw_noise_rad_s)
         self._drive_j_per_m = drive_energy_per_m(config.energy)
         self._blocked = self._stalled = self._slipping = self._in_contact = False
         self._wheel_slip = np.zeros(4)

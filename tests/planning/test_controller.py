@@ -360,15 +360,23 @@ def gap_between_walls(gap_m: float) -> tuple[CostGrid, np.ndarray]:
     wall_y = np.clip(ys, None, 2.0 - half) * (ys < 2.0) + np.clip(ys, 2.0 + half, None) * (ys >= 2.0)
     distance = np.hypot(np.clip(xs, 2.0, 2.08) - xs, wall_y - ys)
     fine = np.where(distance <= 0.22, 100, np.where(distance <= 0.285, 50, 0)).astype(np.int8)
+    wall = distance <= 1e-9
+    points = np.stack([xs[wall], ys[wall]], axis=1)
+    return max_pooled(fine), points
+
+
+def max_pooled(fine: np.ndarray) -> CostGrid:
+    """The 0.1 m costmap of a 4 m square of 0.04 m costs as the perception builds it: each coarse
+    cell the highest seen fine cost it overlaps (unseen, -1, where all of them are unseen), with
+    the fine costs as its ``detail``."""
     coarse = np.zeros((40, 40), dtype=np.int8)
     for row in range(40):
         for col in range(40):
             r0, r1 = math.floor(row * 2.5), math.ceil((row + 1) * 2.5)
             c0, c1 = math.floor(col * 2.5), math.ceil((col + 1) * 2.5)
-            coarse[row, col] = fine[r0:r1, c0:c1].max()
-    wall = distance <= 1e-9
-    points = np.stack([xs[wall], ys[wall]], axis=1)
-    return CostGrid(coarse, 0.1, 0.0, 0.0, detail=CostGrid(fine, fine_res, 0.0, 0.0)), points
+            block = fine[r0:r1, c0:c1]
+            coarse[row, col] = -1 if (block == -1).all() else block[block >= 0].max()
+    return CostGrid(coarse, 0.1, 0.0, 0.0, detail=CostGrid(fine, 0.04, 0.0, 0.0))
 
 
 @pytest.mark.parametrize("detail", [True, False], ids=["fine detail", "0.1 m costmap only"])
@@ -496,13 +504,7 @@ def test_a_wall_whose_own_cells_are_unseen_is_not_swept_by_a_turn_on_the_spot() 
     centres = (np.arange(cells) + 0.5) * fine_res
     distance = np.broadcast_to(2.0 - centres[:, None], (cells, cells))
     fine = np.where(distance <= 0.06, -1, np.where(distance <= 0.22, 100, np.where(distance <= 0.285, 50, 0)))
-    fine = fine.astype(np.int8)
-    coarse = np.zeros((40, 40), dtype=np.int8)
-    for row in range(40):
-        r0, r1 = math.floor(row * 2.5), math.ceil((row + 1) * 2.5)
-        block = fine[r0:r1, :]
-        coarse[row, :] = -1 if (block == -1).all() else block[block >= 0].max()
-    grid = CostGrid(coarse, 0.1, 0.0, 0.0, detail=CostGrid(fine, fine_res, 0.0, 0.0))
+    grid = max_pooled(fine.astype(np.int8))
     controller = LocalController(CONTROLLER, DRIVE, dataclasses.replace(M4Config().planner, lethal_cost=81))
     path = np.array([[2.0, 1.64], [0.5, 1.64]])
     _output, _pose, trajectory = drive(controller, grid, path, Pose2D(2.0, 1.64, 0.0), max_steps=600)
