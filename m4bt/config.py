@@ -697,6 +697,12 @@ class PerceptionConfig(_Checked):
     """Run the traversability model only where the map changed since its last run (the cells
     whose inputs reach a changed cell) and keep its earlier values elsewhere: the same result
     as a full run, see ``docs/perception-mapping.md``. False runs it on the whole map every time."""
+    step_rule_where_unjudged: bool = True
+    """Where the traversability model gives no T at a cell the elevation map knows (its patch too
+    little known, as at a wall with nothing seen behind it), judge the cell by the capability
+    model's step rule from the known heights: T = 0 when its label disc reaches an edge above
+    the step limit, else still unknown (``m4bt.perception.steps``). False: such cells stay
+    unknown, and a wall at the world's edge is known only by the band in front of it."""
     traversability_area: str = choice("crop", among=("crop", "map"))
     """Where the traversability model runs: 'crop', on the cells that the costmap reads (its
     trusted crop, ``costmap.crop_m`` less ``costmap.edge_buffer_m``; about half the work on the

@@ -22,6 +22,7 @@ from m4bt.perception.costmap import Costmap, CostmapUpdateStats
 from m4bt.perception.device import resolve_device
 from m4bt.perception.elevation_map import ElevationLayers, ElevationMap, ScanStats
 from m4bt.perception.models import TraversabilityModel, build_traversability_model
+from m4bt.perception.steps import judge_steps_where_unjudged
 from m4bt.types import CostGrid
 
 
@@ -75,6 +76,12 @@ class PerceptionPipeline:
         self.world_costmap = Costmap(config.costmap)
         self._wanted: torch.Tensor | None = None
         """The cells of the traversability layer that the costmap reads (built at the first refresh)."""
+        robot, capability = config.robot, config.traversability.capability
+        self._step_limit_m = min(capability.step_limit_m, robot.ground_clearance_m)
+        self._label_radius_m = robot.track_width_m / 2.0 + capability.footprint_margin_m
+        self.last_step_cells = 0
+        """Cells the last refresh judged by the step rule where the model gave no T
+        (``perception.step_rule_where_unjudged``)."""
         self._timer = timer or WallClock()
         self._last_refresh_s = -math.inf
         self._layers: ElevationLayers | None = None
@@ -120,6 +127,16 @@ class PerceptionPipeline:
                 )
             else:
                 traversability = self.model.infer(elevation_map.elevation, elevation_map.valid, wanted=wanted)
+            if self.config.perception.step_rule_where_unjudged:
+                traversability, self.last_step_cells = judge_steps_where_unjudged(
+                    traversability,
+                    elevation_map.elevation,
+                    elevation_map.valid,
+                    elevation_map.resolution_m,
+                    self._step_limit_m,
+                    self._label_radius_m,
+                    wanted,
+                )
             elevation_map.set_traversability(traversability)
             self._synchronise()
             inferred_s = self._timer.now()

@@ -1,0 +1,60 @@
+"""The step rule where the traversability model abstains.
+
+The CNN gives no T (NaN) at a known cell whose 48 x 48 patch is less than
+``traversability.min_known_fraction`` known. At a wall with nothing seen behind it (the
+world's edge, a room's wall) the patch of every cell on the wall reaches about 0.96 m past it
+into unseen ground, so the wall's own cells stay unjudged although the elevation map knows
+them: the costmap then knows the wall only by the band in front of it, and where that band is
+thin the obstacle's edge is a guess (``docs/perception.md``).
+
+:func:`judge_steps_where_unjudged` applies the capability model's step rule there, from the
+known heights alone: an unjudged known cell whose label disc (radius ``radius_m``, the labels'
+0.285 m) holds an edge higher than the step limit is not traversable (T = 0), as its label
+would be. It only ever adds T = 0 where the model gave nothing; every other cell keeps the
+model's value, and an unjudged cell with no step in reach stays NaN (the rule cannot see
+slope, roughness or cloth, so it never calls a cell traversable).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F  # noqa: N812 - the usual torch alias
+
+
+def judge_steps_where_unjudged(
+    traversability: torch.Tensor,
+    elevation: torch.Tensor,
+    valid: torch.Tensor,
+    resolution_m: float,
+    step_limit_m: float,
+    radius_m: float,
+    wanted: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, int]:
+    """``traversability`` (H, W; NaN unjudged) with T = 0 at the known unjudged cells (within
+    ``wanted`` when given) whose disc of ``radius_m`` (m) reaches a step: a known cell whose 3 x 3
+    neighbourhood of known heights spans more than ``step_limit_m`` (m). Returns the layer (a new
+    tensor when a cell changed, else the one given) and the number of cells set to 0."""
+    known = valid & torch.isfinite(elevation)
+    unjudged = known & torch.isnan(traversability)
+    if wanted is not None:
+        unjudged &= wanted
+    if not bool(unjudged.any()):
+        return traversability, 0
+    heights = elevation.to(torch.float32)[None, None]
+    mask = known[None, None]
+    highest = F.max_pool2d(torch.where(mask, heights, -math.inf), 3, stride=1, padding=1)
+    lowest = -F.max_pool2d(torch.where(mask, -heights, -math.inf), 3, stride=1, padding=1)
+    step = known & ((highest - lowest)[0, 0] > step_limit_m)
+    if not bool(step.any()):
+        return traversability, 0
+    reach = math.floor(radius_m / resolution_m + 1e-9)
+    offsets = torch.arange(-reach, reach + 1, device=elevation.device, dtype=torch.float32) * resolution_m
+    disc = (torch.hypot(offsets[:, None], offsets[None, :]) <= radius_m + 1e-9).to(torch.float32)
+    near_step = F.conv2d(step.to(torch.float32)[None, None], disc[None, None], padding=reach)[0, 0] > 0.5
+    judged = unjudged & near_step
+    count = int(judged.sum())
+    if count == 0:
+        return traversability, 0
+    return torch.where(judged, torch.zeros_like(traversability), traversability), count
