@@ -35,7 +35,13 @@ def judge_steps_where_unjudged(
     """``traversability`` (H, W; NaN unjudged) with T = 0 at the known unjudged cells (within
     ``wanted`` when given) whose disc of ``radius_m`` (m) reaches a step: a known cell whose 3 x 3
     neighbourhood of known heights spans more than ``step_limit_m`` (m). Returns the layer (a new
-    tensor when a cell changed, else the one given) and the number of cells set to 0."""
+    tensor when a cell changed, else the one given) and the number of cells set to 0. A layer of
+    another shape than the map is a ValueError."""
+    if traversability.shape != elevation.shape:
+        raise ValueError(
+            f"traversability must have the map's shape {tuple(elevation.shape)}, "
+            f"not {tuple(traversability.shape)}"
+        )
     known = valid & torch.isfinite(elevation)
     unjudged = known & torch.isnan(traversability)
     if wanted is not None:
