@@ -342,6 +342,12 @@ class PlannerConfig(_Checked):
     impassable for the search, so that every path can be followed by a controller that checks
     the rectangle (False: the thesis's point planner, and the simulated missions': it closed the
     Highbay's 1.1 m passage, docs/missions.md)."""
+    open_passages: bool = True
+    """Give the search back the lethal cells of the costmap that hold a fine cell (its 0.04 m
+    ``detail``) below the controller's ``obstacle_band_cost``, where the robot centred there fits
+    (``m4bt.planning.passages``): the 0.1 m max-pooling closes ways whose free band for the
+    robot's centre is narrower than about two cells. False: the coarse costmap as it is (the
+    thesis)."""
     geofence_m: tuple[float, ...] = number((), "m")
     """The mission area, ``(x_min, x_max, y_min, y_max)`` in metres (map frame): every cell whose
     centre lies outside is lethal to the search, so that no path leaves it (beyond the mapped

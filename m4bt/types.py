@@ -179,6 +179,9 @@ class PlanResult:
     """(M, 2) int64 (row, col) of the unpruned A* path, start cell first (empty when no path)."""
     invalid_cells: int = 0
     """Costmap cells whose value was not an OccupancyGrid value (NaN, out of range): treated as lethal."""
+    grid: CostGrid | None = field(default=None, compare=False, repr=False)
+    """The costmap the search ran on, when the planning service changed the one it was given
+    (fenced, passages opened): the grid on which the path's costs are judged."""
 
     @property
     def found(self) -> bool:

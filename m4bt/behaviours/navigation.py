@@ -157,7 +157,9 @@ class ComputeGroundPath(Leaf):
             assert outcome.value is not None
             start_xy, request_goal, grid = self._request
             if request_goal == goal:
-                failure = self._take_result(StampedPlan(now_s, start_xy, request_goal, outcome.value, grid))
+                result = outcome.value
+                searched = grid if result.grid is None else result.grid
+                failure = self._take_result(StampedPlan(now_s, start_xy, request_goal, result, searched))
         if self.worker.idle and self.elapsed(self._last_request_s, 1.0 / self.config.planner.replan_rate_hz):
             start_xy = (odometry.pose.x, odometry.pose.y)
             grid = self.services.perception.costmap()

@@ -35,7 +35,8 @@ class StampedPlan:
     goal_xy: Point2D
     result: PlanResult
     grid: CostGrid | None = None
-    """The costmap the plan was made on (an immutable snapshot), when known."""
+    """The costmap the plan was made on (an immutable snapshot; the planning service's search grid
+    when it made one, ``PlanResult.grid``), when known."""
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,8 @@
 :class:`PlanningService` is the ``GroundPlannerService`` that :func:`m4bt.stack.build_services`
 gives the leaves on every backend. Each request:
 
+0. with ``planner.open_passages``, gives the search back the lethal cells in which the grid's
+   fine detail shows the robot's centre fits (:mod:`~m4bt.planning.passages`);
 1. fences the grid: every cell whose centre lies outside the mission area is made lethal
    (:mod:`~m4bt.planning.geofence`). The area is what the mission gives (``planner.geofence_m``,
    a box, narrowed to what the backend knows of the world, the simulator's world extent;
@@ -19,8 +21,11 @@ gives the leaves on every backend. Each request:
    within its goal tolerance of the path's end and GoalReached asks for that tolerance from the
    goal, so the robot could otherwise stop where the tree does not count the goal reached.
 
-Listeners (:meth:`PlanningService.add_listener`) see every request's :class:`PlanAttempt`: the
-simulator records it for the report, the ROS backend publishes the chosen path.
+The result carries the grid the search ran on (``PlanResult.grid``) when steps 0-2 changed the
+one given: the leaves judge the path's costs on it (Impassable, AerialCheaper), so that a cell the
+search was given back is not called impassable by its max-pooled cost. Listeners
+(:meth:`PlanningService.add_listener`) see every request's :class:`PlanAttempt` (without that
+grid): the simulator records it for the report, the ROS backend publishes the chosen path.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from m4bt.config import M4Config
 from m4bt.planning.astar import GroundPlanner
 from m4bt.planning.footprint import FootprintSearch
 from m4bt.planning.geofence import Bounds, fenced, mission_area
+from m4bt.planning.passages import open_passages
 from m4bt.planning.replanning import PathKeeper
 from m4bt.types import CostGrid, PlanResult
 
@@ -77,6 +83,8 @@ class PlanningService:
     def __init__(self, config: M4Config, timer: Clock | None = None, area_m: Bounds | None = None) -> None:
         self.area = mission_area(config, area_m)
         self._fence_cost = config.planner.lethal_cost
+        self._open_passages = config.planner.open_passages
+        self._band_cost = config.controller.obstacle_band_cost
         self._fence_mask: tuple[tuple[int, int, float, float, float], npt.NDArray[np.bool_]] | None = None
         self._planner = GroundPlanner(config.planner, config.energy, clock=timer)
         self._keeper = PathKeeper(config.planner, config.energy)
@@ -101,6 +109,9 @@ class PlanningService:
         self._listeners.append(listener)
 
     def plan(self, grid: CostGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
+        given = grid
+        if self._open_passages:
+            grid = open_passages(grid, self._fence_cost, self._band_cost)
         if self.area is not None:
             grid = self._fenced(grid)
         if self._footprint_search is not None:
@@ -114,4 +125,4 @@ class PlanningService:
         )
         for listener in self._listeners:
             listener(attempt)
-        return chosen
+        return chosen if grid is given else dataclasses.replace(chosen, grid=grid)
