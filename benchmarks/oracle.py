@@ -33,7 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from m4bt.config import M4Config, PlannerConfig
-from m4bt.learning.capability import CapabilityLimits, capability_labels, within
+from m4bt.learning.capability import capability_labels, within
+from m4bt.perception.steps import CapabilityLimits
 from m4bt.planning.astar import GroundPlanner
 from m4bt.sim.robot import flight_profile, slip_fractions
 from m4bt.sim.world import World

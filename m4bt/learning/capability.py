@@ -21,38 +21,14 @@ traversable in itself, but the ring of untraversable cells around it keeps a pla
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage, signal
 
-from m4bt.config import CapabilityConfig
+from m4bt.perception.steps import CapabilityLimits, disc
 from m4bt.sim.terrain import Material, Terrain
-
-
-@dataclass(frozen=True)
-class CapabilityLimits:
-    """The numbers of the rules, resolved from the configuration."""
-
-    footprint_radius_m: float
-    step_limit_m: float
-    step_run_m: float
-    slope_limit_rad: float
-    roughness_limit_m: float
-
-    @classmethod
-    def of(
-        cls, config: CapabilityConfig, track_width_m: float, ground_clearance_m: float
-    ) -> CapabilityLimits:
-        return cls(
-            footprint_radius_m=track_width_m / 2.0 + config.footprint_margin_m,
-            step_limit_m=min(config.step_limit_m, ground_clearance_m),
-            step_run_m=config.step_run_m,
-            slope_limit_rad=config.slope_limit_rad,
-            roughness_limit_m=config.roughness_limit_m,
-        )
 
 
 @dataclass(frozen=True)
@@ -83,13 +59,6 @@ class CapabilityLabels:
         defined = inside & self.defined[row, col]
         labels = np.where(self.traversable[row, col], 1.0, 0.0)
         return np.where(defined, labels, np.nan).astype(np.float32)
-
-
-def disc(radius_m: float, resolution_m: float) -> npt.NDArray[np.float64]:
-    """A (2k+1, 2k+1) kernel of ones on the cells whose centres lie within ``radius_m`` of the middle."""
-    half = math.floor(radius_m / resolution_m)
-    offsets = np.arange(-half, half + 1) * resolution_m
-    return (np.hypot(offsets[:, None], offsets[None, :]) <= radius_m + 1e-9).astype(np.float64)
 
 
 def capability_labels(terrain: Terrain, limits: CapabilityLimits) -> CapabilityLabels:

@@ -38,9 +38,10 @@ import torch.nn.functional as F  # noqa: N812 - the usual torch alias
 
 from m4bt.clock import WallClock
 from m4bt.config import M4Config, TraversabilityTrainingConfig
-from m4bt.learning.capability import CapabilityLimits, capability_labels, geometric_baseline
+from m4bt.learning.capability import capability_labels, geometric_baseline
 from m4bt.perception.device import resolve_device
 from m4bt.perception.elevation_map import ElevationMap
+from m4bt.perception.steps import CapabilityLimits
 from m4bt.perception.traversability import (
     PatchGeometry,
     TraversabilityEstimator,

@@ -22,7 +22,7 @@ from m4bt.perception.costmap import Costmap, CostmapUpdateStats
 from m4bt.perception.device import resolve_device
 from m4bt.perception.elevation_map import ElevationLayers, ElevationMap, ScanStats
 from m4bt.perception.models import TraversabilityModel, build_traversability_model
-from m4bt.perception.steps import judge_steps_where_unjudged
+from m4bt.perception.steps import CapabilityLimits, judge_steps_where_unjudged
 from m4bt.types import CostGrid
 
 
@@ -76,9 +76,9 @@ class PerceptionPipeline:
         self.world_costmap = Costmap(config.costmap)
         self._wanted: torch.Tensor | None = None
         """The cells of the traversability layer that the costmap reads (built at the first refresh)."""
-        robot, capability = config.robot, config.traversability.capability
-        self._step_limit_m = min(capability.step_limit_m, robot.ground_clearance_m)
-        self._label_radius_m = robot.track_width_m / 2.0 + capability.footprint_margin_m
+        self._limits = CapabilityLimits.of(
+            config.traversability.capability, config.robot.track_width_m, config.robot.ground_clearance_m
+        )
         self.last_step_cells = 0
         """Cells the last refresh judged by the step rule where the model gave no T
         (``perception.step_rule_where_unjudged``)."""
@@ -133,8 +133,7 @@ class PerceptionPipeline:
                     elevation_map.elevation,
                     elevation_map.valid,
                     elevation_map.resolution_m,
-                    self._step_limit_m,
-                    self._label_radius_m,
+                    self._limits,
                     wanted,
                 )
             elevation_map.set_traversability(traversability)

@@ -6,13 +6,8 @@ import numpy as np
 import pytest
 
 from m4bt.config import M4Config
-from m4bt.learning.capability import (
-    CapabilityLabels,
-    CapabilityLimits,
-    capability_labels,
-    disc,
-    geometric_baseline,
-)
+from m4bt.learning.capability import CapabilityLabels, capability_labels, geometric_baseline
+from m4bt.perception.steps import CapabilityLimits, disc
 from m4bt.sim.terrain import Box, Cloth, Gap, Ramp, Rubble, Terrain
 
 CONFIG = M4Config()

@@ -10,14 +10,17 @@ import torch
 
 from m4bt.config import M4Config, PerceptionConfig
 from m4bt.perception.pipeline import PerceptionPipeline
-from m4bt.perception.steps import judge_steps_where_unjudged
+from m4bt.perception.steps import CapabilityLimits, judge_steps_where_unjudged
 from m4bt.sim.lidar import Mid360
 from m4bt.sim.terrain import Box, Terrain
 from m4bt.types import Pose2D
 
 RESOLUTION_M = 0.04
-STEP_LIMIT_M = 0.075
-RADIUS_M = 0.285
+LIMITS = CapabilityLimits.of(
+    M4Config().traversability.capability, M4Config().robot.track_width_m, M4Config().robot.ground_clearance_m
+)
+"""The shipped limits: a 0.075 m step, the 0.285 m label disc."""
+RADIUS_M = LIMITS.footprint_radius_m
 
 
 def wall_map() -> tuple[torch.Tensor, torch.Tensor]:
@@ -33,9 +36,7 @@ def test_unjudged_cells_within_the_label_disc_of_a_step_become_untraversable() -
     elevation, valid = wall_map()
     traversability = torch.full((60, 60), math.nan)
     traversability[:20] = 0.9  # the model judged the floor far from the wall
-    judged, count = judge_steps_where_unjudged(
-        traversability, elevation, valid, RESOLUTION_M, STEP_LIMIT_M, RADIUS_M
-    )
+    judged, count = judge_steps_where_unjudged(traversability, elevation, valid, RESOLUTION_M, LIMITS)
     reach = math.floor(RADIUS_M / RESOLUTION_M)  # 7 cells
     # The step cells are rows 29 and 30 (their 3 x 3 blocks span floor and wall).
     assert (judged[29 - reach : 31 + reach][valid[29 - reach : 31 + reach]] == 0.0).all()
@@ -50,14 +51,12 @@ def test_a_ramp_below_the_step_limit_and_cells_outside_wanted_are_left_alone() -
     ramp = torch.arange(60, dtype=torch.float32)[:, None].expand(60, 60) * 0.03  # 1.5 cm per cell
     valid = torch.ones((60, 60), dtype=torch.bool)
     nothing = torch.full((60, 60), math.nan)
-    judged, count = judge_steps_where_unjudged(nothing, ramp, valid, RESOLUTION_M, STEP_LIMIT_M, RADIUS_M)
+    judged, count = judge_steps_where_unjudged(nothing, ramp, valid, RESOLUTION_M, LIMITS)
     assert count == 0 and judged is nothing
     elevation, valid = wall_map()
     wanted = torch.zeros((60, 60), dtype=torch.bool)
     wanted[:, :10] = True
-    judged, count = judge_steps_where_unjudged(
-        nothing, elevation, valid, RESOLUTION_M, STEP_LIMIT_M, RADIUS_M, wanted
-    )
+    judged, count = judge_steps_where_unjudged(nothing, elevation, valid, RESOLUTION_M, LIMITS, wanted)
     assert count > 0 and torch.isnan(judged[:, 10:]).all() and (judged[30, :10] == 0.0).all()
 
 
@@ -66,7 +65,7 @@ def test_a_non_finite_known_height_is_no_step() -> None:
     elevation[15, 15] = math.inf
     valid = torch.ones((30, 30), dtype=torch.bool)
     nothing = torch.full((30, 30), math.nan)
-    _, count = judge_steps_where_unjudged(nothing, elevation, valid, RESOLUTION_M, STEP_LIMIT_M, RADIUS_M)
+    _, count = judge_steps_where_unjudged(nothing, elevation, valid, RESOLUTION_M, LIMITS)
     assert count == 0
 
 
