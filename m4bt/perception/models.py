@@ -15,13 +15,18 @@ from typing import Protocol
 
 import torch
 
-from m4bt.config import ConfigError, TraversabilityConfig
+from m4bt.config import ConfigError, PerceptionConfig, TraversabilityConfig
 from m4bt.perception.device import resolve_device
 from m4bt.perception.traversability import TraversabilityEstimator
 
 
 class TraversabilityModel(Protocol):
-    """What the pipeline and the backends need from a traversability model."""
+    """What the pipeline and the backends need from a traversability model.
+
+    A model trained with both classes weighted equally may also have ``traversable_prior`` (the
+    traversable fraction of its training data, in (0, 1), or None): the pipeline then writes the
+    costmap from its T corrected to that prior (``perception.prior_correction``); the shipped CNN
+    has it from its weights file. A model without it is written as it is."""
 
     device: torch.device
     """Where the model runs; its results are on this device."""
@@ -45,6 +50,14 @@ class TraversabilityModel(Protocol):
         or compute them anyway.
         """
         ...
+
+
+def costmap_prior(model: TraversabilityModel, config: PerceptionConfig) -> float | None:
+    """The prior that the costmap's T is corrected to (``perception.prior_correction``): the
+    model's ``traversable_prior`` when it has one and the correction is on, else None (the model's
+    T as it is). The pipeline and the simulator's reference map both ask here."""
+    prior = getattr(model, "traversable_prior", None)
+    return prior if config.prior_correction and isinstance(prior, float) else None
 
 
 TraversabilityModelFactory = Callable[[TraversabilityConfig, torch.device], TraversabilityModel]

@@ -21,8 +21,9 @@ from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception.costmap import Costmap, CostmapUpdateStats
 from m4bt.perception.device import resolve_device
 from m4bt.perception.elevation_map import ElevationLayers, ElevationMap, ScanStats
-from m4bt.perception.models import TraversabilityModel, build_traversability_model
+from m4bt.perception.models import TraversabilityModel, build_traversability_model, costmap_prior
 from m4bt.perception.steps import CapabilityLimits, judge_steps_where_unjudged
+from m4bt.perception.traversability import corrected_for_prior
 from m4bt.types import CostGrid
 
 
@@ -74,6 +75,9 @@ class PerceptionPipeline:
             model if model is not None else build_traversability_model(config.traversability, self.device)
         )
         self.world_costmap = Costmap(config.costmap)
+        self._prior = costmap_prior(self.model, config.perception)
+        """The training prior the costmap's T is corrected to (``perception.prior_correction``),
+        None: the model's T as it is."""
         self._wanted: torch.Tensor | None = None
         """The cells of the traversability layer that the costmap reads (built at the first refresh)."""
         self._limits = CapabilityLimits.of(
@@ -137,11 +141,13 @@ class PerceptionPipeline:
                     wanted,
                 )
             elevation_map.set_traversability(traversability)
+            if self._prior is not None:
+                traversability = corrected_for_prior(traversability, self._prior)
             self._synchronise()
             inferred_s = self._timer.now()
             origin_x, origin_y = elevation_map.grid_origin
             self.last_costmap_stats = self.world_costmap.update_from_elevation(
-                elevation_map.traversability,
+                traversability,
                 origin_x,
                 origin_y,
                 elevation_map.resolution_m,

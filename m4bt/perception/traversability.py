@@ -430,6 +430,17 @@ def load_weights(net: TraversabilityNet, config: TraversabilityConfig, path: Pat
     return info
 
 
+def corrected_for_prior(traversability: torch.Tensor, prior: float) -> torch.Tensor:
+    """T of a model trained with both classes weighted equally (a 50 % prior) as the probability
+    under the prior ``prior`` (the traversable fraction, in (0, 1)): the odds T / (1 - T) times
+    prior / (1 - prior). Element-wise; 0 and 1 stay, NaN stays NaN."""
+    if not 0.0 < prior < 1.0:
+        raise ValueError(f"a prior must lie in (0, 1), not {prior}")
+    factor = prior / (1.0 - prior)
+    scaled = traversability * factor
+    return scaled / (scaled + (1.0 - traversability))
+
+
 class TraversabilityEstimator:
     """T in [0, 1] for every cell of an elevation map; NaN where unknown or too little is known.
 
@@ -468,6 +479,7 @@ class TraversabilityEstimator:
         self._auto_runtime = requested == "auto"
         self._onnx: list[OnnxDense] = []
         """One session per band (:meth:`_onnx_bands`), built at the first inference."""
+
         self._band_pool: ThreadPoolExecutor | None = None
         """Runs every band but the first, which the calling thread runs (built with the sessions)."""
         self.last_bands = 0
@@ -476,6 +488,17 @@ class TraversabilityEstimator:
         """Cells the network evaluated in the last :meth:`infer` (the box around the cells to compute)."""
         self.nonfinite_known_total = 0
         """Cells marked known whose elevation was NaN or inf, over all calls (treated as unknown)."""
+
+    @property
+    def traversable_prior(self) -> float | None:
+        """The traversable fraction of the labelled cells of the maps these weights were trained
+        on (``m4bt train traversability`` stores it, and weights both classes equally, so that T is
+        the probability under a 50 % prior); None when the weights file does not hold it."""
+        metrics = self.weights_info.get("held_out_metrics")
+        prior = metrics.get("train_cells_positive_fraction") if isinstance(metrics, dict) else None
+        if isinstance(prior, float) and 0.0 < prior < 1.0:
+            return prior
+        return None
 
     def _prepare(self, elevation: torch.Tensor, valid: torch.Tensor) -> PreparedMap:
         prepared = prepare_map(elevation.to(self.device), valid.to(self.device), self.config, self.geometry)
