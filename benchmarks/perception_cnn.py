@@ -25,7 +25,11 @@ same machine), ``cnn_bf16_max_abs_err`` (its largest difference from the exact T
 map), and the held-out ROC-AUC of both against the capability labels on the training's held-out
 terrains (``--cnn-held-out-maps``, as ``m4bt train traversability`` evaluates):
 ``cnn_roc_auc_held_out``, ``cnn_bf16_roc_auc_held_out`` and ``cnn_bf16_roc_auc_delta`` (the
-variant's minus the exact one's; the issue allows 0.005 either way).
+variant's minus the exact one's; the issue allows 0.005 either way). On the same terrains, how
+well the exact network's T reads as a probability, as it is and corrected to its training prior
+as the pipeline writes the costmap (``perception.prior_correction``): ``cnn_brier_held_out``,
+``cnn_calibration_error_held_out``, ``cnn_accuracy_at_0_5_held_out`` and their ``cnn_corrected_``
+twins, with ``cloth_corrected_fraction_below_0_4_held_out``.
 """
 
 from __future__ import annotations
@@ -165,7 +169,8 @@ def _bfloat16_figures(
     difference = (reduced.infer(elevation, valid) - exact_result).abs()
     seeds = terrain_seeds(config.traversability.training, held_out=True, count=args.cnn_held_out_maps)
     held_out = [simulate_map(seed, HELD_OUT_RECIPE, config) for seed in seeds]
-    exact_auc = evaluate(exact, held_out)["cnn_roc_auc"]
+    exact_figures = evaluate(exact, held_out, exact.traversable_prior)
+    exact_auc = exact_figures["cnn_roc_auc"]
     reduced_auc = evaluate(reduced, held_out)["cnn_roc_auc"]
     return {
         "cnn_bf16_dense_ms": round(times["bfloat16"], 2),
@@ -175,7 +180,25 @@ def _bfloat16_figures(
         "cnn_roc_auc_held_out": round(exact_auc, 5),
         "cnn_bf16_roc_auc_held_out": round(reduced_auc, 5),
         "cnn_bf16_roc_auc_delta": round(reduced_auc - exact_auc, 5),
+        **{
+            f"{name}_held_out": round(exact_figures[name], 5)
+            for name in CALIBRATION_FIGURES
+            if name in exact_figures
+        },
     }
+
+
+CALIBRATION_FIGURES = (
+    "cnn_brier",
+    "cnn_calibration_error",
+    "cnn_accuracy_at_0_5",
+    "cnn_corrected_brier",
+    "cnn_corrected_calibration_error",
+    "cnn_corrected_accuracy_at_0_5",
+    "cloth_corrected_fraction_below_0_4",
+)
+"""The exact network's held-out calibration, of its own T and of T corrected to its training prior
+(``m4bt.learning.training.evaluate``), reported with ``_held_out`` appended."""
 
 
 def _network_variants(

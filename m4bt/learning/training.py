@@ -46,6 +46,7 @@ from m4bt.perception.traversability import (
     PatchGeometry,
     TraversabilityEstimator,
     TraversabilityNet,
+    corrected_for_prior,
     prepare_map,
     save_weights,
     shipped_weights_path,
@@ -253,8 +254,31 @@ def roc_auc(scores: npt.NDArray[np.floating], labels: npt.NDArray[np.floating]) 
     return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
 
 
-def evaluate(estimator: TraversabilityEstimator, maps: Sequence[SimulatedMap]) -> dict[str, float]:
-    """Held-out figures of the CNN and of the geometric baseline on the cells both can judge."""
+def calibration_figures(
+    t: npt.NDArray[np.floating], positive: npt.NDArray[np.bool_], prefix: str
+) -> dict[str, float]:
+    """How well T reads as the probability of a traversable label: the Brier score (mean squared
+    error) and the expected calibration error over ten equal bins of T (the cell-weighted mean gap
+    between a bin's mean T and its traversable fraction)."""
+    if t.size == 0:
+        return {f"{prefix}brier": math.nan, f"{prefix}calibration_error": math.nan}
+    bins = np.clip((t * 10.0).astype(np.int64), 0, 9)
+    gap = 0.0
+    for index in np.unique(bins):
+        in_bin = bins == index
+        gap += abs(float(t[in_bin].mean()) - float(positive[in_bin].mean())) * float(in_bin.mean())
+    return {
+        f"{prefix}brier": float(np.mean((t - positive) ** 2)),
+        f"{prefix}calibration_error": gap,
+    }
+
+
+def evaluate(
+    estimator: TraversabilityEstimator, maps: Sequence[SimulatedMap], prior: float | None = None
+) -> dict[str, float]:
+    """Held-out figures of the CNN and of the geometric baseline on the cells both can judge; with
+    ``prior`` (the training maps' traversable fraction), also the CNN's calibration with its T
+    corrected to that prior, as the pipeline corrects it (``perception.prior_correction``)."""
     cnn, baseline, labels, cloth, trusted = [], [], [], [], []
     for sample in maps:
         traversability = estimator.infer(sample.elevation, sample.valid).cpu().numpy()
@@ -285,6 +309,27 @@ def evaluate(estimator: TraversabilityEstimator, maps: Sequence[SimulatedMap]) -
         else math.nan,
         "traversable_median_t": float(np.median(t[positive])) if positive.any() else math.nan,
         "traversable_fraction_above_0_85": float((t[positive] > 0.85).mean()) if positive.any() else math.nan,
+        **calibration_figures(t, positive, "cnn_"),
+        **(_corrected_figures(t, positive, on_cloth, prior) if prior is not None else {}),
+    }
+
+
+def _corrected_figures(
+    t: npt.NDArray[np.floating],
+    positive: npt.NDArray[np.bool_],
+    on_cloth: npt.NDArray[np.bool_],
+    prior: float,
+) -> dict[str, float]:
+    """The calibration figures of T corrected to ``prior``, and its cloth figure."""
+    corrected = corrected_for_prior(torch.from_numpy(t.astype(np.float64)), prior).numpy()
+    return {
+        **calibration_figures(corrected, positive, "cnn_corrected_"),
+        "cnn_corrected_accuracy_at_0_5": float(((corrected >= 0.5) == positive).mean())
+        if t.size
+        else math.nan,
+        "cloth_corrected_fraction_below_0_4": float((corrected[on_cloth] < 0.4).mean())
+        if on_cloth.any()
+        else math.nan,
     }
 
 
@@ -313,8 +358,9 @@ def run_training(config: M4Config, output: Path, log: Callable[[str], None]) -> 
     save_weights(net, config.traversability, output, info)
     # Evaluate what was saved (float16 weights), through the public estimator.
     estimator = TraversabilityEstimator(config.traversability, device="cpu", weights=output)
-    metrics = evaluate(estimator, held_out_maps)
-    metrics["train_cells_positive_fraction"] = evaluate_positive_fraction(train_maps)
+    positive_fraction = evaluate_positive_fraction(train_maps)
+    metrics = evaluate(estimator, held_out_maps, positive_fraction if 0.0 < positive_fraction < 1.0 else None)
+    metrics["train_cells_positive_fraction"] = positive_fraction
     metrics["simulation_s"] = simulated_s - start_s
     metrics["training_s"] = trained_s - simulated_s
     metrics["total_s"] = timer.now() - start_s

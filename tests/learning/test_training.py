@@ -11,7 +11,7 @@ import torch
 
 from m4bt.cli import main as m4bt_main
 from m4bt.config import M4Config
-from m4bt.learning.training import roc_auc, simulate_map, terrain_seeds
+from m4bt.learning.training import calibration_figures, roc_auc, simulate_map, terrain_seeds
 from m4bt.perception.traversability import TraversabilityEstimator
 from m4bt.sim.terrain import TerrainRecipe
 
@@ -25,6 +25,17 @@ def test_roc_auc_counts_ranked_pairs() -> None:
     assert roc_auc(np.array([0.5, 0.5, 0.5, 0.5]), labels) == 0.5
     assert roc_auc(np.array([0.1, 0.6, 0.5, 0.9]), labels) == 0.75
     assert math.isnan(roc_auc(np.array([0.1, 0.2]), np.array([1.0, 1.0])))
+
+
+def test_calibration_figures_score_t_as_a_probability() -> None:
+    positive = np.array([True] * 8 + [False] * 2)
+    even = calibration_figures(np.full(10, 0.5), positive, "x_")
+    assert even["x_brier"] == pytest.approx(0.25)
+    assert even["x_calibration_error"] == pytest.approx(0.3)  # T 0.5 where 80 % are traversable
+    honest = calibration_figures(np.full(10, 0.8), positive, "x_")
+    assert honest["x_calibration_error"] == pytest.approx(0.0) and honest["x_brier"] == pytest.approx(0.16)
+    sharp = calibration_figures(positive.astype(float), positive, "x_")
+    assert sharp["x_brier"] == 0.0 and sharp["x_calibration_error"] == 0.0
 
 
 def test_training_and_held_out_seeds_never_meet() -> None:
@@ -80,6 +91,9 @@ def test_the_train_command_writes_loadable_weights_with_its_metrics(tmp_path: Pa
     estimator = TraversabilityEstimator(CONFIG.traversability, "cpu", weights=output)
     assert estimator.weights_info["held_out_metrics"]["cells"] == metrics["cells"]
     assert estimator.weights_info["training"]["steps"] == 2
+    assert estimator.traversable_prior == metrics["train_cells_positive_fraction"]
+    for name in ("cnn_brier", "cnn_corrected_brier", "cnn_corrected_calibration_error"):
+        assert 0.0 <= metrics[name] <= 1.0
     with pytest.raises(SystemExit):
         m4bt_main(["train", "traversability", "--steps", "0"])
     with pytest.raises(SystemExit) as help_exit:
