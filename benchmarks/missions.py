@@ -31,6 +31,11 @@ Figures (one JSON object with ``--json``), over the generated worlds unless name
   world's reference costmap; distance driven plus flown). The ``ground_`` figures are the same
   over the worlds where both succeeded with no flight, the thesis's comparison of two ground
   paths (``ground_compared_worlds``): where the baseline flies, its distance is a straight hop.
+  The reference costmap is the one the perception would build from the true heights, its T
+  corrected to the network's training prior as the pipeline corrects it;
+  ``terrain_cost_network_t``, ``baseline_terrain_cost_network_t`` and
+  ``terrain_cost_reduction_network_t_pct`` are the same over the same worlds on the reference from
+  the network's own T (the yardstick before ``perception.prior_correction``).
 - ``oracle_compared_worlds``, ``oracle_distance_m``, ``oracle_distance_increase_pct``,
   ``distance_vs_oracle_pct``: over the worlds both drove where the oracle has a ground route, its
   shortest route against the baseline's distance, and ours against it.
@@ -243,6 +248,7 @@ def run_one(
         "distance_by_mode_m": {k: v for k, v in summary["distance_m"].items() if k != "total"},
         "energy_j": summary["energy_j"],
         "terrain_cost": summary["terrain_cost"],
+        "terrain_cost_network_t": summary["terrain_cost_network_t"],
         "lethal_contacts": summary["lethal_contacts"],
         "mode_switches": summary["mode_switches"],
         "flights": sum(1 for switch in summary["mode_switch_list"] if switch["to"] == "aerial"),
@@ -323,9 +329,24 @@ def comparison(ours: list[dict[str, Any]], base: list[dict[str, Any]]) -> dict[s
     return {
         "compared_worlds": len(pairs),
         **_pair_figures(pairs, ""),
+        **_network_t_figures(pairs),
         "ground_compared_worlds": len(driven),
         **_pair_figures(driven, "ground_"),
         **_oracle_distance_figures(driven),
+    }
+
+
+def _network_t_figures(pairs: list[tuple[dict[str, Any], dict[str, Any]]]) -> dict[str, Any]:
+    """The terrain-cost figures of ``_pair_figures`` on the reference costmap from the network's
+    own T, without the pipeline's prior correction (the yardstick of the figures before it)."""
+    ours_cost = sum(a["terrain_cost_network_t"] for a, _ in pairs)
+    base_cost = sum(b["terrain_cost_network_t"] for _, b in pairs)
+    return {
+        "terrain_cost_network_t": round(ours_cost, 3),
+        "baseline_terrain_cost_network_t": round(base_cost, 3),
+        "terrain_cost_reduction_network_t_pct": round(100.0 * (1.0 - ours_cost / base_cost), 2)
+        if base_cost
+        else 0.0,
     }
 
 

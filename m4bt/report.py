@@ -169,6 +169,9 @@ class RunRecord:
     """Ground truth: 'ground' driven, 'aerial' flown."""
     terrain_cost: float
     """Terrain cost of the driven ground path on the reference costmap (see docs/missions.md)."""
+    terrain_cost_network_t: float
+    """The same on the reference costmap from the network's own T, without the pipeline's prior
+    correction (``perception.prior_correction``); equal to ``terrain_cost`` when none applies."""
     lethal_contacts: int
     contact_points: tuple[tuple[float, float, float], ...]
     """(sim time s, x m, y m) where each lethal contact began (ground truth)."""
@@ -386,6 +389,7 @@ def build_summary(
         "distance_m": distance | {"total": round(sum(record.distance_by_mode_m.values()), 3)},
         "energy_j": energy | {"total": round(sum(energy.values()), 1)},
         "terrain_cost": round(record.terrain_cost, 3),
+        "terrain_cost_network_t": round(record.terrain_cost_network_t, 3),
         "lethal_contacts": record.lethal_contacts,
         "lethal_contact_list": [
             {"t_s": round(t_s, 2), "xy": [round(x, 2), round(y, 2)]} for t_s, x, y in record.contact_points

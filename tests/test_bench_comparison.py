@@ -14,12 +14,14 @@ def run(
     flights: int = 0,
     outcome: str = "SUCCEEDED",
     oracle_m: float | None = None,
+    terrain_cost_network_t: float | None = None,
 ) -> dict:
     return {
         "world": world,
         "outcome": outcome,
         "distance_m": distance_m,
         "terrain_cost": terrain_cost,
+        "terrain_cost_network_t": terrain_cost if terrain_cost_network_t is None else terrain_cost_network_t,
         "flights": flights,
         "oracle": {"ground_m": oracle_m},
     }
@@ -44,6 +46,18 @@ def test_the_ground_figures_leave_out_the_worlds_where_either_flew() -> None:
     assert figures["ground_compared_worlds"] == 2  # b: the baseline flew a straight hop
     assert figures["ground_distance_increase_pct"] == pytest.approx(100.0 * (20.0 / 19.0 - 1.0), abs=0.01)
     assert figures["ground_terrain_cost_reduction_pct"] == pytest.approx(100.0 * (1.0 - 3.0 / 38.0), abs=0.01)
+
+
+def test_the_network_t_yardstick_is_reported_beside_the_reference() -> None:
+    ours = [run("a", 10.0, 1.0, terrain_cost_network_t=4.0), run("b", 10.0, 0.0, terrain_cost_network_t=2.0)]
+    base = [
+        run("a", 9.0, 10.0, terrain_cost_network_t=30.0),
+        run("b", 9.0, 10.0, terrain_cost_network_t=10.0),
+    ]
+    figures = comparison(ours, base)
+    assert figures["terrain_cost_reduction_pct"] == pytest.approx(95.0)
+    assert figures["terrain_cost_network_t"] == 6.0 and figures["baseline_terrain_cost_network_t"] == 40.0
+    assert figures["terrain_cost_reduction_network_t_pct"] == pytest.approx(85.0)
 
 
 def test_the_oracle_distance_figures_use_the_driven_worlds_where_the_oracle_has_a_route() -> None:

@@ -100,6 +100,7 @@ def record(tmp_timeline: Timeline | None = None) -> RunRecord:
         energy_by_mode_j={"ground": 160.0, "transform": 300.0, "aerial": 3000.0},
         distance_by_mode_m={"ground": 1.0, "aerial": 7.0},
         terrain_cost=0.5,
+        terrain_cost_network_t=0.7,
         lethal_contacts=1,
         contact_points=((3.0, 1.2, 0.4),),
         perception_ms={"fusion_ms": [1.0, 2.0, 3.0]},

@@ -31,8 +31,9 @@ from m4bt.config import M4Config
 from m4bt.executive.mission import Mission
 from m4bt.hardware.interfaces import PointCloudFrame
 from m4bt.perception.costmap import traversability_to_cost
-from m4bt.perception.models import TraversabilityModel, build_traversability_model
+from m4bt.perception.models import TraversabilityModel, build_traversability_model, costmap_prior
 from m4bt.perception.pipeline import PerceptionPipeline
+from m4bt.perception.traversability import corrected_for_prior
 from m4bt.planning.energy import path_metrics
 from m4bt.planning.service import PlanAttempt
 from m4bt.report import ENERGY_MODES, GridLayer, PlanRecord, RunRecord, Timeline, TimelinePhase
@@ -188,10 +189,14 @@ class RecordingController:
 # --------------------------------------------------------------------------- reference map
 
 
-def reference_costmap(world: World, config: M4Config, estimator: TraversabilityModel) -> CostGrid:
+def reference_costmaps(
+    world: World, config: M4Config, estimator: TraversabilityModel
+) -> tuple[CostGrid, CostGrid]:
     """The costmap the perception would build from perfect data: the traversability network run on
-    the world's true heights (every cell known) at the elevation map's resolution, with the
-    thesis's T -> C rule. The terrain cost of a driven path is measured on it, so that runs with
+    the world's true heights (every cell known) at the elevation map's resolution, its T corrected
+    as the pipeline corrects it (``perception.prior_correction``), with the thesis's T -> C rule;
+    and beside it the same map from the network's own T (the two are one map without a
+    correction). The terrain cost of a driven path is measured on them, so that runs with
     different planners over the same world are scored alike (docs/missions.md)."""
     resolution_m = config.elevation_map.resolution_m
     x_min, x_max, y_min, y_max = world.extent_m
@@ -202,8 +207,14 @@ def reference_costmap(world: World, config: M4Config, estimator: TraversabilityM
     traversability = estimator.infer(
         torch.from_numpy(heights).to(device), torch.ones(heights.shape, dtype=torch.bool, device=device)
     )
-    cost = traversability_to_cost(traversability.cpu().numpy(), config.costmap)
-    return CostGrid(np.ascontiguousarray(cost), resolution_m, x_min, y_min)
+
+    def costmap_of(values: torch.Tensor) -> CostGrid:
+        cost = traversability_to_cost(values.cpu().numpy(), config.costmap)
+        return CostGrid(np.ascontiguousarray(cost), resolution_m, x_min, y_min)
+
+    own = costmap_of(traversability)
+    prior = costmap_prior(estimator, config.perception)
+    return (own if prior is None else costmap_of(corrected_for_prior(traversability, prior))), own
 
 
 def driven_terrain_cost(timeline: Timeline, grid: CostGrid, config: M4Config) -> float:
@@ -348,7 +359,7 @@ class SimBackend:
         energy = self.robot.energy_by_mode_j()
         terrain = self.world.terrain
         loose = np.isin(terrain.material, (Material.CLOTH, Material.RUBBLE)).astype(np.float32)
-        reference = reference_costmap(self.world, self.config, self.estimator)
+        reference, reference_network_t = reference_costmaps(self.world, self.config, self.estimator)
         costmap = self.perception.costmap()
         config = self.config
         tick_hz = config.executive.tick_rate_hz
@@ -371,6 +382,7 @@ class SimBackend:
             energy_by_mode_j=energy,
             distance_by_mode_m={"ground": status.ground_distance_m, "aerial": status.flight_distance_m},
             terrain_cost=driven_terrain_cost(timeline, reference, config),
+            terrain_cost_network_t=driven_terrain_cost(timeline, reference_network_t, config),
             lethal_contacts=status.lethal_contacts,
             contact_points=tuple((event.stamp_s, event.x_m, event.y_m) for event in status.contacts),
             perception_ms=self.perception.timings_ms,
