@@ -34,7 +34,8 @@ from m4bt.perception.costmap import traversability_to_cost
 from m4bt.perception.models import TraversabilityModel, build_traversability_model, costmap_prior
 from m4bt.perception.pipeline import PerceptionPipeline
 from m4bt.perception.traversability import corrected_for_prior
-from m4bt.planning.energy import path_metrics
+from m4bt.planning import raster
+from m4bt.planning.energy import COST_MAX, cell_codes, checked_waypoints, world_to_cell_units
 from m4bt.planning.service import PlanAttempt
 from m4bt.report import ENERGY_MODES, GridLayer, PlanRecord, RunRecord, Timeline, TimelinePhase
 from m4bt.sim.robot import SimRobot
@@ -217,17 +218,27 @@ def reference_costmaps(
     return (own if prior is None else costmap_of(corrected_for_prior(traversability, prior))), own
 
 
+MEASURED_COST = np.concatenate([np.arange(COST_MAX + 1, dtype=np.float64), np.zeros(255 - COST_MAX)])
+"""Value code (``m4bt.planning.energy.value_codes``) -> cost, for measuring a driven path: every
+cost 0..100 counts as itself, an impassable one's too (the planner's table blocks those, and
+counted them 0); unknown counts 0."""
+
+
 def driven_terrain_cost(timeline: Timeline, grid: CostGrid, config: M4Config) -> float:
     """Terrain cost of the ground-phase stretches of the timeline on ``grid``, in the costmap's cell
-    units: the line integral of T = C / 100 divided by ``costmap.resolution_m`` (as the planner's)."""
+    units: the line integral of T = C / 100 divided by ``costmap.resolution_m`` (as the planner's),
+    with every cell at its own cost, the lethal ones included (``MEASURED_COST``)."""
     on_ground = timeline.phase == TimelinePhase.GROUND
     points = np.stack([timeline.x_m, timeline.y_m], axis=1)
+    codes, _ = cell_codes(grid)
     total = 0.0
     change = np.flatnonzero(np.diff(on_ground.astype(np.int8))) + 1
     for stretch, mask in zip(np.split(points, change), np.split(on_ground, change), strict=True):
         if mask[0] and len(stretch) >= 2:
-            metrics = path_metrics(grid, stretch, config.energy, config.planner)
-            total += metrics.terrain_cost * grid.resolution_m / config.costmap.resolution_m
+            _, cost_cells, _, _ = raster.polyline_integral(
+                codes, MEASURED_COST, world_to_cell_units(grid, checked_waypoints(stretch))
+            )
+            total += cost_cells / COST_MAX * grid.resolution_m / config.costmap.resolution_m
     return total
 
 

@@ -83,6 +83,10 @@ def test_driven_terrain_cost_counts_ground_stretches_only() -> None:
     assert driven == pytest.approx(0.5 * 1.0 / 0.1, rel=1e-6)  # integral of T ds / 0.1 m
     flying = np.where((x > 0.8) & (x < 2.2), TimelinePhase.FLYING, TimelinePhase.GROUND)
     assert driven_terrain_cost(line(flying), grid, config) == pytest.approx(0.0, abs=1e-9)
+    data[:, 25:30] = 100  # 0.5 m of impassable ground, which the planner's table would block
+    assert driven_terrain_cost(line(np.zeros(n)), grid, config) == pytest.approx(
+        5.0 + 1.0 * 0.5 / 0.1, rel=1e-6
+    )
 
 
 def test_the_costmap_clears_the_robots_footprint(tmp_path: Path) -> None:
