@@ -32,10 +32,10 @@ Figures (one JSON object with ``--json``), over the generated worlds unless name
   over the worlds where both succeeded with no flight, the thesis's comparison of two ground
   paths (``ground_compared_worlds``): where the baseline flies, its distance is a straight hop.
   The reference costmap is the one the perception would build from the true heights, its T
-  corrected to the network's training prior as the pipeline corrects it;
-  ``terrain_cost_network_t``, ``baseline_terrain_cost_network_t`` and
-  ``terrain_cost_reduction_network_t_pct`` are the same over the same worlds on the reference from
-  the network's own T (the yardstick before ``perception.prior_correction``).
+  corrected to the network's training prior where the pipeline corrects it
+  (``perception.prior_correction``); ``terrain_cost_network_t``, ``baseline_terrain_cost_network_t``
+  and ``terrain_cost_reduction_network_t_pct`` are the same over the same worlds on the reference
+  from the network's own T (equal to the others when the correction is off).
 - ``oracle_compared_worlds``, ``oracle_distance_m``, ``oracle_distance_increase_pct``,
   ``distance_vs_oracle_pct``: over the worlds both drove where the oracle has a ground route, its
   shortest route against the baseline's distance, and ours against it.
@@ -338,7 +338,7 @@ def comparison(ours: list[dict[str, Any]], base: list[dict[str, Any]]) -> dict[s
 
 def _network_t_figures(pairs: list[tuple[dict[str, Any], dict[str, Any]]]) -> dict[str, Any]:
     """The terrain-cost figures of ``_pair_figures`` on the reference costmap from the network's
-    own T, without the pipeline's prior correction (the yardstick of the figures before it)."""
+    own T, without the pipeline's prior correction (the same figures when it is off)."""
     ours_cost = sum(a["terrain_cost_network_t"] for a, _ in pairs)
     base_cost = sum(b["terrain_cost_network_t"] for _, b in pairs)
     return {

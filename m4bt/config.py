@@ -709,15 +709,16 @@ class PerceptionConfig(_Checked):
     model's step rule from the known heights: T = 0 when its label disc reaches an edge above
     the step limit, else still unknown (``m4bt.perception.steps``). False: such cells stay
     unknown, and a wall at the world's edge is known only by the band in front of it."""
-    prior_correction: bool = True
+    prior_correction: bool = False
     """Write the costmap from the traversability model's T corrected to the prior of its training
     maps, where the model reports one (``traversable_prior``; the shipped CNN: the traversable
     fraction of its 200 training maps, 0.863). The CNN is trained with both classes weighted
     equally, which makes its T the probability under a 50 % prior; the correction multiplies the
     odds T / (1 - T) by prior / (1 - prior), which calibrates T on the held-out maps
     (``m4bt.perception.traversability.corrected_for_prior``, ``docs/perception.md``). The
-    elevation map's layer keeps the model's own T. False: the costmap takes the model's T as it
-    is."""
+    elevation map's layer keeps the model's own T. Off by default: with it the missions bench
+    flew nowhere, but the robot drove across a cloth that the missions' lethal cost no longer
+    closed (generated world 28). False: the costmap takes the model's T as it is."""
     traversability_area: str = choice("crop", among=("crop", "map"))
     """Where the traversability model runs: 'crop', on the cells that the costmap reads (its
     trusted crop, ``costmap.crop_m`` less ``costmap.edge_buffer_m``; about half the work on the
