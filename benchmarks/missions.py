@@ -329,22 +329,25 @@ def comparison(ours: list[dict[str, Any]], base: list[dict[str, Any]]) -> dict[s
     return {
         "compared_worlds": len(pairs),
         **_pair_figures(pairs, ""),
-        **_network_t_figures(pairs),
+        **_terrain_cost_figures(pairs, "", "_network_t"),
         "ground_compared_worlds": len(driven),
         **_pair_figures(driven, "ground_"),
         **_oracle_distance_figures(driven),
     }
 
 
-def _network_t_figures(pairs: list[tuple[dict[str, Any], dict[str, Any]]]) -> dict[str, Any]:
-    """The terrain-cost figures of ``_pair_figures`` on the reference costmap from the network's
-    own T, without the pipeline's prior correction (the same figures when it is off)."""
-    ours_cost = sum(a["terrain_cost_network_t"] for a, _ in pairs)
-    base_cost = sum(b["terrain_cost_network_t"] for _, b in pairs)
+def _terrain_cost_figures(
+    pairs: list[tuple[dict[str, Any], dict[str, Any]]], prefix: str, suffix: str
+) -> dict[str, Any]:
+    """The runs' ``terrain_cost{suffix}`` summed over ``pairs`` (ours, baseline) and our reduction
+    in %; ``suffix`` "_network_t": on the reference from the network's own T, without the pipeline's
+    prior correction (the same figures when it is off)."""
+    ours_cost = sum(a[f"terrain_cost{suffix}"] for a, _ in pairs)
+    base_cost = sum(b[f"terrain_cost{suffix}"] for _, b in pairs)
     return {
-        "terrain_cost_network_t": round(ours_cost, 3),
-        "baseline_terrain_cost_network_t": round(base_cost, 3),
-        "terrain_cost_reduction_network_t_pct": round(100.0 * (1.0 - ours_cost / base_cost), 2)
+        f"{prefix}terrain_cost{suffix}": round(ours_cost, 3),
+        f"{prefix}baseline_terrain_cost{suffix}": round(base_cost, 3),
+        f"{prefix}terrain_cost_reduction{suffix}_pct": round(100.0 * (1.0 - ours_cost / base_cost), 2)
         if base_cost
         else 0.0,
     }
@@ -368,16 +371,11 @@ def _oracle_distance_figures(driven: list[tuple[dict[str, Any], dict[str, Any]]]
 
 def _pair_figures(pairs: list[tuple[dict[str, Any], dict[str, Any]]], prefix: str) -> dict[str, Any]:
     """Terrain cost and distance (m) summed over ``pairs`` (ours, baseline), and their ratios in %."""
-    ours_cost = sum(a["terrain_cost"] for a, _ in pairs)
-    base_cost = sum(b["terrain_cost"] for _, b in pairs)
     ours_distance = sum(a["distance_m"] for a, _ in pairs)
     base_distance = sum(b["distance_m"] for _, b in pairs)
-    reduction = round(100.0 * (1.0 - ours_cost / base_cost), 2) if base_cost else 0.0
     increase = round(100.0 * (ours_distance / base_distance - 1.0), 2) if base_distance else 0.0
     return {
-        f"{prefix}terrain_cost": round(ours_cost, 3),
-        f"{prefix}baseline_terrain_cost": round(base_cost, 3),
-        f"{prefix}terrain_cost_reduction_pct": reduction,
+        **_terrain_cost_figures(pairs, prefix, ""),
         f"{prefix}distance_m": round(ours_distance, 3),
         f"{prefix}baseline_distance_m": round(base_distance, 3),
         f"{prefix}distance_increase_pct": increase,

@@ -479,7 +479,6 @@ class TraversabilityEstimator:
         self._auto_runtime = requested == "auto"
         self._onnx: list[OnnxDense] = []
         """One session per band (:meth:`_onnx_bands`), built at the first inference."""
-
         self._band_pool: ThreadPoolExecutor | None = None
         """Runs every band but the first, which the calling thread runs (built with the sessions)."""
         self.last_bands = 0
